@@ -1,0 +1,1 @@
+"""Converters from raw visuo-tactile datasets to mvitac shards (``mvitac-convert``)."""

@@ -1,0 +1,152 @@
+"""``manifest.json``: what a dataset folder holds and how it was made, plus its README card.
+
+Shape (documented in docs/shards.md)::
+
+    {"format_version": 1, "tool": "mvitac", "tool_version": "0.1.0", "dataset": "tag",
+     "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
+     "labels": {"material": ["concrete", ...], ...},
+     "split_sets": {"official": {"disjoint": [["rough_train", "rough_test"]],
+                                 "splits": {"material_train": {"count": 123, "episodes": 80,
+                                            "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
+     "skipped": {"reason": count}, "skipped_examples": {"reason": ["...", ...]}, "notes": [...]}
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+from .. import __version__
+from . import schema
+from .tario import write_bytes_atomic
+
+MAX_SKIP_EXAMPLES = 20
+
+
+class SkipLog:
+    """Counts every input that did not become a sample, by reason, with a few examples each."""
+
+    def __init__(self):
+        self.counts: Counter[str] = Counter()
+        self.examples: dict[str, list[str]] = {}
+
+    def add(self, reason: str, example: str, n: int = 1) -> None:
+        self.counts[reason] += n
+        examples = self.examples.setdefault(reason, [])
+        if len(examples) < MAX_SKIP_EXAMPLES:
+            examples.append(example)
+
+    def merge(self, other: "SkipLog | dict") -> None:
+        if isinstance(other, dict):
+            other = SkipLog.from_json(other)
+        for reason, n in other.counts.items():
+            self.counts[reason] += n
+            room = MAX_SKIP_EXAMPLES - len(self.examples.setdefault(reason, []))
+            self.examples[reason].extend(other.examples.get(reason, [])[:max(room, 0)])
+
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def to_json(self) -> dict:
+        return {"counts": dict(sorted(self.counts.items())),
+                "examples": {r: self.examples[r] for r in sorted(self.examples)}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "SkipLog":
+        log = cls()
+        log.counts.update(data.get("counts", {}))
+        log.examples = {r: list(v) for r, v in data.get("examples", {}).items()}
+        return log
+
+    def summary_lines(self) -> list[str]:
+        return [f"  skipped {n:>8,}  {reason}" for reason, n in sorted(self.counts.items())]
+
+
+def new_manifest(dataset: str, *, options: dict, sources: list, fields: list[str],
+                 labels: dict) -> dict:
+    return {
+        "format_version": schema.FORMAT_VERSION,
+        "tool": "mvitac",
+        "tool_version": __version__,
+        "dataset": dataset,
+        "options": options,
+        "sources": sources,
+        "fields": sorted(fields),
+        "labels": labels,
+        "split_sets": {},
+        "skipped": SkipLog().to_json(),
+        "notes": [],
+    }
+
+
+def add_split(manifest: dict, split_set: str, split: str, shards: list, episodes: int,
+              disjoint: list[list[str]] | None = None) -> None:
+    entry = manifest["split_sets"].setdefault(split_set, {"disjoint": [], "splits": {}})
+    if disjoint is not None:
+        entry["disjoint"] = disjoint
+    shard_dicts = [s if isinstance(s, dict) else s.to_json() for s in shards]
+    entry["splits"][split] = {
+        "count": sum(s["count"] for s in shard_dicts),
+        "episodes": episodes,
+        "shards": shard_dicts,
+    }
+
+
+def manifest_path(dataset_dir: Path) -> Path:
+    return Path(dataset_dir) / schema.MANIFEST
+
+
+def write_manifest(dataset_dir: Path, manifest: dict, name: str = schema.MANIFEST) -> Path:
+    path = Path(dataset_dir) / name
+    write_bytes_atomic(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
+    return path
+
+
+def read_manifest(dataset_dir: Path) -> dict:
+    path = manifest_path(dataset_dir)
+    if not path.is_file():
+        raise FileNotFoundError(f"no {schema.MANIFEST} in {dataset_dir}")
+    manifest = json.loads(path.read_text())
+    version = manifest.get("format_version")
+    if version != schema.FORMAT_VERSION:
+        raise ValueError(f"{path}: format_version {version!r}, this mvitac reads "
+                         f"{schema.FORMAT_VERSION}")
+    return manifest
+
+
+def shard_paths(dataset_dir: Path, manifest: dict, split_set: str, split: str) -> list[Path]:
+    """Paths of one split's shards, in manifest order."""
+    entry = manifest["split_sets"][split_set]["splits"][split]
+    directory = schema.shard_set_dir(Path(dataset_dir).parent, manifest["dataset"], split_set)
+    return [directory / s["name"] for s in entry["shards"]]
+
+
+def write_card(dataset_dir: Path, manifest: dict) -> Path:
+    """A dataset card beside the shards, generated from the manifest."""
+    lines = [
+        f"# {manifest['dataset']} shards (mvitac format {manifest['format_version']})",
+        "",
+        f"Written by mvitac {manifest['tool_version']}. The format is documented in mvitac's "
+        "`docs/shards.md`; `manifest.json` beside this file lists every shard with its sha256.",
+        "",
+        "| split set | split | samples | episodes | shards |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for set_name, entry in sorted(manifest["split_sets"].items()):
+        for split, info in sorted(entry["splits"].items()):
+            lines.append(f"| {set_name} | {split} | {info['count']:,} | {info['episodes']:,} "
+                         f"| {len(info['shards'])} |")
+    lines += ["", "Fields per sample: " + ", ".join(f"`{f}`" for f in manifest["fields"]), ""]
+    for name, vocab in sorted(manifest["labels"].items()):
+        lines.append(f"- `{name}`: " + ", ".join(f"{i} = {v}" for i, v in enumerate(vocab)))
+    skipped = manifest["skipped"]["counts"]
+    lines += ["", f"Skipped inputs: {sum(skipped.values()):,}"]
+    lines += [f"- {reason}: {n:,}" for reason, n in sorted(skipped.items())]
+    lines += ["", "Read without mvitac:", "", "```python", "import webdataset as wds",
+              f"ds = wds.WebDataset('{manifest['dataset']}/<split-set>/<split>-{{000000..000009}}.tar',"
+              " shardshuffle=False)", "for sample in ds:  # dict of bytes: '__key__', 'json', ...",
+              "    ...", "```", ""]
+    path = Path(dataset_dir) / schema.CARD
+    write_bytes_atomic(path, "\n".join(lines).encode())
+    return path

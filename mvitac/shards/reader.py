@@ -1,0 +1,168 @@
+"""Reading shards: safe decoding, tactile stacking and the WebDataset pipeline.
+
+The pipeline follows open_clip's order: shards (resampled or shuffled) → split by node → split by
+worker → samples → shuffle buffer → decode → map → batch, with an epoch length that is the same on
+every rank so that distributed training never waits on a rank that ran out of data.
+"""
+
+from __future__ import annotations
+
+import glob
+import io
+import json
+import os
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import cv2
+import numpy as np
+import webdataset as wds
+from braceexpand import braceexpand
+
+from . import schema
+
+
+class UnsafeFieldError(ValueError):
+    """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
+
+
+def decode_image(data: bytes) -> np.ndarray:
+    """JPEG/PNG bytes → H×W×3 uint8 RGB."""
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError("image bytes do not decode")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def decode_field(name: str, data: bytes):
+    """Decode one field by its extension, allowing only safe types."""
+    ext = name.rsplit(".", 1)[-1].lower()
+    if ext in ("jpg", "jpeg", "png"):
+        return decode_image(data)
+    if ext == "json":
+        return json.loads(data)
+    if ext == "cls":
+        return int(data.decode().strip())
+    if ext == "npy":
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    if ext == "txt":
+        return data.decode()
+    raise UnsafeFieldError(f"refusing to decode field {name!r}: only "
+                           f"{', '.join(schema.SAFE_EXTENSIONS)} are read (never pickle)")
+
+
+def decode_sample(sample: dict, fields: Sequence[str] | None = None) -> dict:
+    """Decode a raw WebDataset sample (``{'__key__', 'json': bytes, ...}``). With ``fields``, only
+    those are decoded and the others dropped (saves decoding e.g. the vision JPEG)."""
+    out = {}
+    for name, value in sample.items():
+        if name.startswith("__"):
+            out[name] = value
+        elif fields is None or name in fields:
+            out[name] = decode_field(name, value)
+        else:
+            # still refuse unsafe members even when they are not asked for
+            if name.rsplit(".", 1)[-1].lower() not in schema.SAFE_EXTENSIONS:
+                raise UnsafeFieldError(f"refusing field {name!r} in sample {sample.get('__key__')}")
+    return out
+
+
+def stack_tactile(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Left and right GelSight (H×W×3 each) → H×W×6, channel order [L.R, L.G, L.B, R.R, R.G, R.B]."""
+    if left.shape != right.shape:
+        raise ValueError(f"left and right tactile images differ in shape: {left.shape} vs {right.shape}")
+    return np.concatenate([left, right], axis=-1)
+
+
+def tactile_image(sample: dict) -> np.ndarray:
+    """The tactile input of a decoded sample: 3 channels (TAG) or the stacked 6 (Calandra)."""
+    if schema.TACTILE in sample:
+        return sample[schema.TACTILE]
+    if schema.TACTILE_LEFT in sample and schema.TACTILE_RIGHT in sample:
+        return stack_tactile(sample[schema.TACTILE_LEFT], sample[schema.TACTILE_RIGHT])
+    raise KeyError(f"sample {sample.get('__key__')} has no tactile field")
+
+
+def expand_urls(specs: str | Iterable[str]) -> list[str]:
+    """Shard paths, directories (all ``*.tar`` inside), globs, brace patterns or URLs → a list."""
+    if isinstance(specs, (str, os.PathLike)):
+        specs = [specs]
+    urls: list[str] = []
+    for spec in specs:
+        for item in braceexpand(str(spec)):
+            if "://" in item or item.startswith("pipe:"):
+                urls.append(item)
+            elif os.path.isdir(item):
+                urls.extend(sorted(str(p) for p in Path(item).glob("*.tar")))
+            elif any(c in item for c in "*?["):
+                urls.extend(sorted(glob.glob(item)))
+            else:
+                urls.append(item)
+    if not urls:
+        raise FileNotFoundError(f"no shards match {list(specs)!r}")
+    return urls
+
+
+def _worker_seed() -> int:
+    rank = int(os.environ.get("RANK", 0))
+    info = __import__("torch").utils.data.get_worker_info()
+    worker = info.id if info is not None else 0
+    return rank * 1000 + worker
+
+
+def shard_pipeline(
+    urls: str | Iterable[str],
+    *,
+    map_fn: Callable[[dict], object] | None = None,
+    fields: Sequence[str] | None = None,
+    resampled: bool = False,
+    shuffle_buffer: int = 0,
+    seed: int = 0,
+    batch_size: int | None = None,
+    collate_fn: Callable | None = None,
+    epoch_samples: int | None = None,
+    split_by_node: bool = True,
+) -> wds.DataPipeline:
+    """The standard pipeline over ``urls``.
+
+    - ``resampled``: draw shards with replacement forever (training); each rank and worker gets its
+      own deterministic seed. Otherwise shards are read once, shuffled when ``shuffle_buffer`` > 0,
+      then split by node and by worker (evaluation, feature extraction).
+    - ``epoch_samples``: samples per epoch *per rank* (with batching: rounded down to whole
+      batches), the same on every rank.
+    - ``fields``: decode only these fields; ``map_fn`` runs on each decoded sample.
+    """
+    urls = expand_urls(urls)
+    if resampled:
+        stages = [wds.ResampledShards(urls, seed=seed, worker_seed=_worker_seed, deterministic=True)]
+    else:
+        stages = [wds.SimpleShardList(urls)]
+        if shuffle_buffer:
+            stages.append(wds.shuffle(len(urls), initial=len(urls), seed=seed))
+        if split_by_node:
+            stages.append(wds.split_by_node)
+        stages.append(wds.split_by_worker)
+    stages.append(wds.tarfile_to_samples())
+    if shuffle_buffer:
+        stages.append(wds.shuffle(shuffle_buffer, initial=min(shuffle_buffer, 100), seed=seed))
+    stages.append(wds.map(lambda s: decode_sample(s, fields)))
+    if map_fn is not None:
+        stages.append(wds.map(map_fn))
+    if batch_size is not None:
+        stages.append(wds.batched(batch_size, collation_fn=collate_fn, partial=not resampled))
+    pipeline = wds.DataPipeline(*stages)
+    if epoch_samples is not None:
+        if batch_size is not None:
+            pipeline = pipeline.with_epoch(nbatches=max(epoch_samples // batch_size, 1))
+        else:
+            pipeline = pipeline.with_epoch(nsamples=epoch_samples)
+    return pipeline
+
+
+def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[str] | None = None):
+    """Iterate one split of a converted dataset in manifest order, decoded (no shuffling)."""
+    from .manifest import read_manifest, shard_paths
+
+    manifest = read_manifest(dataset_dir)
+    paths = [str(p) for p in shard_paths(dataset_dir, manifest, split_set, split)]
+    return shard_pipeline(paths, fields=fields, split_by_node=False)

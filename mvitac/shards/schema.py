@@ -1,0 +1,83 @@
+"""The shard schema: the single place where layout, keys, fields and label encodings live.
+
+Converters write with these names, the reader and the validator read with them, and
+``docs/shards.md`` documents them for projects that do not import mvitac.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+FORMAT_VERSION = 1
+
+# --- fields (tar member suffixes) ---------------------------------------------------------
+VISION = "vision.jpg"
+TACTILE = "tactile.jpg"  # single GelSight (Touch-and-Go)
+TACTILE_LEFT = "tactile_left.jpg"  # GelSight A (Calandra)
+TACTILE_RIGHT = "tactile_right.jpg"  # GelSight B (Calandra)
+META = "json"  # every label and the provenance of the sample
+IMAGE_FIELDS = (VISION, TACTILE, TACTILE_LEFT, TACTILE_RIGHT)
+
+# Extensions the reader decodes. Everything else (pickle, pth, pyd, ...) is refused: shard
+# contents are untrusted data.
+SAFE_EXTENSIONS = ("jpg", "jpeg", "png", "json", "cls", "npy", "txt")
+
+# --- json: keys every sample carries -----------------------------------------------------
+# ``episode`` names the unit that must not cross a train/test boundary: a TAG video id or a
+# Calandra object name. The validator checks disjointness on it.
+COMMON_META = ("dataset", "key", "episode")
+
+# --- labels ---------------------------------------------------------------------------
+TAG_NUM_MATERIALS = 20
+TAG_SOFT_MATERIALS = frozenset({7, 8, 9, 11, 13})  # the authors' hard/soft rule: these are soft
+HARD_SOFT_NAMES = ("hard", "soft")  # 0 = hard, 1 = soft
+ROUGH_SMOOTH_NAMES = ("smooth", "rough")  # 0 = smooth, 1 = rough (as in the *_rough.txt files)
+GRASP_NAMES = ("failure", "success")  # 1 = is_gripping
+CALANDRA_PHASES = ("before", "during", "after")
+
+# --- keys -----------------------------------------------------------------------------
+_KEY_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def check_key(key: str) -> str:
+    """Return ``key`` if it is a valid sample key (ASCII letters, digits, ``_`` and ``-``; no dots,
+    because WebDataset splits a member name at its first dot into key and field)."""
+    if not _KEY_RE.match(key):
+        raise ValueError(f"invalid sample key {key!r}: use ASCII letters, digits, '_' and '-' only")
+    return key
+
+
+def tag_key(video_id: str, frame: int) -> str:
+    """``20220601_182052-0000033833``: video id and the 10-digit frame index of the raw files."""
+    return check_key(f"{video_id}-{frame:010d}")
+
+
+def calandra_key(file_stem: str, index: int, phase: str) -> str:
+    """``corl2017_003-000117-during`` from ``calandra_corl2017_003.h5``, grasp ``i117``."""
+    stem = file_stem.removeprefix("calandra_")
+    return check_key(f"{stem}-{index:06d}-{phase}")
+
+
+# --- layout ---------------------------------------------------------------------------
+MANIFEST = "manifest.json"
+CARD = "README.md"
+SHARD_RE = re.compile(r"^(?P<split>[A-Za-z0-9_]+)-(?:(?P<part>\d{3})-)?(?P<index>\d{6})\.tar$")
+
+
+def shard_name(split: str, index: int, part: int | None = None) -> str:
+    """``train-000003.tar``; with job-array parts ``train-002-000003.tar`` (part 2)."""
+    if not re.match(r"^[A-Za-z0-9_]+$", split):
+        raise ValueError(f"invalid split name {split!r}")
+    middle = "" if part is None else f"{part:03d}-"
+    return f"{split}-{middle}{index:06d}.tar"
+
+
+def shard_set_dir(out: Path, dataset: str, split_set: str) -> Path:
+    """``<out>/<dataset>/<split-set>/`` holds the shards of one split set."""
+    return Path(out) / dataset / split_set
+
+
+def dataset_dir(out: Path, dataset: str) -> Path:
+    """``<out>/<dataset>/`` holds ``manifest.json``, ``README.md`` and one folder per split set."""
+    return Path(out) / dataset

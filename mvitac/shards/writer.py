@@ -1,0 +1,204 @@
+"""Writing shard sets: staging fragments per unit of work, then packing them into shards.
+
+Conversion runs in two steps so that it is parallel, resumable and deterministic at once:
+
+1. Each unit of work (a TAG video, a Calandra file) becomes one *fragment*: a tar of all the samples
+   that unit contributes, written atomically under ``<dataset>/.staging/``. Workers write fragments
+   in any order; a rerun skips fragments that are complete.
+2. ``pack_split`` orders the selected samples by a seeded hash of their keys (a shuffle that does not
+   depend on which worker finished first, and spreads every video or object over many shards), cuts
+   them into shards by count and size, and writes each shard atomically. A shard whose plan and bytes
+   are unchanged since the last run is kept as it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from . import schema
+from .tario import Sample, TarWriter, sha256_file, tar_size, write_bytes_atomic
+
+STAGING = ".staging"
+
+
+def encode_meta(meta: dict) -> bytes:
+    """Canonical json bytes (sorted keys, no spaces) so equal labels give equal bytes."""
+    return json.dumps(meta, sort_keys=True, separators=(",", ":"), ensure_ascii=True).encode()
+
+
+def make_sample(key: str, images: dict[str, bytes], meta: dict) -> Sample:
+    """A sample with image fields and the json metadata; ``meta`` gets ``key`` filled in."""
+    schema.check_key(key)
+    fields = dict(images)
+    fields[schema.META] = encode_meta({**meta, "key": key})
+    return Sample(key, fields)
+
+
+@dataclass(frozen=True)
+class ShardInfo:
+    name: str
+    count: int
+    bytes: int
+    sha256: str
+    plan: str  # digest of the planned contents: unchanged plan + unchanged sha256 = skip on rerun
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "count": self.count, "bytes": self.bytes,
+                "sha256": self.sha256, "plan": self.plan}
+
+
+class FragmentStore:
+    """Staged per-unit tars under ``<dataset_dir>/.staging`` with a json index each.
+
+    A fragment is complete when its index exists: the tar is renamed into place first, the index
+    last, both atomically, so an interrupted unit is simply redone."""
+
+    def __init__(self, dataset_dir: Path):
+        self.root = Path(dataset_dir) / STAGING
+        self._index_cache: dict[str, dict] = {}
+        self._open: dict[str, object] = {}
+
+    @staticmethod
+    def _safe(unit: str) -> str:
+        return re.sub(r"[^A-Za-z0-9_\-]", "_", unit)
+
+    def tar_path(self, unit: str) -> Path:
+        return self.root / f"{self._safe(unit)}.tar"
+
+    def index_path(self, unit: str) -> Path:
+        return self.root / f"{self._safe(unit)}.json"
+
+    def done(self, unit: str) -> bool:
+        return self.index_path(unit).exists() and self.tar_path(unit).exists()
+
+    def write(self, unit: str, samples: Iterable[Sample], report: dict | None = None) -> dict:
+        """Stream ``samples`` into the unit's fragment; ``report`` (skips, counts) is stored with it
+        and returned by ``index`` so a resumed run can still account for every input."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        with TarWriter(self.tar_path(unit)) as tw:
+            for sample in samples:
+                tw.write(sample)
+        index = {"unit": unit, "sha256": tw.sha256, "offsets": tw.offsets, "report": report or {}}
+        write_bytes_atomic(self.index_path(unit), json.dumps(index, sort_keys=True).encode())
+        self._index_cache[unit] = index
+        return index
+
+    def index(self, unit: str) -> dict:
+        if unit not in self._index_cache:
+            self._index_cache[unit] = json.loads(self.index_path(unit).read_text())
+        return self._index_cache[unit]
+
+    def keys(self, unit: str) -> list[str]:
+        return list(self.index(unit)["offsets"])
+
+    def read(self, unit: str, key: str) -> Sample:
+        handle = self._open.get(unit)
+        if handle is None:
+            handle = self._open[unit] = open(self.tar_path(unit), "rb")
+        fields = {}
+        for field, (offset, size) in self.index(unit)["offsets"][key].items():
+            handle.seek(offset)
+            fields[field] = handle.read(size)
+        return Sample(key, fields)
+
+    def close(self) -> None:
+        for handle in self._open.values():
+            handle.close()
+        self._open.clear()
+
+    def remove(self) -> None:
+        self.close()
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+def shuffle_order(key: str, seed: int) -> str:
+    """Sort key of the seeded shuffle: stable per key, independent of processing order."""
+    return hashlib.sha256(f"{seed}:{key}".encode()).hexdigest()
+
+
+def plan_shards(sizes: Sequence[int], max_count: int, max_bytes: int) -> list[range]:
+    """Cut a sequence of sample sizes into consecutive shards of at most ``max_count`` samples and
+    ``max_bytes`` bytes (a single larger sample still gets a shard of its own)."""
+    if max_count < 1 or max_bytes < 1:
+        raise ValueError("shard limits must be positive")
+    shards, start, total = [], 0, 0
+    for i, size in enumerate(sizes):
+        if i > start and (i - start >= max_count or total + size > max_bytes):
+            shards.append(range(start, i))
+            start, total = i, 0
+        total += size
+    if start < len(sizes):
+        shards.append(range(start, len(sizes)))
+    return shards
+
+
+def pack_split(
+    store: FragmentStore,
+    selection: Iterable[tuple[str, str]],
+    directory: Path,
+    split: str,
+    *,
+    seed: int,
+    max_count: int,
+    max_bytes: int,
+    part: int | None = None,
+    previous: dict[str, dict] | None = None,
+    progress=None,
+) -> list[ShardInfo]:
+    """Write the samples ``selection`` = [(unit, key), ...] as the shards of one split.
+
+    ``previous`` maps shard names to their manifest entries from an earlier run: a shard with the
+    same plan whose file still hashes to the recorded sha256 is not rewritten."""
+    items = sorted(set(selection), key=lambda uk: (shuffle_order(uk[1], seed), uk[1]))
+    keys = [k for _, k in items]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"split {split!r}: the same key is selected from two fragments")
+    sizes = [_staged_tar_size(store, unit, key) for unit, key in items]
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    infos = []
+    for index, span in enumerate(plan_shards(sizes, max_count, max_bytes)):
+        name = schema.shard_name(split, index, part)
+        chunk = [items[i] for i in span]
+        plan = _plan_digest(store, chunk)
+        old = (previous or {}).get(name)
+        path = directory / name
+        if old and old.get("plan") == plan and path.exists() and sha256_file(path) == old["sha256"]:
+            infos.append(ShardInfo(name, old["count"], old["bytes"], old["sha256"], plan))
+        else:
+            with TarWriter(path) as tw:
+                for unit, key in chunk:
+                    tw.write(store.read(unit, key))
+            infos.append(ShardInfo(name, len(chunk), tw.nbytes, tw.sha256, plan))
+        if progress is not None:
+            progress(len(chunk))
+    _remove_stale(directory, split, part, {i.name for i in infos})
+    return infos
+
+
+def _staged_tar_size(store: FragmentStore, unit: str, key: str) -> int:
+    return tar_size(size for _, size in store.index(unit)["offsets"][key].values())
+
+
+def _plan_digest(store: FragmentStore, chunk: list[tuple[str, str]]) -> str:
+    sha = hashlib.sha256()
+    for unit, key in chunk:
+        sha.update(f"{key}\0{store.index(unit)['sha256']}\n".encode())
+    return sha.hexdigest()
+
+
+def _remove_stale(directory: Path, split: str, part: int | None, keep: set[str]) -> None:
+    """Delete shards of this split (and part) left over from an earlier, larger run."""
+    for path in directory.glob(f"{split}-*.tar"):
+        m = schema.SHARD_RE.match(path.name)
+        if not m or m["split"] != split or path.name in keep:
+            continue
+        same_part = (m["part"] is None) if part is None else (m["part"] == f"{part:03d}")
+        if same_part:
+            path.unlink()

@@ -1,0 +1,1 @@
+"""Published split files (data, versioned). Installed as the package ``mvitac_splits``."""
