@@ -6,7 +6,7 @@ Shape (documented in docs/shards.md)::
      "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
      "labels": {"material": ["concrete", ...], ...},
      "split_sets": {"official": {"disjoint": [["rough_train", "rough_test"]],
-                                 "splits": {"material_train": {"count": 123, "episodes": 80,
+                                 "splits": {"material_train": {"count": 123, "episodes": 80, "episode_ids": [...],
                                             "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
      "skipped": {"reason": count}, "skipped_examples": {"reason": ["...", ...]}, "notes": [...]}
 """
@@ -80,15 +80,17 @@ def new_manifest(dataset: str, *, options: dict, sources: list, fields: list[str
     }
 
 
-def add_split(manifest: dict, split_set: str, split: str, shards: list, episodes: int,
+def add_split(manifest: dict, split_set: str, split: str, shards: list, episodes,
               disjoint: list[list[str]] | None = None) -> None:
+    """Record one split: its shards (ShardInfo or json) and the episode ids it contains."""
     entry = manifest["split_sets"].setdefault(split_set, {"disjoint": [], "splits": {}})
     if disjoint is not None:
         entry["disjoint"] = disjoint
     shard_dicts = [s if isinstance(s, dict) else s.to_json() for s in shards]
     entry["splits"][split] = {
         "count": sum(s["count"] for s in shard_dicts),
-        "episodes": episodes,
+        "episodes": len(set(episodes)),
+        "episode_ids": sorted(set(episodes)),
         "shards": shard_dicts,
     }
 

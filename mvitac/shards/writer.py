@@ -77,13 +77,15 @@ class FragmentStore:
     def done(self, unit: str) -> bool:
         return self.index_path(unit).exists() and self.tar_path(unit).exists()
 
-    def write(self, unit: str, samples: Iterable[Sample], report: dict | None = None) -> dict:
-        """Stream ``samples`` into the unit's fragment; ``report`` (skips, counts) is stored with it
-        and returned by ``index`` so a resumed run can still account for every input."""
+    def write(self, unit: str, samples: Iterable[Sample], report=None) -> dict:
+        """Stream ``samples`` into the unit's fragment. ``report`` (skips, counts; a dict, or a
+        callable that returns one once the samples are consumed) is stored with it and returned by
+        ``index`` so that a resumed run can still account for every input."""
         self.root.mkdir(parents=True, exist_ok=True)
         with TarWriter(self.tar_path(unit)) as tw:
             for sample in samples:
                 tw.write(sample)
+        report = report() if callable(report) else report
         index = {"unit": unit, "sha256": tw.sha256, "offsets": tw.offsets, "report": report or {}}
         write_bytes_atomic(self.index_path(unit), json.dumps(index, sort_keys=True).encode())
         self._index_cache[unit] = index

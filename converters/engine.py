@@ -1,0 +1,312 @@
+"""The conversion engine every converter shares: staging units in parallel, packing, manifests,
+resume, job-array parts and their merge. Converters only say how one unit becomes samples.
+
+A unit of work is one TAG video or one Calandra file. ``stage`` turns each unit into a fragment
+(``mvitac.shards.FragmentStore``), in worker processes when asked; ``write_dataset`` packs the
+fragments into the final shard sets and writes the manifest and the dataset card.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import queue
+import re
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import click
+from tqdm import tqdm
+
+from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
+from mvitac.shards.manifest import write_card, write_manifest
+from mvitac.shards.tario import TMP_PREFIX, sha256_file
+
+from .options import ConvertOptions
+
+Convert = Callable[[object, SkipLog, Callable[[int], None]], Iterable[Sample]]
+PART_MANIFEST_RE = re.compile(r"^manifest\.part-(\d{3})-of-(\d{3})\.json$")
+
+
+class BadInputError(click.ClickException):
+    """A bad input under ``--strict``: the run stops and names it."""
+
+
+class UnitLog(SkipLog):
+    """A unit's skip log; with ``strict`` the first skip raises. ``extra`` holds json-able facts
+    about the unit (e.g. frame counts) that the converter wants in its report."""
+
+    def __init__(self, strict: bool = False):
+        super().__init__()
+        self.strict = strict
+        self.extra: dict = {}
+
+    def add(self, reason: str, example: str, n: int = 1) -> None:
+        if self.strict:
+            raise BadInputError(f"{reason}: {example} (--strict)")
+        super().add(reason, example, n)
+
+
+def skip_log(strict: bool) -> UnitLog:
+    return UnitLog(strict)
+
+
+def select_part(units: Sequence[str], num_parts: int, part: int) -> list[str]:
+    """The units of one job-array part: sorted, round robin; parts are disjoint and cover all."""
+    return [u for i, u in enumerate(sorted(units)) if i % num_parts == part]
+
+
+# --- staging ---------------------------------------------------------------------------------
+
+
+def _stage_unit(dataset_dir: Path, name: str, payload, convert: Convert, strict: bool,
+                tick: Callable[[int], None]) -> int:
+    log = UnitLog(strict)
+    store = FragmentStore(dataset_dir)
+    index = store.write(name, convert(payload, log, tick),
+                        lambda: {"skipped": log.to_json(), "extra": log.extra})
+    store.close()
+    return len(index["offsets"])
+
+
+_progress_queue = None
+
+
+def _init_worker(progress_queue) -> None:
+    global _progress_queue
+    _progress_queue = progress_queue
+
+
+def _worker(dataset_dir, name, payload, convert, strict) -> int:
+    pending, last = 0, time.monotonic()
+
+    def tick(n: int) -> None:
+        nonlocal pending, last
+        pending += n
+        if time.monotonic() - last > 0.2:
+            _progress_queue.put(pending)
+            pending, last = 0, time.monotonic()
+
+    count = _stage_unit(dataset_dir, name, payload, convert, strict, tick)
+    _progress_queue.put(pending)
+    return count
+
+
+def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Convert, *,
+          opts: ConvertOptions, desc: str, unit: str, total: int | None = None) -> FragmentStore:
+    """Make a fragment for every ``(unit_name, payload)`` job not already staged.
+
+    ``convert(payload, skips, tick)`` must be a module-level function (it runs in worker processes
+    when ``opts.workers`` > 1) that yields the unit's samples, records bad inputs in ``skips`` and
+    calls ``tick(n)`` after processing ``n`` frames or grasps (the progress bar's rate)."""
+    dataset_dir = Path(dataset_dir)
+    store = FragmentStore(dataset_dir)
+    _remove_temporaries(store.root)
+    todo = [(name, payload) for name, payload in jobs if not store.done(name)]
+    if len(todo) < len(jobs):
+        click.echo(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} units already staged")
+    with tqdm(total=total, desc=desc, unit=unit, unit_scale=True, dynamic_ncols=True) as bar:
+        if opts.workers == 1 or len(todo) <= 1:
+            for name, payload in todo:
+                _stage_unit(dataset_dir, name, payload, convert, opts.strict, bar.update)
+        else:
+            _stage_parallel(dataset_dir, todo, convert, opts, bar)
+    return store
+
+
+def _stage_parallel(dataset_dir, todo, convert, opts, bar) -> None:
+    ctx = mp.get_context("spawn")  # fork after OpenCV/torch threads started is unsafe
+    progress = ctx.Manager().Queue()
+    with ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(progress,)) as pool:
+        futures = {pool.submit(_worker, dataset_dir, name, payload, convert, opts.strict)
+                   for name, payload in todo}
+        try:
+            while futures:
+                done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(progress, bar)
+                for future in done:
+                    future.result()  # re-raises a worker's error (BadInputError under --strict)
+            _drain(progress, bar)
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+
+
+def _drain(progress, bar) -> None:
+    while True:
+        try:
+            bar.update(progress.get_nowait())
+        except queue.Empty:
+            return
+
+
+def _remove_temporaries(*folders: Path) -> None:
+    """Leftovers of an interrupted run are hidden temporary files; drop them."""
+    for folder in folders:
+        if folder.exists():
+            for tmp in folder.glob(f"{TMP_PREFIX}*"):
+                tmp.unlink(missing_ok=True)
+
+
+def unit_reports(store: FragmentStore, units: Iterable[str]) -> tuple[SkipLog, dict[str, dict]]:
+    """All units' skips merged, and each unit's ``extra`` facts."""
+    skips, extras = SkipLog(), {}
+    for name in units:
+        report = store.index(name)["report"]
+        skips.merge(report.get("skipped", {}))
+        extras[name] = report.get("extra", {})
+    return skips, extras
+
+
+# --- packing and manifests --------------------------------------------------------------------
+
+
+def manifest_name(opts: ConvertOptions) -> str:
+    if opts.num_parts == 1:
+        return schema.MANIFEST
+    return f"manifest.part-{opts.part:03d}-of-{opts.num_parts:03d}.json"
+
+
+def _previous_shards(dataset_dir: Path, opts: ConvertOptions) -> dict:
+    path = Path(dataset_dir) / manifest_name(opts)
+    if not path.is_file():
+        return {}
+    try:
+        old = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return {}
+    return {(set_name, split): {s["name"]: s for s in info["shards"]}
+            for set_name, entry in old.get("split_sets", {}).items()
+            for split, info in entry.get("splits", {}).items()}
+
+
+def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, split_sets: dict,
+                  opts: ConvertOptions) -> dict:
+    """Pack every split and write the manifest (and the card, for a whole dataset).
+
+    ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
+    """
+    dataset_dir = Path(dataset_dir)
+    previous = _previous_shards(dataset_dir, opts)
+    part = opts.part if opts.num_parts > 1 else None
+    total = sum(len(e) for spec in split_sets.values() for e in spec["splits"].values())
+    with tqdm(total=total, desc="packing shards", unit="samples", unit_scale=True,
+              dynamic_ncols=True) as bar:
+        for set_name, spec in split_sets.items():
+            directory = schema.shard_set_dir(dataset_dir.parent, dataset_dir.name, set_name)
+            _remove_temporaries(directory)
+            for split, entries in spec["splits"].items():
+                shards = pack_split(
+                    store, [(u, k) for u, k, _ in entries], directory, split, seed=opts.seed,
+                    max_count=opts.max_count, max_bytes=opts.max_bytes, part=part,
+                    previous=previous.get((set_name, split)), progress=bar.update)
+                add_split(manifest, set_name, split, shards, [e for *_, e in entries],
+                          disjoint=spec.get("disjoint", []))
+    manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
+    write_manifest(dataset_dir, manifest, manifest_name(opts))
+    if opts.num_parts == 1:
+        write_card(dataset_dir, manifest)
+    if not opts.keep_staging:
+        store.remove()
+    else:
+        store.close()
+    return manifest
+
+
+def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> dict | None:
+    """The existing manifest when a previous run with the same options finished and every shard
+    still hashes to what the manifest records; otherwise None."""
+    path = Path(dataset_dir) / manifest_name(opts)
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    if manifest.get("options") != options_json:
+        return None
+    for set_name, entry in manifest["split_sets"].items():
+        directory = schema.shard_set_dir(Path(dataset_dir).parent, Path(dataset_dir).name, set_name)
+        for info in entry["splits"].values():
+            for shard in info["shards"]:
+                p = directory / shard["name"]
+                if not p.is_file() or sha256_file(p) != shard["sha256"]:
+                    return None
+    return manifest
+
+
+def print_summary(manifest: dict, skips: SkipLog) -> None:
+    """End-of-run summary: samples per split and every skip reason with its count."""
+    for set_name, entry in sorted(manifest["split_sets"].items()):
+        for split, info in sorted(entry["splits"].items()):
+            click.echo(f"  {set_name}/{split}: {info['count']:,} samples, {info['episodes']} "
+                       f"episodes, {len(info['shards'])} shards")
+    if skips.total():
+        click.echo(f"skipped {skips.total():,} inputs (see manifest.json 'skipped'):")
+        for line in skips.summary_lines():
+            click.echo(line)
+    else:
+        click.echo("skipped nothing")
+
+
+# --- merging job-array parts ------------------------------------------------------------------
+
+
+def merge_parts(dataset_dir: Path) -> dict:
+    """Merge ``manifest.part-III-of-NNN.json`` files into ``manifest.json`` (and the card)."""
+    dataset_dir = Path(dataset_dir)
+    found = {}
+    for p in dataset_dir.glob("manifest.part-*-of-*.json"):
+        m = PART_MANIFEST_RE.match(p.name)
+        if m:
+            found[(int(m[1]), int(m[2]))] = p
+    if not found:
+        raise click.ClickException(f"no part manifests (manifest.part-III-of-NNN.json) in "
+                                   f"{dataset_dir}")
+    totals = {n for _, n in found}
+    if len(totals) != 1:
+        raise click.ClickException(f"part manifests disagree on the number of parts: "
+                                   f"{sorted(totals)}")
+    (num_parts,) = totals
+    missing = sorted(set(range(num_parts)) - {i for i, _ in found})
+    if missing:
+        raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
+    parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
+    merged = _merge_manifests(parts)
+    write_manifest(dataset_dir, merged)
+    write_card(dataset_dir, merged)
+    return merged
+
+
+def _merge_manifests(parts: list[dict]) -> dict:
+    first = parts[0]
+    for other in parts[1:]:
+        for field in ("dataset", "format_version", "options", "fields", "labels"):
+            if other[field] != first[field]:
+                raise click.ClickException(f"part manifests differ in {field!r}; convert all "
+                                           "parts with the same options")
+    merged = {k: v for k, v in first.items() if k not in ("split_sets", "skipped", "sources",
+                                                          "notes", "parts")}
+    merged["split_sets"], skips, sources, notes = {}, SkipLog(), [], []
+    for part in parts:
+        skips.merge(part["skipped"])
+        sources += [s for s in part["sources"] if s not in sources]
+        notes += [n for n in part.get("notes", []) if n not in notes]
+        for set_name, entry in part["split_sets"].items():
+            target = merged["split_sets"].setdefault(set_name, {"disjoint": entry["disjoint"],
+                                                                "splits": {}})
+            for split, info in entry["splits"].items():
+                t = target["splits"].setdefault(split, {"shards": [], "episode_ids": []})
+                t["shards"] += info["shards"]
+                t["episode_ids"] = sorted(set(t["episode_ids"]) | set(info["episode_ids"]))
+    for entry in merged["split_sets"].values():
+        for info in entry["splits"].values():
+            info["count"] = sum(s["count"] for s in info["shards"])
+            info["episodes"] = len(info["episode_ids"])
+    merged.update(skipped=skips.to_json(), sources=sources, notes=notes,
+                  parts={"num_parts": len(parts), "part": None, "merged": True})
+    return merged
