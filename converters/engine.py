@@ -283,14 +283,20 @@ def merge_parts(dataset_dir: Path) -> dict:
 
 
 def _merge_manifests(parts: list[dict]) -> dict:
+    def same(manifest: dict) -> dict:  # what every part must share; options differ by 'part'
+        options = {k: v for k, v in manifest["options"].items() if k != "part"}
+        return {"options": options, **{f: manifest[f] for f in
+                                       ("dataset", "format_version", "fields", "labels")}}
+
     first = parts[0]
     for other in parts[1:]:
-        for field in ("dataset", "format_version", "options", "fields", "labels"):
-            if other[field] != first[field]:
+        for field, value in same(other).items():
+            if value != same(first)[field]:
                 raise click.ClickException(f"part manifests differ in {field!r}; convert all "
                                            "parts with the same options")
     merged = {k: v for k, v in first.items() if k not in ("split_sets", "skipped", "sources",
                                                           "notes", "parts")}
+    merged["options"] = same(first)["options"]
     merged["split_sets"], skips, sources, notes = {}, SkipLog(), [], []
     for part in parts:
         skips.merge(part["skipped"])

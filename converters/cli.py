@@ -1,0 +1,33 @@
+"""``mvitac-convert``: raw datasets → mvitac shards."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .engine import merge_parts, print_summary
+from mvitac.shards import SkipLog
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="mvitac")
+def main() -> None:
+    """Convert raw visuo-tactile datasets into sharded WebDataset tars with published splits.
+
+    Output: OUT/<dataset>/<split-set>/<split>-NNNNNN.tar, OUT/<dataset>/manifest.json and a
+    dataset card OUT/<dataset>/README.md. Check the result with 'mvitac validate OUT/<dataset>'.
+    """
+
+
+@main.command("merge")
+@click.argument("dataset_dir", type=click.Path(file_okay=False, path_type=Path))
+def merge_command(dataset_dir: Path) -> None:
+    """Merge the part manifests of a job-array conversion (--num-parts N) into manifest.json.
+
+    DATASET_DIR is OUT/<dataset>, where every part wrote manifest.part-III-of-NNN.json."""
+    if not dataset_dir.is_dir():
+        raise click.ClickException(f"{dataset_dir} is not a folder")
+    merged = merge_parts(dataset_dir)
+    click.echo(f"merged {merged['parts']['num_parts']} parts into {dataset_dir / 'manifest.json'}")
+    print_summary(merged, SkipLog.from_json(merged["skipped"]))

@@ -1,0 +1,90 @@
+"""The ``mvitac`` command: synthetic raw data, shard validation and inspection."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .shards import schema
+from .shards.manifest import read_manifest
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="mvitac")
+def main() -> None:
+    """mvitac: visuo-tactile self-supervised learning toolkit.
+
+    Dataset conversion is 'mvitac-convert'; this command makes synthetic raw datasets and checks
+    and inspects converted shards."""
+
+
+@main.command("validate")
+@click.argument("directory", type=click.Path(path_type=Path))
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def validate_command(directory: Path, quiet: bool) -> None:
+    """Re-read every shard under DIRECTORY and check it against manifest.json.
+
+    DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Checks
+    sha256 and sample counts, that every sample has the manifest's fields, that images decode,
+    that keys are unique and that splits declared disjoint share no episode (video or object).
+    Exits with status 1 and names every bad shard or sample."""
+    from .shards.validate import find_datasets, validate_dataset
+
+    datasets = find_datasets(directory)
+    if not datasets:
+        raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
+    bad = 0
+    for dataset_dir in datasets:
+        problems = validate_dataset(dataset_dir, progress=not quiet)
+        if problems:
+            bad += len(problems)
+            click.echo(f"{dataset_dir}: {len(problems)} problems", err=True)
+            for p in problems:
+                click.echo(f"  {p}", err=True)
+        else:
+            click.echo(f"{dataset_dir}: valid")
+    if bad:
+        raise SystemExit(1)
+
+
+@main.command("inspect")
+@click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the contact sheet PNG here [default: contact_sheet_<dataset>.png].")
+@click.option("-n", "--samples", type=int, default=16, show_default=True,
+              help="Samples on the contact sheet.")
+@click.option("--split-set", default=None, help="Split set for the sheet [default: the first].")
+@click.option("--split", default=None, help="Split for the sheet [default: the first].")
+def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set: str | None,
+                    split: str | None) -> None:
+    """Print a summary of the shards in DIRECTORY (OUT/<dataset>) and write a contact sheet.
+
+    The summary lists splits, shard and sample counts and label histograms; the contact sheet
+    shows vision and tactile images side by side with their labels, for a person to look at."""
+    from .contact_sheet import contact_sheet
+    from .shards.summary import format_summary
+
+    try:
+        manifest = read_manifest(directory)
+    except (FileNotFoundError, ValueError) as e:
+        raise click.ClickException(str(e))
+    click.echo(format_summary(directory, manifest))
+    sets = manifest["split_sets"]
+    split_set = split_set or next(iter(sorted(sets)), None)
+    if split_set not in sets:
+        raise click.ClickException(f"no split set {split_set!r}; have {sorted(sets)}")
+    split = split or next(iter(sorted(sets[split_set]["splits"])), None)
+    if split not in sets[split_set]["splits"]:
+        raise click.ClickException(f"no split {split!r} in {split_set}; have "
+                                   f"{sorted(sets[split_set]['splits'])}")
+    out = sheet or Path(f"contact_sheet_{manifest['dataset']}.png")
+    try:
+        contact_sheet(directory, manifest, split_set, split, samples, out)
+    except ValueError as e:
+        raise click.ClickException(str(e))
+    click.echo(f"\ncontact sheet ({split_set}/{split}, {samples} samples): {out}")
+
+
+if __name__ == "__main__":
+    main()

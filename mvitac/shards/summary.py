@@ -1,0 +1,66 @@
+"""Summaries of a converted dataset for ``mvitac inspect``: counts and label histograms."""
+
+from __future__ import annotations
+
+import json
+import tarfile
+from collections import Counter
+from pathlib import Path
+from typing import Iterator
+
+from . import schema
+from .manifest import shard_paths
+
+
+def iter_meta(paths: list[Path]) -> Iterator[dict]:
+    """The json of every sample in ``paths``, reading only the json members (images are skipped
+    by seeking, so this is cheap even for large shards)."""
+    for path in paths:
+        with tarfile.open(path, mode="r:") as tar:
+            for member in tar:
+                if member.name.endswith("." + schema.META):
+                    yield json.loads(tar.extractfile(member).read())
+
+
+def label_histograms(manifest: dict, metas) -> dict[str, Counter]:
+    """Counts per value of every label the manifest names (None counted as 'unknown')."""
+    names = list(manifest.get("labels", {}))
+    hist = {name: Counter() for name in names}
+    for meta in metas:
+        for name in names:
+            value = meta.get(name)
+            vocab = manifest["labels"][name]
+            if value is None:
+                hist[name]["unknown"] += 1
+            elif isinstance(value, int) and 0 <= value < len(vocab):
+                hist[name][vocab[value]] += 1
+            else:
+                hist[name][str(value)] += 1
+    return hist
+
+
+def summary_rows(dataset_dir: Path, manifest: dict):
+    """(split set, split, shards, samples, episodes, histograms) per split."""
+    for set_name, entry in sorted(manifest["split_sets"].items()):
+        for split, info in sorted(entry["splits"].items()):
+            paths = shard_paths(dataset_dir, manifest, set_name, split)
+            hist = label_histograms(manifest, iter_meta(paths))
+            yield set_name, split, len(info["shards"]), info["count"], info["episodes"], hist
+
+
+def format_summary(dataset_dir: Path, manifest: dict) -> str:
+    lines = [f"{manifest['dataset']}: {dataset_dir}  (format {manifest['format_version']}, "
+             f"mvitac {manifest['tool_version']})",
+             f"{'split set':<12} {'split':<16} {'shards':>6} {'samples':>9} {'episodes':>8}"]
+    hist_lines = []
+    for set_name, split, n_shards, count, episodes, hist in summary_rows(dataset_dir, manifest):
+        lines.append(f"{set_name:<12} {split:<16} {n_shards:>6} {count:>9,} {episodes:>8}")
+        for name, counter in hist.items():
+            if counter and set(counter) != {"unknown"}:
+                values = ", ".join(f"{v}: {n}" for v, n in sorted(counter.items()))
+                hist_lines.append(f"  {set_name}/{split} {name}: {values}")
+    skipped = manifest.get("skipped", {}).get("counts", {})
+    lines += ["", "label histograms:"] + hist_lines
+    lines += ["", f"skipped inputs: {sum(skipped.values()):,}"]
+    lines += [f"  {reason}: {n:,}" for reason, n in sorted(skipped.items())]
+    return "\n".join(lines)

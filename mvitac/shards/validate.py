@@ -1,0 +1,150 @@
+"""``mvitac validate``: re-read every shard of a dataset and check it against its manifest."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from . import schema
+from .manifest import read_manifest
+from .reader import decode_image
+from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
+
+MAX_PER_SHARD = 10  # sample-level problems reported per shard before summarising
+
+
+@dataclass(frozen=True)
+class Problem:
+    where: str  # shard path, "shard path:sample key" or a split name
+    what: str
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.what}"
+
+
+def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Problem]:
+    """Every problem found in ``dataset_dir`` (OUT/<dataset>); an empty list means valid."""
+    dataset_dir = Path(dataset_dir)
+    try:
+        manifest = read_manifest(dataset_dir)
+    except (FileNotFoundError, ValueError) as e:
+        return [Problem(str(dataset_dir), str(e))]
+    problems: list[Problem] = []
+    fields = set(manifest["fields"])
+    shards = [(set_name, split, info)
+              for set_name, entry in manifest["split_sets"].items()
+              for split, info in entry["splits"].items()]
+    total = sum(len(info["shards"]) for *_, info in shards)
+    bar = tqdm(total=total, desc="validating", unit="shards", disable=not progress)
+    for set_name, entry in manifest["split_sets"].items():
+        directory = schema.shard_set_dir(dataset_dir.parent, manifest["dataset"], set_name)
+        episodes: dict[str, set[str]] = {}
+        listed = set()
+        for split, info in entry["splits"].items():
+            seen_keys: set[str] = set()
+            episodes[split] = set()
+            count = 0
+            for shard in info["shards"]:
+                path = directory / shard["name"]
+                listed.add(shard["name"])
+                count += _check_shard(path, shard, manifest["dataset"], fields, seen_keys,
+                                      episodes[split], problems)
+                bar.update(1)
+            if count != info["count"]:
+                problems.append(Problem(f"{set_name}/{split}", f"{count} samples read, manifest "
+                                                               f"says {info['count']}"))
+            if "episode_ids" in info and set(info["episode_ids"]) != episodes[split]:
+                problems.append(Problem(f"{set_name}/{split}", "episodes in the shards differ "
+                                                               "from the manifest's episode_ids"))
+        for a, b in entry.get("disjoint", []):
+            leaked = episodes.get(a, set()) & episodes.get(b, set())
+            if leaked:
+                shown = ", ".join(sorted(leaked)[:10])
+                problems.append(Problem(f"{set_name}/{a} vs {b}",
+                                        f"{len(leaked)} episodes in both splits: {shown}"))
+        if directory.is_dir():
+            for path in sorted(directory.glob("*.tar")):
+                if path.name not in listed and not path.name.startswith(TMP_PREFIX):
+                    problems.append(Problem(str(path), "shard not listed in the manifest"))
+    bar.close()
+    return problems
+
+
+def _check_shard(path: Path, shard: dict, dataset: str, fields: set[str], seen_keys: set[str],
+                 episodes: set[str], problems: list[Problem]) -> int:
+    """Check one shard; returns how many samples it holds."""
+    if not path.is_file():
+        problems.append(Problem(str(path), "shard is missing"))
+        return 0
+    if sha256_file(path) != shard["sha256"]:
+        problems.append(Problem(str(path), "sha256 differs from the manifest (modified or "
+                                           "corrupt)"))
+    count, local = 0, []
+    try:
+        for sample in iter_tar_samples(path):
+            count += 1
+            local += [Problem(f"{path}:{sample.key}", what)
+                      for what in _check_sample(sample, dataset, fields, seen_keys, episodes)]
+    except Exception as e:  # a truncated or corrupt tar: name the shard, keep going
+        local.append(Problem(str(path), f"unreadable tar after {count} samples: {e}"))
+    problems += local[:MAX_PER_SHARD]
+    if len(local) > MAX_PER_SHARD:
+        problems.append(Problem(str(path), f"... and {len(local) - MAX_PER_SHARD} more problems"))
+    if count != shard["count"]:
+        problems.append(Problem(str(path), f"{count} samples, manifest says {shard['count']}"))
+    return count
+
+
+def _check_sample(sample, dataset: str, fields: set[str], seen_keys: set[str],
+                  episodes: set[str]) -> list[str]:
+    found = []
+    if sample.key in seen_keys:
+        found.append("duplicate key")
+    seen_keys.add(sample.key)
+    try:
+        schema.check_key(sample.key)
+    except ValueError as e:
+        found.append(str(e))
+    if set(sample.fields) != fields:
+        found.append(f"fields {sorted(sample.fields)} differ from the manifest's {sorted(fields)}")
+    for name, data in sample.fields.items():
+        if name.rsplit(".", 1)[-1] not in schema.SAFE_EXTENSIONS:
+            found.append(f"unsafe field {name!r}")
+        elif name.endswith((".jpg", ".png")) or name in ("jpg", "png"):
+            try:
+                decode_image(data)
+            except ValueError:
+                found.append(f"{name} does not decode")
+    try:
+        meta = json.loads(sample.fields.get(schema.META, b""))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return found + ["json does not parse"]
+    if meta.get("key") != sample.key:
+        found.append(f"json key {meta.get('key')!r} differs from the sample key")
+    if meta.get("dataset") != dataset:
+        found.append(f"json dataset {meta.get('dataset')!r} is not {dataset!r}")
+    if not meta.get("episode"):
+        found.append("json has no episode")
+    else:
+        episodes.add(str(meta["episode"]))
+    return found
+
+
+def find_datasets(root: Path) -> list[Path]:
+    """``root`` itself if it holds a manifest, else its sub-folders that do."""
+    root = Path(root)
+    if (root / schema.MANIFEST).is_file():
+        return [root]
+    return sorted(p for p in root.iterdir() if (p / schema.MANIFEST).is_file()) if root.is_dir() else []
+
+
+def summarise(problems: list[Problem]) -> dict[str, int]:
+    """Problems per shard or split, for a short closing line."""
+    counts: dict[str, int] = defaultdict(int)
+    for p in problems:
+        counts[p.where.split(":")[0]] += 1
+    return dict(counts)

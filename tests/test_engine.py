@@ -1,0 +1,107 @@
+"""Converter engine: workers, strict mode, skips, resume, job-array parts and their merge."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from converters.engine import (BadInputError, already_complete, merge_parts, select_part, stage,
+                               unit_reports, write_dataset)
+from converters.options import ConvertOptions
+from mvitac.shards import new_manifest, read_manifest
+from mvitac.shards.validate import validate_dataset
+
+from shard_helpers import convert_video
+
+JOBS = [(f"2022010{i}_000000", (f"2022010{i}_000000", 5, i, {2} if i == 1 else set()))
+        for i in range(5)]
+
+
+def convert(out, opts, jobs=JOBS):
+    dataset_dir = out / "tag"
+    units = select_part([name for name, _ in jobs], opts.num_parts, opts.part)
+    mine = [j for j in jobs if j[0] in units]
+    store = stage(dataset_dir, mine, convert_video, opts=opts, desc="test", unit="frames")
+    skips, _ = unit_reports(store, units)
+    manifest = new_manifest("tag", options=opts.output_options(), sources=[],
+                            fields=["json", "tactile.jpg", "vision.jpg"], labels={})
+    manifest["skipped"] = skips.to_json()
+    half = [u for u in units if int(u[7]) % 2 == 0]
+    splits = {"train": [(u, k, u) for u in half for k in store.keys(u)],
+              "test": [(u, k, u) for u in units if u not in half for k in store.keys(u)]}
+    return write_dataset(dataset_dir, store, manifest=manifest, opts=opts,
+                         split_sets={"by_video": {"disjoint": [["train", "test"]], "splits": splits}})
+
+
+def hashes(manifest):
+    return {s["name"]: s["sha256"] for e in manifest["split_sets"].values()
+            for i in e["splits"].values() for s in i["shards"]}
+
+
+def test_workers_give_identical_shards(tmp_path):
+    one = convert(tmp_path / "one", ConvertOptions(workers=1, max_count=3))
+    two = convert(tmp_path / "two", ConvertOptions(workers=2, max_count=3))
+    assert hashes(one) == hashes(two) and len(hashes(one)) > 2
+    assert one["skipped"]["counts"] == {"frame past end of video": 1}
+    counts = {s: i["count"] for s, i in one["split_sets"]["by_video"]["splits"].items()}
+    assert counts == {"train": 15, "test": 9}  # 25 frames, one skipped
+    assert validate_dataset(tmp_path / "one" / "tag", progress=False) == []
+    assert not (tmp_path / "one" / "tag" / ".staging").exists()
+    assert (tmp_path / "one" / "tag" / "README.md").is_file()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_strict_fails_naming_the_input(tmp_path, workers):
+    with pytest.raises(BadInputError, match="20220101_000000/0000000002.jpg"):
+        convert(tmp_path, ConvertOptions(workers=workers, strict=True))
+
+
+def test_resume_skips_staged_units(tmp_path, capsys):
+    opts = ConvertOptions(keep_staging=True)
+    first = convert(tmp_path, opts)
+    staged = tmp_path / "tag" / ".staging" / "20220100_000000.tar"
+    mtime = staged.stat().st_mtime_ns
+    second = convert(tmp_path, opts)
+    assert "5 of 5 units already staged" in capsys.readouterr().out
+    assert staged.stat().st_mtime_ns == mtime
+    assert hashes(first) == hashes(second)
+    assert second["skipped"] == first["skipped"]  # skips survive the resume
+    assert already_complete(tmp_path / "tag", opts.output_options(), opts) is not None
+    (tmp_path / "tag" / "by_video" / "train-000000.tar").write_bytes(b"broken")
+    assert already_complete(tmp_path / "tag", opts.output_options(), opts) is None
+
+
+def test_parts_cover_all_units_and_merge(tmp_path):
+    names = [n for n, _ in JOBS]
+    parts = [select_part(names, 3, p) for p in range(3)]
+    assert sorted(sum(parts, [])) == sorted(names) and len(set(sum(parts, []))) == len(names)
+    whole = convert(tmp_path / "whole", ConvertOptions(max_count=3))
+    for p in range(3):
+        convert(tmp_path / "parts", ConvertOptions(num_parts=3, part=p, max_count=3))
+    assert not (tmp_path / "parts" / "tag" / "manifest.json").exists()
+    merged = merge_parts(tmp_path / "parts" / "tag")
+    assert merged == read_manifest(tmp_path / "parts" / "tag")
+    for split in ("train", "test"):
+        w = whole["split_sets"]["by_video"]["splits"][split]
+        m = merged["split_sets"]["by_video"]["splits"][split]
+        assert (m["count"], m["episode_ids"]) == (w["count"], w["episode_ids"])
+    assert merged["skipped"] == whole["skipped"]
+    assert validate_dataset(tmp_path / "parts" / "tag", progress=False) == []
+
+
+def test_merge_refuses_missing_part(tmp_path):
+    import click
+
+    convert(tmp_path, ConvertOptions(num_parts=2, part=0))
+    with pytest.raises(click.ClickException, match=r"missing parts \[1\]"):
+        merge_parts(tmp_path / "tag")
+
+
+def test_options_are_checked():
+    import click
+
+    with pytest.raises(click.BadParameter):
+        ConvertOptions(num_parts=2, part=2)
+    with pytest.raises(click.BadParameter):
+        ConvertOptions(workers=0)

@@ -1,0 +1,219 @@
+"""Shard library: round trip, determinism, atomicity, safe reading, stacking, validation."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import signal
+import tarfile
+import io
+
+import numpy as np
+import pytest
+
+from mvitac.shards import (FragmentStore, TarWriter, UnsafeFieldError, add_split, decode_image,
+                           iter_tar_samples, new_manifest, pack_split, plan_shards, schema,
+                           shard_pipeline, stack_tactile, tactile_image, write_manifest)
+from mvitac.shards.tario import Sample
+from mvitac.shards.validate import validate_dataset
+
+from shard_helpers import jpeg, video_samples
+
+VIDEOS = {"20220101_000000": 0, "20220102_000000": 7, "20220103_000000": 3}
+
+
+def build(dataset_dir, order=VIDEOS, max_count=4, seed=0, train=("20220101_000000", "20220102_000000")):
+    """Stage three fake videos (in ``order``), pack a train/test split, write a manifest."""
+    store = FragmentStore(dataset_dir)
+    for video in order:
+        store.write(video, video_samples(video, 6, VIDEOS[video]))
+    manifest = new_manifest("tag", options={}, sources=[], fields=["json", "tactile.jpg", "vision.jpg"],
+                            labels={"hard_soft": list(schema.HARD_SOFT_NAMES)})
+    for split, videos in (("train", train), ("test", [v for v in VIDEOS if v not in train])):
+        sel = [(v, k) for v in videos for k in store.keys(v)]
+        shards = pack_split(store, sel, dataset_dir / "by_video", split, seed=seed,
+                            max_count=max_count, max_bytes=1 << 30)
+        add_split(manifest, "by_video", split, shards, videos, disjoint=[["train", "test"]])
+    write_manifest(dataset_dir, manifest)
+    return manifest
+
+
+def shard_hashes(manifest):
+    return [s["sha256"] for e in manifest["split_sets"].values() for i in e["splits"].values()
+            for s in i["shards"]]
+
+
+def test_round_trip_bytes_and_labels(tmp_path):
+    manifest = build(tmp_path / "tag")
+    expected = {s.key: s for v, m in VIDEOS.items() for s in video_samples(v, 6, m)}
+    got = {}
+    for path in sorted((tmp_path / "tag" / "by_video").glob("*.tar")):
+        for sample in iter_tar_samples(path):
+            got[sample.key] = sample
+    assert set(got) == set(expected)
+    for key, sample in got.items():
+        assert sample.fields == expected[key].fields  # identical bytes, every field
+    train = manifest["split_sets"]["by_video"]["splits"]["train"]
+    assert train["count"] == 12 and train["episodes"] == 2 and len(train["shards"]) == 3
+    decoded = list(shard_pipeline(str(tmp_path / "tag" / "by_video" / "test-*.tar"),
+                                  split_by_node=False))
+    assert len(decoded) == 6
+    for s in decoded:
+        assert s["json"]["material"] == 3 and s["json"]["hard_soft"] == 0
+        assert s["json"]["key"] == s["__key__"]
+        assert s["vision.jpg"].shape == (16, 16, 3)
+
+
+def test_deterministic_regardless_of_staging_order(tmp_path):
+    a = build(tmp_path / "a" / "tag")
+    b = build(tmp_path / "b" / "tag", order=list(reversed(list(VIDEOS))))
+    assert shard_hashes(a) == shard_hashes(b)
+    c = build(tmp_path / "c" / "tag", seed=1)
+    assert shard_hashes(a) != shard_hashes(c)  # the seed changes the spreading
+
+
+def test_samples_are_spread_across_shards(tmp_path):
+    build(tmp_path / "tag", max_count=4)
+    first = [s.key.split("-")[0] for s in iter_tar_samples(tmp_path / "tag/by_video/train-000000.tar")]
+    assert len(set(first)) > 1  # a shard is not one video
+
+
+def test_tar_members_are_normalised(tmp_path):
+    build(tmp_path / "tag")
+    with tarfile.open(tmp_path / "tag/by_video/train-000000.tar") as tar:
+        members = tar.getmembers()
+    assert all(m.mtime == 0 and m.uid == 0 and m.uname == "" and m.isfile() for m in members)
+    names = [m.name for m in members]
+    assert names[:3] == sorted(names[:3]) and names[0].endswith(".json")
+
+
+def test_plan_shards_limits():
+    assert [list(r) for r in plan_shards([10] * 5, max_count=2, max_bytes=100)] == [[0, 1], [2, 3], [4]]
+    assert [list(r) for r in plan_shards([60, 60, 30, 10], max_count=10, max_bytes=100)] == [[0], [1, 2, 3]]
+    assert [list(r) for r in plan_shards([500], max_count=10, max_bytes=100)] == [[0]]
+
+
+def test_rerun_keeps_unchanged_shards(tmp_path):
+    manifest = build(tmp_path / "tag")
+    path = tmp_path / "tag/by_video/train-000000.tar"
+    before = path.stat().st_mtime_ns
+    store = FragmentStore(tmp_path / "tag")
+    previous = {s["name"]: s for s in manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]}
+    sel = [(v, k) for v in ("20220101_000000", "20220102_000000") for k in store.keys(v)]
+    pack_split(store, sel, tmp_path / "tag/by_video", "train", seed=0, max_count=4,
+               max_bytes=1 << 30, previous=previous)
+    assert path.stat().st_mtime_ns == before
+
+
+def _write_then_die(path):
+    with TarWriter(path) as tw:
+        for i, sample in enumerate(video_samples("20220101_000000", 50, 0)):
+            tw.write(sample)
+            if i == 25:
+                os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_killed_writer_leaves_no_visible_shard(tmp_path):
+    proc = mp.get_context("spawn").Process(target=_write_then_die, args=(tmp_path / "train-000000.tar",))
+    proc.start()
+    proc.join(60)
+    assert proc.exitcode == -signal.SIGKILL
+    assert list(tmp_path.glob("*.tar")) == []
+    assert len(list(tmp_path.glob(".tmp-*"))) == 1  # the partial file stays hidden
+
+
+def _tar_with(tmp_path, members: dict[str, bytes]):
+    path = tmp_path / "evil-000000.tar"
+    with tarfile.open(path, "w") as tar:
+        for name, data in members.items():
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    return path
+
+
+def test_reader_refuses_pickle(tmp_path):
+    import pickle
+
+    path = _tar_with(tmp_path, {"a.json": b'{"key": "a"}', "a.pyd": pickle.dumps({"x": 1})})
+    with pytest.raises(UnsafeFieldError, match="pyd"):
+        list(shard_pipeline(str(path), split_by_node=False))
+    with pytest.raises(UnsafeFieldError):  # refused even when not asked for
+        list(shard_pipeline(str(path), fields=["json"], split_by_node=False))
+
+
+def test_stack_tactile_channel_order():
+    left = np.zeros((2, 3, 3), np.uint8)
+    right = np.zeros((2, 3, 3), np.uint8)
+    for c in range(3):
+        left[..., c], right[..., c] = 10 + c, 20 + c  # L.R=10, L.G=11, L.B=12, R.R=20, ...
+    stacked = stack_tactile(left, right)
+    assert stacked.shape == (2, 3, 6)
+    assert [int(stacked[0, 0, c]) for c in range(6)] == [10, 11, 12, 20, 21, 22]
+    sample = {schema.TACTILE_LEFT: left, schema.TACTILE_RIGHT: right}
+    assert np.array_equal(tactile_image(sample), stacked)
+    with pytest.raises(ValueError):
+        stack_tactile(left, right[:1])
+
+
+def test_decode_image_is_rgb():
+    import cv2
+
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    rgb[..., 0] = 250  # pure red in RGB
+    data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
+    decoded = decode_image(data)
+    assert decoded[0, 0].tolist() == [250, 0, 0]
+
+
+def test_validate_passes_on_good_data(tmp_path):
+    build(tmp_path / "tag")
+    assert validate_dataset(tmp_path / "tag", progress=False) == []
+
+
+def test_validate_names_corrupted_shard(tmp_path):
+    build(tmp_path / "tag")
+    path = tmp_path / "tag/by_video/train-000001.tar"
+    data = bytearray(path.read_bytes())
+    data[700] ^= 0xFF  # inside the first member's data
+    path.write_bytes(bytes(data))
+    problems = validate_dataset(tmp_path / "tag", progress=False)
+    assert any(str(path) in p.where and "sha256" in p.what for p in problems)
+    assert all("train-000001" in p.where for p in problems)
+
+
+def test_validate_names_missing_shard(tmp_path):
+    build(tmp_path / "tag")
+    path = tmp_path / "tag/by_video/test-000000.tar"
+    path.unlink()
+    problems = validate_dataset(tmp_path / "tag", progress=False)
+    assert any(str(path) == p.where and "missing" in p.what for p in problems)
+
+
+def test_validate_finds_leaked_episode(tmp_path):
+    # the same video on both sides of a split declared disjoint
+    build(tmp_path / "tag", train=("20220101_000000", "20220102_000000", "20220103_000000"))
+    manifest_path = tmp_path / "tag/manifest.json"
+    problems = validate_dataset(tmp_path / "tag", progress=False)
+    assert problems == []  # test is empty: nothing shared yet
+    store = FragmentStore(tmp_path / "tag")
+    manifest = json.loads(manifest_path.read_text())
+    sel = [("20220101_000000", k) for k in store.keys("20220101_000000")]
+    shards = pack_split(store, sel, tmp_path / "tag/by_video", "test", seed=0, max_count=4,
+                        max_bytes=1 << 30)
+    add_split(manifest, "by_video", "test", shards, ["20220101_000000"])
+    write_manifest(tmp_path / "tag", manifest)
+    problems = validate_dataset(tmp_path / "tag", progress=False)
+    assert [p.where for p in problems] == ["by_video/train vs test"]
+    assert "20220101_000000" in problems[0].what
+
+
+def test_validate_finds_inconsistent_fields(tmp_path):
+    build(tmp_path / "tag")
+    manifest_path = tmp_path / "tag/manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["fields"] = ["json", "tactile_left.jpg", "tactile_right.jpg", "vision.jpg"]
+    write_manifest(tmp_path / "tag", manifest)
+    problems = validate_dataset(tmp_path / "tag", progress=False)
+    assert problems and all("fields" in p.what for p in problems if ":" in p.where)
