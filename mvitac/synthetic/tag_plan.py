@@ -1,0 +1,126 @@
+"""The scene plan of a synthetic Touch-and-Go set: videos, their touch segments and labels.
+
+Pure data, no pixels: ``generate_tag`` renders it, and tests read it as the ground truth.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Four hard and four soft materials, half of each rough: every label is balanced.
+DEFAULT_MATERIALS = (0, 1, 3, 4, 7, 8, 11, 13)
+ROUGH_MATERIALS = frozenset({0, 3, 8, 13, 5, 14, 15, 16, 17})  # concrete, wood, fabric, grass, ...
+INCONCLUSIVE_EDGE = 2  # frames at each end of a touch that label.txt marks -1 (inconclusive)
+MIN_FRAMES = 20
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One touch: the camera looks at ``material`` over ``[start, stop)``; the sensor touches it
+    over ``[contact_start, contact_stop)``."""
+
+    material: int
+    rough: bool
+    start: int
+    stop: int
+    contact_start: int
+    contact_stop: int
+    material_split: str  # "train" or "test" (the official material split is by touch)
+
+    def labelled_frames(self) -> range:
+        """Contact frames with a conclusive label (the ends are inconclusive, -1)."""
+        return range(self.contact_start + INCONCLUSIVE_EDGE, self.contact_stop - INCONCLUSIVE_EDGE)
+
+    def pressure(self, frame: int) -> float:
+        """0 outside contact; a smooth press-and-release inside."""
+        if not self.contact_start <= frame < self.contact_stop:
+            return 0.0
+        span = self.contact_stop - self.contact_start
+        return math.sin(math.pi * (frame - self.contact_start + 0.5) / span)
+
+
+@dataclass(frozen=True)
+class VideoPlan:
+    video_id: str
+    vision_frames: int
+    tactile_frames: int
+    segments: tuple[Segment, ...]
+    rough_split: str | None  # "train"/"test" when the video is in the rough split, else None
+
+    def segment_at(self, frame: int) -> Segment | None:
+        for seg in self.segments:
+            if seg.start <= frame < seg.stop:
+                return seg
+        return None
+
+
+def video_ids(count: int, rng: np.random.Generator) -> list[str]:
+    """Distinct, sorted ``YYYYMMDD_HHMMSS`` ids in May-June 2022, like the real capture times."""
+    start = dt.datetime(2022, 5, 10, 9, 0, 0)
+    ids, t = [], start
+    for _ in range(count):
+        t += dt.timedelta(hours=int(rng.integers(3, 40)), seconds=int(rng.integers(0, 3600)))
+        ids.append(t.strftime("%Y%m%d_%H%M%S"))
+    return ids
+
+
+def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
+                materials: tuple[int, ...] = DEFAULT_MATERIALS,
+                rough_test_fraction: float = 0.25,
+                material_test_fraction: float = 0.25) -> list[VideoPlan]:
+    """Plan ``videos`` videos of about ``frames`` frames each.
+
+    Materials are dealt to the touch segments from a seeded permutation, cycling, so every class
+    appears in several videos. The official-style material split assigns whole touches (not
+    videos) to test, per class; the rough split takes every other video and assigns whole videos.
+    One video in three has fewer tactile than vision frames, one in three the reverse."""
+    if videos < 2:
+        raise ValueError("need at least 2 videos")
+    if frames < MIN_FRAMES * segments:
+        raise ValueError(f"need at least {MIN_FRAMES * segments} frames for {segments} touches")
+    rng = np.random.default_rng(seed)
+    ids = video_ids(videos, rng)
+    slots = videos * segments
+    deal = [materials[i] for i in
+            np.concatenate([rng.permutation(len(materials)) for _ in range(-(-slots // len(materials)))])]
+    test_slots = _test_touches(deal[:slots], material_test_fraction, rng)
+    rough_videos = list(range(0, videos, 2))
+    rough_test = set(rng.choice(rough_videos, max(1, round(rough_test_fraction * len(rough_videos))),
+                                replace=False).tolist())
+    plans = []
+    for v, video_id in enumerate(ids):
+        drop = int(rng.integers(2, 8))
+        vision = frames - (drop if v % 3 == 2 else 0)
+        tactile = frames - (drop if v % 3 == 1 else 0)
+        usable = min(vision, tactile)
+        bounds = np.linspace(0, usable, segments + 1).round().astype(int)
+        segs = []
+        for s in range(segments):
+            start, stop = int(bounds[s]), int(bounds[s + 1])
+            span = stop - start
+            material = int(deal[v * segments + s])
+            segs.append(Segment(
+                material=material, rough=material in ROUGH_MATERIALS, start=start, stop=stop,
+                contact_start=start + span // 5, contact_stop=stop - span // 5,
+                material_split="test" if v * segments + s in test_slots else "train"))
+        rough_split = None
+        if v in rough_videos:
+            rough_split = "test" if v in rough_test else "train"
+        plans.append(VideoPlan(video_id, vision, tactile, tuple(segs), rough_split))
+    return plans
+
+
+def _test_touches(deal: list[int], fraction: float, rng: np.random.Generator) -> set[int]:
+    """Slots whose touch goes to the material test list: per class a ``fraction`` of its touches
+    (at least one when the class has two or more), chosen at random."""
+    test = set()
+    for material in sorted(set(deal)):
+        slots = [i for i, m in enumerate(deal) if m == material]
+        if len(slots) >= 2:
+            n = max(1, round(fraction * len(slots)))
+            test.update(rng.choice(slots, n, replace=False).tolist())
+    return test
