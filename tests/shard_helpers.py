@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from mvitac.shards import make_sample, schema
+from mvitac.shards import (FragmentStore, add_split, make_sample, new_manifest, pack_split, schema,
+                           write_manifest)
 
 
 def jpeg(value: int, size: int = 16) -> bytes:
@@ -36,3 +37,22 @@ def convert_video(payload, skips, tick):
         else:
             yield sample
         tick(1)
+
+
+VIDEOS = {"20220101_000000": 0, "20220102_000000": 7, "20220103_000000": 3}
+
+
+def build(dataset_dir, order=VIDEOS, max_count=4, seed=0, train=("20220101_000000", "20220102_000000")):
+    """Stage three fake videos (in ``order``), pack a train/test split, write a manifest."""
+    store = FragmentStore(dataset_dir)
+    for video in order:
+        store.write(video, video_samples(video, 6, VIDEOS[video]))
+    manifest = new_manifest("tag", options={}, sources=[], fields=["json", "tactile.jpg", "vision.jpg"],
+                            labels={"hard_soft": list(schema.HARD_SOFT_NAMES)})
+    for split, videos in (("train", train), ("test", [v for v in VIDEOS if v not in train])):
+        sel = [(v, k) for v in videos for k in store.keys(v)]
+        shards = pack_split(store, sel, dataset_dir / "by_video", split, seed=seed,
+                            max_count=max_count, max_bytes=1 << 30)
+        add_split(manifest, "by_video", split, shards, videos, disjoint=[["train", "test"]])
+    write_manifest(dataset_dir, manifest)
+    return manifest

@@ -18,26 +18,7 @@ from mvitac.shards import (FragmentStore, TarWriter, UnsafeFieldError, add_split
 from mvitac.shards.tario import Sample
 from mvitac.shards.validate import validate_dataset
 
-from shard_helpers import jpeg, video_samples
-
-VIDEOS = {"20220101_000000": 0, "20220102_000000": 7, "20220103_000000": 3}
-
-
-def build(dataset_dir, order=VIDEOS, max_count=4, seed=0, train=("20220101_000000", "20220102_000000")):
-    """Stage three fake videos (in ``order``), pack a train/test split, write a manifest."""
-    store = FragmentStore(dataset_dir)
-    for video in order:
-        store.write(video, video_samples(video, 6, VIDEOS[video]))
-    manifest = new_manifest("tag", options={}, sources=[], fields=["json", "tactile.jpg", "vision.jpg"],
-                            labels={"hard_soft": list(schema.HARD_SOFT_NAMES)})
-    for split, videos in (("train", train), ("test", [v for v in VIDEOS if v not in train])):
-        sel = [(v, k) for v in videos for k in store.keys(v)]
-        shards = pack_split(store, sel, dataset_dir / "by_video", split, seed=seed,
-                            max_count=max_count, max_bytes=1 << 30)
-        add_split(manifest, "by_video", split, shards, videos, disjoint=[["train", "test"]])
-    write_manifest(dataset_dir, manifest)
-    return manifest
-
+from shard_helpers import VIDEOS, build, video_samples
 
 def shard_hashes(manifest):
     return [s["sha256"] for e in manifest["split_sets"].values() for i in e["splits"].values()

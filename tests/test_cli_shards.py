@@ -1,0 +1,47 @@
+"""`mvitac validate` and `mvitac inspect` as a user runs them."""
+
+from __future__ import annotations
+
+import cv2
+from click.testing import CliRunner
+
+from mvitac.cli import main
+
+from shard_helpers import build
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_validate_ok_and_tampered(tmp_path):
+    build(tmp_path / "tag")
+    result = run("validate", "--quiet", tmp_path)  # OUT: every dataset inside
+    assert result.exit_code == 0, result.output
+    assert "valid" in result.output
+    shard = tmp_path / "tag" / "by_video" / "test-000001.tar"
+    data = bytearray(shard.read_bytes())
+    data[1500] ^= 1  # inside a member's data
+    shard.write_bytes(bytes(data))
+    result = run("validate", "--quiet", tmp_path / "tag")
+    assert result.exit_code == 1
+    assert "test-000001.tar" in result.output and "sha256" in result.output
+
+
+def test_validate_without_manifest_is_one_line(tmp_path):
+    result = run("validate", tmp_path)
+    assert result.exit_code == 1 and result.output.count("\n") == 1
+    assert "manifest.json" in result.output and "Traceback" not in result.output
+
+
+def test_inspect_summary_and_contact_sheet(tmp_path):
+    build(tmp_path / "tag")
+    sheet = tmp_path / "sheet.png"
+    result = run("inspect", tmp_path / "tag", "--sheet", sheet, "-n", "4")
+    assert result.exit_code == 0, result.output
+    assert "by_video" in result.output and "train" in result.output
+    assert "hard_soft: hard: 6, soft: 6" in result.output  # train = materials 0 and 7
+    image = cv2.imread(str(sheet))
+    assert image is not None and image.shape[0] > 2 * 128 and image.shape[1] > 2 * 2 * 128
+    result = run("inspect", tmp_path / "tag", "--split", "nope", "--sheet", sheet)
+    assert result.exit_code == 1 and "no split 'nope'" in result.output
