@@ -1,0 +1,86 @@
+"""Process-group set-up under ``torchrun`` and the collectives the trainer needs.
+
+Without torchrun (WORLD_SIZE unset or 1) everything degrades to a single process: no process
+group, ``gather_keys`` returns the local keys, reductions are identities.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    device: torch.device = torch.device("cpu")
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+
+def pick_device(preference: str = "auto", local_rank: int = 0) -> torch.device:
+    """"auto": this rank's GPU when CUDA is available, else the CPU."""
+    if preference == "auto":
+        preference = "cuda" if torch.cuda.is_available() else "cpu"
+    if preference == "cuda":
+        if not torch.cuda.is_available():
+            raise RuntimeError("--device cuda was asked for but CUDA is not available")
+        return torch.device("cuda", local_rank)
+    if preference != "cpu":
+        raise ValueError(f"unknown device {preference!r} (auto, cpu or cuda)")
+    return torch.device("cpu")
+
+
+def init_distributed(device_preference: str = "auto") -> DistInfo:
+    """Join the torchrun process group (NCCL on CUDA, gloo on CPU) when WORLD_SIZE > 1."""
+    world_size = int(os.environ.get("WORLD_SIZE", 1))
+    rank = int(os.environ.get("RANK", 0))
+    local_rank = int(os.environ.get("LOCAL_RANK", 0))
+    device = pick_device(device_preference, local_rank)
+    if world_size > 1 and not dist.is_initialized():
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo",
+                                rank=rank, world_size=world_size)
+    return DistInfo(rank, world_size, local_rank, device)
+
+
+def shutdown() -> None:
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+@torch.no_grad()
+def gather_keys(keys: torch.Tensor) -> tuple[torch.Tensor, int]:
+    """Keys of every rank, concatenated in rank order, without gradient; and where this rank's
+    keys start (the offset of its positives' labels). Needs equal batch sizes on all ranks."""
+    if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() == 1:
+        return keys.detach(), 0
+    chunks = [torch.empty_like(keys) for _ in range(dist.get_world_size())]
+    dist.all_gather(chunks, keys.detach().contiguous())
+    return torch.cat(chunks), dist.get_rank() * keys.shape[0]
+
+
+def mean_across_ranks(values: torch.Tensor) -> torch.Tensor:
+    """The average of ``values`` over ranks (a detached copy; the input is unchanged)."""
+    values = values.detach().clone()
+    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        dist.all_reduce(values)
+        values /= dist.get_world_size()
+    return values
+
+
+def barrier() -> None:
+    if dist.is_available() and dist.is_initialized():
+        dist.barrier()

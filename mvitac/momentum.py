@@ -1,0 +1,48 @@
+"""The momentum (EMA) update of every (online, momentum) module pair, and its schedule.
+
+θ_k ← m θ_k + (1 − m) θ, once per optimiser step, for the parameters of every pair in
+``MViTac.momentum_pairs``. One fused ``torch._foreach_*`` call over all pairs (fast on CUDA, exact
+same arithmetic as the per-tensor ``mul_`` + ``add_``). Buffers (BatchNorm statistics) are not
+averaged: each momentum module keeps the running statistics of its own forward passes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import torch
+from torch import nn
+
+MOMENTUM = 0.99
+
+
+@torch.no_grad()
+def update_momentum(pairs: Iterable[tuple[nn.Module, nn.Module]], m: float) -> None:
+    """EMA of the momentum module's parameters towards the online module's, for every pair."""
+    online, momentum = [], []
+    for online_module, momentum_module in pairs:
+        o_params = list(online_module.parameters())
+        m_params = list(momentum_module.parameters())
+        if len(o_params) != len(m_params):
+            raise ValueError(f"momentum pair {type(online_module).__name__} has mismatched parameters")
+        for o, k in zip(o_params, m_params):
+            if o.shape != k.shape:
+                raise ValueError(f"momentum pair shapes differ: {tuple(o.shape)} vs {tuple(k.shape)}")
+        online += [p.detach() for p in o_params]
+        momentum += m_params
+    if momentum:
+        torch._foreach_mul_(momentum, m)
+        torch._foreach_add_(momentum, online, alpha=1.0 - m)
+
+
+def momentum_at(step: int, total_steps: int, base: float = MOMENTUM, schedule: str = "constant",
+                final: float = 1.0) -> float:
+    """m for optimiser step ``step`` (0-based): constant, or BYOL's cosine from ``base`` at step 0
+    to ``final`` at ``total_steps``."""
+    if schedule == "constant":
+        return base
+    if schedule != "cosine":
+        raise ValueError(f"unknown momentum schedule {schedule!r} (constant or cosine)")
+    progress = min(step / max(total_steps, 1), 1.0)
+    return final - (final - base) * (math.cos(math.pi * progress) + 1) / 2

@@ -1,0 +1,129 @@
+"""The training input pipeline: resampled shards → two augmented views per modality → batches.
+
+Reproducible by construction, so that a resumed run sees the data an uninterrupted one would:
+the stream for the steps starting at ``step`` is built from ``segment_seed(seed, step)`` (shard
+draws, shuffle buffer) and every augmentation draws from its own seeded RNG, never from torch's
+global one, so neither the model nor the number of DataLoader workers changes what is drawn.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tarfile
+from typing import Sequence
+
+import torch
+import webdataset as wds
+from torch.utils.data import DataLoader, get_worker_info
+
+from ..augment import train_transform
+from ..shards import schema, shard_pipeline, tactile_image
+
+IMAGE_FIELDS = (schema.VISION, schema.TACTILE, schema.TACTILE_LEFT, schema.TACTILE_RIGHT)
+
+
+class DataError(ValueError):
+    """A sample or shard the trainer cannot use (named in the message)."""
+
+
+def segment_seed(seed: int, step: int) -> int:
+    """The data seed for the stream that starts at optimiser step ``step``."""
+    digest = hashlib.sha256(f"mvitac-train:{seed}:{step}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+def tactile_channels_of(sample: dict) -> int:
+    if schema.TACTILE in sample:
+        return 3
+    if schema.TACTILE_LEFT in sample and schema.TACTILE_RIGHT in sample:
+        return 6
+    raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has no tactile "
+                    f"image ({schema.TACTILE}, or {schema.TACTILE_LEFT} + {schema.TACTILE_RIGHT})")
+
+
+def detect_tactile_channels(urls: Sequence[str]) -> int:
+    """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked), from the first sample."""
+    first = wds.DataPipeline(wds.SimpleShardList(list(urls[:1])), wds.tarfile_to_samples())
+    try:
+        sample = next(iter(first))
+    except StopIteration:
+        raise DataError(f"shard {urls[0]} holds no samples") from None
+    except (OSError, tarfile.TarError, ValueError) as exc:
+        raise DataError(f"cannot read shard {urls[0]}: {exc}") from None
+    if schema.VISION not in sample:
+        raise DataError(f"sample {sample.get('__key__')!r} in {urls[0]} has no {schema.VISION}")
+    return tactile_channels_of(sample)
+
+
+def count_samples(urls: Sequence[str]) -> int | None:
+    """Samples in local shards (distinct keys, from the tar headers only); None for remote URLs."""
+    if any("://" in u or u.startswith("pipe:") for u in urls):
+        return None
+    total = 0
+    for url in urls:
+        try:
+            with tarfile.open(url, mode="r:") as tar:
+                total += len({name.split("/")[-1].partition(".")[0] for name in tar.getnames()})
+        except (OSError, tarfile.TarError) as exc:
+            raise DataError(f"cannot read shard {url}: {exc}") from None
+    return total
+
+
+class TwoViews:
+    """Decoded sample → (vision view 1, vision view 2, tactile view 1, tactile view 2).
+
+    The transforms draw from a private RNG state seeded from (seed, rank, worker); it is swapped
+    into torch's global generator only for the duration of the call."""
+
+    def __init__(self, image_size: int, grayscale_p: float, tactile_channels: int, seed: int,
+                 rank: int = 0):
+        self.transform = train_transform(image_size, grayscale_p)
+        self.tactile_channels = tactile_channels
+        self.seed, self.rank = seed, rank
+        self._state: torch.Tensor | None = None
+
+    def _initial_state(self) -> torch.Tensor:
+        info = get_worker_info()
+        worker = info.id if info is not None else 0
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.rank * 1_009 + worker)
+        return generator.get_state()
+
+    def __call__(self, sample: dict):
+        if schema.VISION not in sample:
+            raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has no "
+                            f"{schema.VISION}")
+        channels = tactile_channels_of(sample)
+        if channels != self.tactile_channels:
+            raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has "
+                            f"{channels}-channel tactile input, the run has {self.tactile_channels}"
+                            " (mixing TAG and Calandra shards in one run is not supported)")
+        vision, tactile = sample[schema.VISION], tactile_image(sample)
+        if self._state is None:
+            self._state = self._initial_state()
+        outside = torch.get_rng_state()
+        torch.set_rng_state(self._state)
+        try:
+            views = (self.transform(vision), self.transform(vision),
+                     self.transform(tactile), self.transform(tactile))
+        finally:
+            self._state = torch.get_rng_state()
+            torch.set_rng_state(outside)
+        return views
+
+
+def collate_views(samples: list[tuple]) -> tuple[torch.Tensor, ...]:
+    return tuple(torch.stack(column) for column in zip(*samples))
+
+
+def train_loader(urls: Sequence[str], *, image_size: int, batch_size: int, shuffle_buffer: int,
+                 workers: int, grayscale_p: float, tactile_channels: int, seed: int,
+                 rank: int = 0, pin_memory: bool = False) -> DataLoader:
+    """An endless loader of batches (vision_q, vision_k, tactile_q, tactile_k), each B×C×S×S.
+    Shards are drawn with replacement, per rank and worker, so every rank can take the same
+    number of steps."""
+    pipeline = shard_pipeline(
+        list(urls), map_fn=TwoViews(image_size, grayscale_p, tactile_channels, seed, rank),
+        fields=IMAGE_FIELDS, resampled=True, shuffle_buffer=shuffle_buffer, seed=seed,
+        batch_size=batch_size, collate_fn=collate_views)
+    return DataLoader(pipeline, batch_size=None, num_workers=workers, pin_memory=pin_memory,
+                      persistent_workers=False)

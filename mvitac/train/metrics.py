@@ -1,0 +1,64 @@
+"""``metrics.jsonl`` (one json object per logged step) and the loss-curve PNG drawn from it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..shards.tario import atomic_path, write_bytes_atomic
+
+METRICS = "metrics.jsonl"
+LOSS_CURVE = "loss_curve.png"
+
+
+class MetricsLog:
+    """Appends records to ``metrics.jsonl``. On resume, records after the resumed step (written
+    after the checkpoint by the interrupted run) are dropped, so the file matches the run."""
+
+    def __init__(self, path: Path, resume_step: int | None = None):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if resume_step is None:
+            write_bytes_atomic(self.path, b"")
+        elif self.path.exists():
+            kept = [line for line in self.path.read_text().splitlines()
+                    if line.strip() and json.loads(line)["step"] <= resume_step]
+            write_bytes_atomic(self.path, "".join(line + "\n" for line in kept).encode())
+
+    def write(self, record: dict) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+
+
+def read_metrics(path: Path) -> list[dict]:
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
+    """Total loss and every logged term against the step."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    records = read_metrics(metrics_path)
+    names = ["loss"] + sorted({k for r in records for k in r if k.startswith("loss_")})
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    for name in names:
+        points = [(r["step"], r[name]) for r in records if name in r]
+        if points:
+            steps, values = zip(*points)
+            ax.plot(steps, values, label="total" if name == "loss" else name[len("loss_"):],
+                    linewidth=2 if name == "loss" else 1)
+    ax.set_xlabel("step")
+    ax.set_ylabel("InfoNCE loss")
+    ax.set_title("mvitac-train")
+    ax.grid(alpha=0.3)
+    if records:
+        ax.legend()
+    fig.tight_layout()
+    png_path = Path(png_path)
+    with atomic_path(png_path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return png_path
