@@ -8,6 +8,8 @@ import click
 
 from .shards import schema
 from .shards.manifest import read_manifest
+from .synthetic.calandra import calandra_command
+from .synthetic.tag import tag_command
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -17,6 +19,18 @@ def main() -> None:
 
     Dataset conversion is 'mvitac-convert'; this command makes synthetic raw datasets and checks
     and inspects converted shards."""
+
+
+@main.group("synth")
+def synth() -> None:
+    """Write synthetic raw datasets in the real raw formats (for tests, demos and benchmarks).
+
+    The data carries structure shared by vision and touch, so that pre-training has something to
+    learn and a linear probe can beat chance; the generative rules are in docs/synthetic-*.md."""
+
+
+synth.add_command(tag_command)
+synth.add_command(calandra_command)
 
 
 @main.command("validate")
