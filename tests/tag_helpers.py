@@ -1,0 +1,106 @@
+"""Independent readers and fault injectors for the Touch-and-Go tests.
+
+Nothing here imports the converter: split files are parsed with plain string operations, videos
+decoded with plain OpenCV, shards read with plain ``tarfile``, so the tests compare the converter
+against a second, simpler reading of the same data.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tarfile
+from collections import defaultdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "tag"
+SPLIT_OF_FILE = {"train.txt": "material_train", "test.txt": "material_test",
+                 "train_rough.txt": "rough_train", "test_rough.txt": "rough_test"}
+SOFT = {7, 8, 9, 11, 13}  # the authors' rule, written out again on purpose
+
+# Small and fast: 6 videos x 60 frames at 64x48, four materials (two soft, two rough).
+SMALL = dict(videos=6, frames=60, width=64, height=48, materials=(0, 1, 7, 8))
+
+
+def read_list(path: Path) -> list[tuple[str, int, int]]:
+    """(video_id, frame, label) per line of an official-format list."""
+    out = []
+    for line in Path(path).read_text().split("\n"):
+        ref, label = line.split(",")
+        video, name = ref.split("/")
+        out.append((video, int(name[:-4]), int(label)))
+    return out
+
+
+def decode_all(video: Path) -> list[np.ndarray]:
+    """Every frame of a video as RGB."""
+    capture = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, bgr = capture.read()
+        if not ok:
+            break
+        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    capture.release()
+    return frames
+
+
+def jpeg_rgb(data: bytes) -> np.ndarray:
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+                        cv2.COLOR_BGR2RGB)
+
+
+def read_shards(dataset_dir: Path, split_set: str, split: str) -> dict[str, dict[str, bytes]]:
+    """``{key: {field: bytes}}`` of one split, read with plain tarfile from the manifest's list."""
+    manifest = json.loads((Path(dataset_dir) / "manifest.json").read_text())
+    samples: dict[str, dict[str, bytes]] = defaultdict(dict)
+    for shard in manifest["split_sets"][split_set]["splits"][split]["shards"]:
+        with tarfile.open(Path(dataset_dir) / split_set / shard["name"]) as tar:
+            for member in tar:
+                key, _, field = member.name.partition(".")
+                samples[key][field] = tar.extractfile(member).read()
+    return dict(samples)
+
+
+def copy_tree(raw: Path, split_dir: Path, dest: Path) -> tuple[Path, Path]:
+    """A private copy of a generated tree to inject faults into."""
+    new_raw, new_splits = dest / "touch_and_go", dest / "tag_splits"
+    shutil.copytree(raw, new_raw)
+    shutil.copytree(split_dir, new_splits)
+    return new_raw, new_splits
+
+
+def append_lines(path: Path, lines: list[str]) -> None:
+    path.write_text(path.read_text() + "\n" + "\n".join(lines))
+
+
+def rename_videos(raw: Path, split_dir: Path, mapping: dict[str, str]) -> None:
+    """Give videos other ids (e.g. real ones) in the folder names and every list."""
+    for old, new in mapping.items():
+        (raw / "dataset" / old).rename(raw / "dataset" / new)
+    for path in [raw / "label.txt", *sorted(split_dir.glob("*.txt"))]:
+        text = path.read_text()
+        for old, new in mapping.items():
+            text = text.replace(f"{old}/", f"{new}/")
+        path.write_text(text)
+
+
+def faststart_truncated(video: Path, keep: float) -> None:
+    """Rewrite an OpenCV mp4 with its index (moov) first, then cut off the end of the data: the
+    container still promises every frame, but the stream stops early (a broken download)."""
+    data = video.read_bytes()
+    atoms, i = {}, 0
+    while i < len(data):
+        size = int.from_bytes(data[i:i + 4], "big")
+        atoms[data[i + 4:i + 8]] = data[i:i + size]
+        i += size
+    moov = bytearray(atoms[b"moov"])
+    j = moov.find(b"stco")
+    for k in range(int.from_bytes(moov[j + 8:j + 12], "big")):
+        p = j + 12 + 4 * k
+        moov[p:p + 4] = (int.from_bytes(moov[p:p + 4], "big") + len(moov)).to_bytes(4, "big")
+    fixed = atoms[b"ftyp"] + atoms.get(b"free", b"") + bytes(moov) + atoms[b"mdat"]
+    video.write_bytes(fixed[:int(len(fixed) * keep)])

@@ -1,0 +1,179 @@
+"""Synthetic raw Touch-and-Go: layout, formats, determinism and learnable structure."""
+
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from mvitac.synthetic.tag import CATEGORY_REFERENCE, generate_tag, tag_command
+from tag_helpers import REFERENCE, SMALL, SOFT, decode_all, jpeg_rgb, read_list
+
+LINE = re.compile(r"^\d{8}_\d{6}/\d{10}\.jpg,-?\d+$")
+LISTS = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    return generate_tag(tmp_path_factory.mktemp("synth"), seed=3, extract_frames=True, **SMALL)
+
+
+def test_layout(tree):
+    raw, split_dir = tree
+    assert raw.name == "touch_and_go" and split_dir.name == "tag_splits"
+    assert (raw / "label.txt").is_file() and (raw / "category_reference.txt").is_file()
+    videos = sorted(p.name for p in (raw / "dataset").iterdir())
+    assert len(videos) == SMALL["videos"]
+    assert all(re.match(r"^\d{8}_\d{6}$", v) for v in videos)
+    for v in videos:
+        names = {p.name for p in (raw / "dataset" / v).iterdir()}
+        assert names == {"video.mp4", "gelsight.mp4", "time1.npy", "time2.npy", "video_frame",
+                         "gelsight_frame"}
+    assert sorted(p.name for p in split_dir.iterdir()) == sorted(LISTS)
+
+
+def test_category_file_has_the_shipped_typos(tree):
+    text = (tree[0] / "category_reference.txt").read_text()
+    for typo in ("Metal:4\n", "Tile': 6\n", "Leather':7\n", "Ruber: 10\n", "Wood: 3 \n"):
+        assert typo in text
+    if (REFERENCE / "category_reference.txt").is_file():
+        assert text == (REFERENCE / "category_reference.txt").read_text()
+
+
+def test_line_formats(tree):
+    raw, split_dir = tree
+    for path in [raw / "label.txt", *(split_dir / n for n in LISTS)]:
+        text = path.read_text()
+        assert not text.endswith("\n") and not text.startswith("\n")
+        lines = text.split("\n")
+        assert lines and all(LINE.match(line) for line in lines), path.name
+
+
+def test_label_txt_is_a_superset_with_inconclusive_lines(tree):
+    raw, split_dir = tree
+    labels = {(v, f): c for v, f, c in read_list(raw / "label.txt")}
+    assert -1 in labels.values()
+    for name in ("train.txt", "test.txt"):
+        for v, f, c in read_list(split_dir / name):
+            assert labels[(v, f)] == c
+    for name in ("train_rough.txt", "test_rough.txt"):
+        for v, f, c in read_list(split_dir / name):
+            assert labels[(v, f)] >= 0 and c in (0, 1)
+
+
+def test_videos_streams_and_timestamps(tree):
+    raw, split_dir = tree
+    counts, unequal = {}, 0
+    for folder in sorted((raw / "dataset").iterdir()):
+        n = []
+        for video, times in (("video.mp4", "time1.npy"), ("gelsight.mp4", "time2.npy")):
+            capture = cv2.VideoCapture(str(folder / video))
+            assert capture.isOpened()
+            assert int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)) == SMALL["width"]
+            assert int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)) == SMALL["height"]
+            decoded = len(decode_all(folder / video))
+            t = np.load(folder / times)
+            assert t.dtype == np.float64 and len(t) == decoded and np.all(np.diff(t) > 0)
+            extracted = folder / ("video_frame" if video == "video.mp4" else "gelsight_frame")
+            assert len(list(extracted.glob("*.jpg"))) == decoded
+            n.append(decoded)
+        counts[folder.name] = min(n)
+        unequal += n[0] != n[1]
+    assert unequal >= 2  # real captures have streams of different length
+    for name in LISTS:  # a clean synthetic tree names only frames that both streams have
+        assert all(f < counts[v] for v, f, _ in read_list(split_dir / name))
+
+
+def test_extracted_frames_are_the_decoded_video(tree):
+    raw, _ = tree
+    folder = sorted((raw / "dataset").iterdir())[0]
+    frames = decode_all(folder / "gelsight.mp4")
+    for i in (0, len(frames) // 2, len(frames) - 1):
+        jpg = jpeg_rgb((folder / "gelsight_frame" / f"{i:010d}.jpg").read_bytes())
+        assert np.abs(jpg.astype(int) - frames[i]).mean() < 3
+
+
+def test_splits_are_official_style(tree):
+    _, split_dir = tree
+    videos = {n: {v for v, _, _ in read_list(split_dir / n)} for n in LISTS}
+    assert videos["train.txt"] & videos["test.txt"]  # material split by touch: shared videos
+    assert not videos["train_rough.txt"] & videos["test_rough.txt"]  # rough split by video
+    frames = {n: {(v, f) for v, f, _ in read_list(split_dir / n)} for n in LISTS}
+    assert not frames["train.txt"] & frames["test.txt"]
+    per_class = defaultdict(set)
+    for name in ("train.txt", "test.txt"):
+        for v, _, c in read_list(split_dir / name):
+            per_class[c].add(v)
+    assert set(per_class) == set(SMALL["materials"])
+    assert all(len(v) >= 2 for v in per_class.values())
+
+
+def test_deterministic(tree, tmp_path):
+    raw, split_dir = tree
+    again_raw, again_splits = generate_tag(tmp_path, seed=3, **SMALL)
+    for name in LISTS:
+        assert (split_dir / name).read_bytes() == (again_splits / name).read_bytes()
+    assert (raw / "label.txt").read_bytes() == (again_raw / "label.txt").read_bytes()
+    video = sorted((raw / "dataset").iterdir())[1].name
+    for stream in ("video.mp4", "gelsight.mp4"):
+        a = decode_all(raw / "dataset" / video / stream)
+        b = decode_all(again_raw / "dataset" / video / stream)
+        assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    other_raw, other_splits = generate_tag(tmp_path / "other", seed=4, **SMALL)
+    assert (split_dir / "train.txt").read_bytes() != (other_splits / "train.txt").read_bytes()
+
+
+def _features(raw, lines, stream):
+    """Tiny, blurred thumbnails of the listed frames, decoded from the mp4 files."""
+    by_video = defaultdict(list)
+    for v, f, c in lines:
+        by_video[v].append((f, c))
+    x, y = [], []
+    for v, items in sorted(by_video.items()):
+        frames = decode_all(raw / "dataset" / v / stream)
+        for f, c in items:
+            x.append(cv2.resize(frames[f], (8, 6), interpolation=cv2.INTER_AREA).ravel() / 255.0)
+            y.append(c)
+    return np.array(x), np.array(y)
+
+
+def _nearest_centroid_accuracy(train, test) -> float:
+    (xtr, ytr), (xte, yte) = train, test
+    classes = np.unique(ytr)
+    centroids = np.stack([xtr[ytr == c].mean(0) for c in classes])
+    predicted = classes[np.argmin(((xte[:, None] - centroids[None]) ** 2).sum(-1), axis=1)]
+    return float((predicted == yte).mean())
+
+
+@pytest.mark.parametrize("stream", ["video.mp4", "gelsight.mp4"])
+def test_material_is_learnable_from_each_modality(tree, stream):
+    raw, split_dir = tree
+    train = _features(raw, read_list(split_dir / "train.txt"), stream)
+    test = _features(raw, read_list(split_dir / "test.txt"), stream)
+    chance = 1 / len(SMALL["materials"])
+    assert _nearest_centroid_accuracy(train, test) > 2 * chance
+
+
+def test_hardness_is_visible_in_touch(tree):
+    raw, split_dir = tree
+    def soft(data):
+        x, materials = data
+        return x, np.array([int(c in SOFT) for c in materials])
+
+    train = soft(_features(raw, read_list(split_dir / "train.txt"), "gelsight.mp4"))
+    test = soft(_features(raw, read_list(split_dir / "test.txt"), "gelsight.mp4"))
+    assert _nearest_centroid_accuracy(train, test) > 0.75
+
+
+def test_cli(tmp_path):
+    result = CliRunner().invoke(tag_command, [str(tmp_path / "o"), "--videos", "2", "--frames",
+                                              "60", "--size", "32x24"])
+    assert result.exit_code == 0, result.output
+    assert len(list((tmp_path / "o" / "touch_and_go" / "dataset").iterdir())) == 2
+    bad = CliRunner().invoke(tag_command, [str(tmp_path / "p"), "--size", "big"])
+    assert bad.exit_code == 2 and "WIDTHxHEIGHT" in bad.output and "Traceback" not in bad.output
+    assert CATEGORY_REFERENCE.count("\n") == 21
