@@ -1,0 +1,97 @@
+"""Training views and the test transform, for 3- and 6-channel images."""
+
+import numpy as np
+import pytest
+import torch
+
+from mvitac import augment
+from mvitac.train.config import DataConfig, grayscale_probability
+from mvitac.train.data import TwoViews
+
+MEAN, STD = np.array(augment.IMAGENET_MEAN), np.array(augment.IMAGENET_STD)
+
+
+def image(h=40, w=50, channels=3, seed=0):
+    return np.random.default_rng(seed).integers(0, 256, (h, w, channels), dtype=np.uint8)
+
+
+def test_resize_keeps_the_paper_ratio():
+    assert augment.resize_size(224) == 256
+    assert augment.resize_size(64) == 73
+
+
+@pytest.mark.parametrize("channels", [3, 6])
+def test_train_views_have_the_crop_size_and_are_random(channels):
+    transform = augment.train_transform(32)
+    img = image(channels=channels)
+    a, b = transform(img), transform(img)
+    assert a.shape == (channels, 32, 32) and a.dtype == torch.float32
+    assert not torch.equal(a, b)
+
+
+def test_test_transform_normalises_constant_images_exactly():
+    rgb = np.array([200, 100, 30], dtype=np.uint8)
+    img = np.broadcast_to(np.concatenate([rgb, rgb[::-1]]), (40, 50, 6)).copy()
+    out = augment.test_transform(32)(img)
+    assert out.shape == (6, 32, 32)
+    expected = np.concatenate([(rgb / 255 - MEAN) / STD, (rgb[::-1] / 255 - MEAN) / STD])
+    np.testing.assert_allclose(out.mean(dim=(1, 2)).numpy(), expected, atol=1e-5)
+    np.testing.assert_allclose(out.std(dim=(1, 2)).numpy(), 0, atol=1e-5)
+
+
+def test_test_transform_is_a_deterministic_center_crop():
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[:, :32] = (255, 0, 0)  # left half red, right half blue
+    img[:, 32:] = (0, 0, 255)
+    transform = augment.test_transform(32)
+    out = transform(img)
+    assert torch.equal(out, transform(img))
+    red = (np.array([1.0, 0, 0]) - MEAN) / STD
+    blue = (np.array([0, 0, 1.0]) - MEAN) / STD
+    np.testing.assert_allclose(out[:, 16, 0].numpy(), red, atol=1e-4)
+    np.testing.assert_allclose(out[:, 16, -1].numpy(), blue, atol=1e-4)
+
+
+def test_grayscale_converts_each_sensor_on_its_own():
+    gray = augment.SensorGrayscale(p=1.0)
+    x = torch.rand(6, 8, 8)
+    out = gray(x)
+    weights = torch.tensor([0.2989, 0.587, 0.114]).view(3, 1, 1)
+    for sensor in range(2):
+        luma = (x[3 * sensor:3 * sensor + 3] * weights).sum(0)
+        for c in range(3):
+            torch.testing.assert_close(out[3 * sensor + c], luma, atol=2e-3, rtol=0)
+    other = x.clone()
+    other[:3] = torch.rand(3, 8, 8)  # change the left sensor only
+    torch.testing.assert_close(gray(other)[3:], out[3:])
+    assert torch.equal(augment.SensorGrayscale(p=0.0)(x), x)
+
+
+def test_grayscale_is_off_for_six_channel_grasp_data():
+    assert grayscale_probability(DataConfig(), 6) == 0.0
+    assert grayscale_probability(DataConfig(), 3) == 0.2
+    assert grayscale_probability(DataConfig(grayscale_p=0.5), 6) == 0.5
+
+
+def test_two_views_are_seeded_and_leave_the_global_rng_alone():
+    sample = {"__key__": "k", "vision.jpg": image(), "tactile_left.jpg": image(seed=1),
+              "tactile_right.jpg": image(seed=2)}
+    torch.manual_seed(123)
+    expected_next = torch.rand(3)
+    torch.manual_seed(123)
+    views = TwoViews(32, 0.0, 6, seed=7)(sample)
+    assert torch.equal(torch.rand(3), expected_next)  # global RNG untouched
+    again = TwoViews(32, 0.0, 6, seed=7)(sample)
+    other = TwoViews(32, 0.0, 6, seed=8)(sample)
+    assert [v.shape[0] for v in views] == [3, 3, 6, 6]
+    assert all(torch.equal(a, b) for a, b in zip(views, again))
+    assert not torch.equal(views[0], other[0])
+    assert not torch.equal(views[0], views[1])  # two independent views of one image
+
+
+def test_both_sensors_get_the_same_crop_and_flip():
+    rgb = image(seed=3)
+    out = augment.train_transform(32, grayscale_p=0.5)(np.concatenate([rgb, rgb], axis=-1))
+    for _ in range(5):
+        torch.testing.assert_close(out[:3], out[3:])
+        out = augment.train_transform(32, grayscale_p=0.5)(np.concatenate([rgb, rgb], axis=-1))
