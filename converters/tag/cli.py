@@ -1,0 +1,30 @@
+"""``mvitac-convert tag``: the click command (mounted by ``converters/cli.py``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ..options import ConvertOptions, common_options
+from .convert import SOURCES, SPLIT_SETS, convert_tag
+
+
+@click.command("tag")
+@click.argument("raw_root", type=click.Path(path_type=Path))
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--splits", "split_dir", required=True, type=click.Path(path_type=Path),
+              help="Folder with the official train.txt, test.txt, train_rough.txt, "
+                   "test_rough.txt (they come with the authors' code).")
+@click.option("--source", type=click.Choice(SOURCES), default="auto", show_default=True,
+              help="Read video.mp4/gelsight.mp4, or the extracted video_frame/ and "
+                   "gelsight_frame/ JPEGs (passed through untouched); auto uses the folders "
+                   "where both exist.")
+@click.option("--split-set", type=click.Choice(tuple(SPLIT_SETS)), default="all",
+              show_default=True,
+              help="official (the authors' lists), by-video (leakage-free), or all.")
+@common_options
+def tag_command(raw_root: Path, out: Path, split_dir: Path, source: str, split_set: str,
+                opts: ConvertOptions) -> None:
+    """Convert the raw Touch-and-Go folder RAW_ROOT (touch_and_go/) into shards under OUT/tag/."""
+    convert_tag(raw_root, out, split_dir, source=source, split_set=split_set, opts=opts)

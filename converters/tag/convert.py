@@ -1,0 +1,248 @@
+"""Touch-and-Go raw tree → shards: the ``official`` and ``by_video`` split sets.
+
+Each video is one unit of work for the engine (``converters.engine``): its frames that any split
+names are staged once, then every split set selects from the staged samples.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import click
+import cv2
+import numpy as np
+
+from mvitac.published_splits import load_split
+from mvitac.shards import SkipLog, make_sample, new_manifest, schema
+
+from .. import engine
+from ..options import ConvertOptions, encode_jpeg, resize_short_side
+from .by_video import RULE, assign_videos, profile_videos
+from .frames import has_frame_folders, read_frame_files, read_video_pairs
+from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs
+from .labels import hard_soft
+
+DATASET = "tag"
+SOURCES = ("auto", "video", "frames")
+SPLIT_SETS = {"official": ("official",), "by-video": ("by_video",), "all": ("official", "by_video")}
+OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
+BY_VIDEO_FILE = "tag/by_video.json"
+
+
+# --- one video (runs in worker processes) ------------------------------------------------------
+
+
+def frame_meta(f: Frame, names: list[str]) -> dict:
+    """The json of a sample: every label known for the frame (null where unknown) + provenance."""
+    return {
+        "dataset": DATASET,
+        "episode": f.video_id,
+        "video_id": f.video_id,
+        "frame": f.frame,
+        "material": f.material,
+        "material_name": names[f.material] if f.material is not None else None,
+        "hard_soft": hard_soft(f.material),
+        "rough_smooth": f.rough,
+        "sources": f.sources,
+    }
+
+
+def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
+    """Yield the samples of one video (``payload`` from ``video_jobs``)."""
+    video_id, video_dir = payload["video_id"], Path(payload["dir"])
+    metas = {m["frame"]: m for m in payload["metas"]}
+    wanted = sorted(metas)
+    skipped: dict[str, str] = {}
+
+    def skip(frame: int, reason: str) -> None:
+        skipped[str(frame)] = reason
+        skips.add(reason, f"{video_id}/{frame:010d}.jpg")
+
+    source = payload["source"]
+    if source == "auto":
+        source = "frames" if has_frame_folders(video_dir) else "video"
+    skips.extra.update(source=source, skipped_frames=skipped)
+    resize, quality = payload["resize"], payload["quality"]
+
+    def encode_bgr(bgr) -> bytes:
+        rgb = resize_short_side(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), resize)
+        return encode_jpeg(rgb, quality)
+
+    if source == "frames":
+        for frame, vision, tactile in read_frame_files(video_dir, wanted, skip, tick):
+            if resize is not None:  # re-encoding only when asked to change the pixels
+                vision, tactile = (encode_bgr(cv2.imdecode(_buffer(b), cv2.IMREAD_COLOR))
+                                   for b in (vision, tactile))
+            yield _sample(video_id, frame, vision, tactile, metas[frame])
+    else:
+        facts: dict = {}
+        skips.extra["streams"] = facts
+        for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, tick, facts):
+            yield _sample(video_id, frame, encode_bgr(vision), encode_bgr(tactile), metas[frame])
+
+
+def _buffer(data: bytes) -> np.ndarray:
+    return np.frombuffer(data, np.uint8)
+
+
+def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict):
+    return make_sample(schema.tag_key(video_id, frame),
+                       {schema.VISION: vision, schema.TACTILE: tactile}, meta)
+
+
+# --- the whole conversion ----------------------------------------------------------------------
+
+
+def video_jobs(inputs: TagInputs, videos: list[str], *, source: str,
+               opts: ConvertOptions) -> list[tuple[str, dict]]:
+    by_video = inputs.frames_by_video()
+    return [(v, {"video_id": v, "dir": str(inputs.raw_root / DATASET_DIR / v), "source": source,
+                 "resize": opts.resize, "quality": opts.quality,
+                 "metas": [frame_meta(f, inputs.names) for f in by_video[v]]})
+            for v in videos]
+
+
+def by_video_assignment(inputs: TagInputs, videos: list[str]) -> tuple[dict[str, str], dict]:
+    """The published split when it covers any of these videos, else the same rule applied to the
+    given split files. Returns (assignment, what was used)."""
+    published = load_split(BY_VIDEO_FILE)["videos"]
+    covered = [v for v in videos if v in published]
+    if covered:
+        return published, {"assignment": "published", "file": f"splits/{BY_VIDEO_FILE}",
+                           "videos_not_covered": sorted(set(videos) - set(covered))}
+    material = inputs.lines["material_train"] + inputs.lines["material_test"]
+    rough = inputs.lines["rough_train"] + inputs.lines["rough_test"]
+    try:
+        assignment = assign_videos(profile_videos(material, rough))
+    except ValueError as e:
+        raise click.ClickException(f"by-video split of the given split files: {e}") from None
+    return assignment, {"assignment": "computed from the given split files",
+                        "rule": " ".join(RULE.split()), "videos_not_covered": []}
+
+
+def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "auto",
+                split_set: str = "all", opts: ConvertOptions = ConvertOptions()) -> dict:
+    """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/)."""
+    if source not in SOURCES:
+        raise click.BadParameter(f"--source must be one of {', '.join(SOURCES)}")
+    dataset_dir = schema.dataset_dir(out, DATASET)
+    line_skips = engine.skip_log(opts.strict)
+    inputs = read_inputs(raw_root, split_dir, line_skips)
+    all_videos = sorted(inputs.frames_by_video())
+    videos = engine.select_part(all_videos, opts.num_parts, opts.part)
+    options = {**opts.output_options(), "source": source, "split_set": split_set,
+               "inputs_sha256": {s["file"]: s["sha256"] for s in inputs.sources if "file" in s}}
+    done = engine.already_complete(dataset_dir, options, opts)
+    if done is not None:
+        click.echo(f"{dataset_dir} is already complete with these options and inputs")
+        engine.print_summary(done, SkipLog.from_json(done["skipped"]))
+        return done
+
+    jobs = video_jobs(inputs, videos, source=source, opts=opts)
+    total = sum(max(m["frame"] for m in p["metas"]) + 1 for _, p in jobs)
+    store = engine.stage(dataset_dir, jobs, convert_video, opts=opts, desc="TAG videos",
+                         unit="frames", total=total)
+    skips, extras = engine.unit_reports(store, videos)
+    if opts.part == 0:  # line-level skips are counted once, in part 0
+        skips.merge(line_skips)
+    staged = {v: set(store.keys(v)) for v in videos}
+
+    split_sets, report = {}, {"split_files": _file_report(inputs, videos, staged, extras, opts)}
+    wanted = SPLIT_SETS[split_set]
+    if "official" in wanted:
+        split_sets["official"] = {"disjoint": OFFICIAL_DISJOINT,
+                                  "splits": _official_splits(inputs, staged)}
+    if "by_video" in wanted:
+        assignment, used = by_video_assignment(inputs, all_videos)
+        split_sets["by_video"] = {"disjoint": [["train", "test"]],
+                                  "splits": _by_video_splits(assignment, staged, skips, opts)}
+        report["by_video"] = used
+    report["videos"] = {v: {k: extras[v].get(k) for k in ("source", "streams")} for v in videos}
+
+    manifest = new_manifest(DATASET, options=options, sources=inputs.sources,
+                                   fields=[schema.VISION, schema.TACTILE, schema.META],
+                                   labels={"material": inputs.names,
+                                           "hard_soft": list(schema.HARD_SOFT_NAMES),
+                                           "rough_smooth": list(schema.ROUGH_SMOOTH_NAMES)})
+    manifest["skipped"] = skips.to_json()
+    manifest["notes"] = _notes(inputs, split_sets, report)
+    manifest["tag"] = report
+    manifest = engine.write_dataset(dataset_dir, store, manifest=manifest, split_sets=split_sets,
+                                    opts=opts)
+    engine.print_summary(manifest, skips)
+    return manifest
+
+
+def _official_splits(inputs: TagInputs, staged: dict[str, set[str]]) -> dict:
+    splits = {}
+    for split, refs in inputs.official.items():
+        entries = []
+        for ref in refs:
+            f = inputs.frames[ref]
+            key = schema.tag_key(f.video_id, f.frame)
+            if key in staged.get(f.video_id, ()):
+                entries.append((f.video_id, key, f.video_id))
+        splits[split] = entries
+    return splits
+
+
+def _by_video_splits(assignment: dict[str, str], staged: dict[str, set[str]], skips: SkipLog,
+                     opts: ConvertOptions) -> dict:
+    splits: dict[str, list] = {"train": [], "test": []}
+    for video, keys in sorted(staged.items()):
+        side = assignment.get(video)
+        for key in sorted(keys):
+            if side is None:
+                skips.add("video_not_in_by_video_split", key)
+                if opts.strict:
+                    raise engine.BadInputError(f"video_not_in_by_video_split: {video} (--strict)")
+            else:
+                splits[side].append((video, key, video))
+    return splits
+
+
+def _file_report(inputs: TagInputs, videos: list[str], staged: dict[str, set[str]],
+                 extras: dict[str, dict], opts: ConvertOptions) -> dict:
+    """Per split file: lines, samples made from them and every skipped line by reason, so that
+    ``lines == samples + sum(skipped)`` (summed over parts when converted in parts)."""
+    mine = set(videos)
+    report = {}
+    for name, stats in inputs.files.items():
+        skipped = dict(stats["skipped"]) if opts.part == 0 else {}
+        samples = 0
+        for ref in inputs.official[stats["split"]]:
+            f = inputs.frames[ref]
+            if f.video_id not in mine:
+                continue
+            if schema.tag_key(f.video_id, f.frame) in staged[f.video_id]:
+                samples += 1
+            else:
+                reason = extras[f.video_id].get("skipped_frames", {}).get(str(f.frame), "unknown")
+                skipped[reason] = skipped.get(reason, 0) + 1
+        report[name] = {"split": stats["split"], "lines": stats["lines"], "samples": samples,
+                        "skipped": dict(sorted(skipped.items()))}
+    return report
+
+
+def _notes(inputs: TagInputs, split_sets: dict, report: dict) -> list[str]:
+    notes = []
+    if "official" in split_sets:
+        splits = split_sets["official"]["splits"]
+        train = {e[2] for e in splits["material_train"]}
+        test = {e[2] for e in splits["material_test"]}
+        notes.append(f"official material_train and material_test are split by touch segment, not "
+                     f"by video: they share {len(train & test)} of {len(test)} test videos, so "
+                     "they are not declared disjoint (use by_video for a leakage-free split)")
+    if "by_video" in report:
+        notes.append(f"by_video assignment: {report['by_video']['assignment']}")
+    unequal = sorted(v for v, r in report["videos"].items()
+                     if r["streams"] and r["streams"].get("vision_frames")
+                     != r["streams"].get("tactile_frames"))
+    if unequal:
+        notes.append(f"{len(unequal)} videos have streams of different length; frames are paired "
+                     "up to the shorter stream")
+    if inputs.label_txt["disagreements"]:
+        notes.append(f"label.txt disagrees with the material lists on "
+                     f"{inputs.label_txt['disagreements']} frames; the lists were used")
+    return notes

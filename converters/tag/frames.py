@@ -1,0 +1,128 @@
+"""Frame sources of one Touch-and-Go video: the two mp4 streams, or the extracted JPEG folders.
+
+Both yield only the frames asked for, in frame order, and report every frame they cannot deliver
+through ``skip(frame, reason)``. Video decoding is one sequential pass over both streams in
+lockstep (frame i of video.mp4 pairs with frame i of gelsight.mp4), skipping unwanted frames with
+``grab`` (no colour conversion) and stopping after the last wanted frame: memory stays bounded by
+one frame pair whatever the video length.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import cv2
+import numpy as np
+
+VISION_VIDEO, TACTILE_VIDEO = "video.mp4", "gelsight.mp4"
+VISION_FRAMES, TACTILE_FRAMES = "video_frame", "gelsight_frame"
+
+Skip = Callable[[int, str], None]
+Tick = Callable[[int], None]
+
+
+def frame_file(frame: int) -> str:
+    return f"{frame:010d}.jpg"
+
+
+def has_frame_folders(video_dir: Path) -> bool:
+    return (video_dir / VISION_FRAMES).is_dir() and (video_dir / TACTILE_FRAMES).is_dir()
+
+
+def _header_count(capture: cv2.VideoCapture) -> int | None:
+    """Frame count the container claims, or None when it does not say."""
+    n = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    return n if n > 0 else None
+
+
+def stream_lengths(video_dir: Path) -> tuple[int | None, int | None]:
+    """Header frame counts of (video.mp4, gelsight.mp4); None for a stream that does not open."""
+    counts = []
+    for name in (VISION_VIDEO, TACTILE_VIDEO):
+        capture = cv2.VideoCapture(str(video_dir / name))
+        counts.append(_header_count(capture) if capture.isOpened() else None)
+        capture.release()
+    return counts[0], counts[1]
+
+
+def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick,
+                     facts: dict) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Yield ``(frame, vision BGR, tactile BGR)`` for the ``wanted`` frames (sorted, distinct).
+
+    ``facts`` receives the streams' header lengths and how far decoding got."""
+    paths = [video_dir / VISION_VIDEO, video_dir / TACTILE_VIDEO]
+    missing = [p.name for p in paths if not p.is_file()]
+    if missing:
+        for f in wanted:
+            skip(f, "missing_video")
+        facts["missing"] = missing
+        return
+    captures = [cv2.VideoCapture(str(p)) for p in paths]
+    try:
+        if not all(c.isOpened() for c in captures):
+            facts["unreadable"] = [p.name for p, c in zip(paths, captures) if not c.isOpened()]
+            for f in wanted:
+                skip(f, "unreadable_video")
+            return
+        lengths = [_header_count(c) for c in captures]
+        facts["vision_frames"], facts["tactile_frames"] = lengths
+        known = [n for n in lengths if n is not None]
+        longest = max(known) if len(known) == 2 else None
+        paired = min(known) if len(known) == 2 else None
+        position = 0  # index of the next frame pair that grab() will return
+        ended = False
+        for f in wanted:
+            if longest is not None and f >= longest:
+                skip(f, "frame_past_end")
+                continue
+            if paired is not None and f >= paired:
+                skip(f, "frame_past_shorter_stream")
+                continue
+            while not ended and position <= f:
+                if not all(c.grab() for c in captures):
+                    ended = True
+                    break
+                position += 1
+                tick(1)
+            if ended:
+                # The container promised this frame but the stream stopped earlier.
+                skip(f, "truncated_video" if paired is not None else "frame_past_end")
+                continue
+            images = [c.retrieve()[1] for c in captures]
+            if any(image is None for image in images):
+                skip(f, "undecodable_frame")
+                continue
+            yield f, images[0], images[1]
+        facts["decoded_until"] = position
+    finally:
+        for c in captures:
+            c.release()
+
+
+def _is_jpeg(data: bytes) -> bool:
+    """Starts like a JPEG and decodes (at 1/8 scale: cheap)."""
+    if data[:2] != b"\xff\xd8":
+        return False
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_8)
+    return image is not None
+
+
+def read_frame_files(video_dir: Path, wanted: Sequence[int], skip: Skip,
+                     tick: Tick) -> Iterator[tuple[int, bytes, bytes]]:
+    """Yield ``(frame, vision JPEG bytes, tactile JPEG bytes)`` from the extracted folders,
+    untouched; a missing or undecodable file is a skip."""
+    folders = [video_dir / VISION_FRAMES, video_dir / TACTILE_FRAMES]
+    previous = -1
+    for f in wanted:
+        tick(f - previous)  # advance the bar as the video source would: one per frame index
+        previous = f
+        paths = [folder / frame_file(f) for folder in folders]
+        if not all(p.is_file() for p in paths):
+            skip(f, "missing_frame_file")
+            continue
+        data = [p.read_bytes() for p in paths]
+        if not all(_is_jpeg(d) for d in data):
+            skip(f, "corrupt_frame_file")
+            continue
+        yield f, data[0], data[1]

@@ -1,0 +1,179 @@
+"""Reading a raw Touch-and-Go tree and its split files into one table of frames to convert.
+
+Line-level problems (malformed lines, unknown class ids, repeated lines, unknown video ids,
+contradicting labels) are found here, before any video is opened, and counted per line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import click
+
+from mvitac.shards import SkipLog
+
+from .labels import (INCONCLUSIVE, OFFICIAL_FILES, SplitLine, find_split_files, parse_categories,
+                     read_lines, valid_label)
+
+LABELS_FILE, CATEGORY_FILE, DATASET_DIR = "label.txt", "category_reference.txt", "dataset"
+
+
+@dataclass
+class Frame:
+    """Everything known about one frame that some split names."""
+
+    video_id: str
+    frame: int
+    material: int | None = None
+    rough: int | None = None
+    sources: list[dict] = field(default_factory=list)  # [{"file", "line"}], one per split line
+
+
+@dataclass
+class TagInputs:
+    raw_root: Path
+    names: list[str]  # material names by class id
+    frames: dict[str, Frame]  # frame ref "<video>/<frame>.jpg" -> Frame
+    official: dict[str, list[str]]  # split -> frame refs, in file order
+    lines: dict[str, list[SplitLine]]  # split -> its well-formed lines (for the by-video rule)
+    files: dict[str, dict]  # split file name -> {"lines", "split", "sha256", "skipped": Counter}
+    sources: list[dict]
+    label_txt: dict  # facts about label.txt: lines, disagreements with the split files
+
+    def frames_by_video(self) -> dict[str, list[Frame]]:
+        grouped: dict[str, list[Frame]] = defaultdict(list)
+        for f in self.frames.values():
+            grouped[f.video_id].append(f)
+        return {v: sorted(fs, key=lambda f: f.frame) for v, fs in sorted(grouped.items())}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def check_layout(raw_root: Path, split_dir: Path) -> dict[str, Path]:
+    """One-line errors for user mistakes; returns the split files found."""
+    raw_root, split_dir = Path(raw_root), Path(split_dir)
+    if not raw_root.is_dir():
+        raise click.UsageError(f"RAW_ROOT {raw_root} is not a folder")
+    missing = [n for n in (LABELS_FILE, CATEGORY_FILE) if not (raw_root / n).is_file()]
+    missing += [f"{DATASET_DIR}/"] if not (raw_root / DATASET_DIR).is_dir() else []
+    if missing:
+        hint = (f" (did you mean {raw_root / 'touch_and_go'}?)"
+                if (raw_root / "touch_and_go").is_dir() else "")
+        raise click.UsageError(f"RAW_ROOT {raw_root} is not a Touch-and-Go folder: missing "
+                               f"{', '.join(missing)}{hint}")
+    if not split_dir.is_dir():
+        raise click.UsageError(f"--splits {split_dir} is not a folder")
+    found, missing_files = find_split_files(split_dir)
+    if missing_files:
+        raise click.UsageError(f"--splits {split_dir}: missing official split files "
+                               f"{', '.join(missing_files)}")
+    return found
+
+
+def read_inputs(raw_root: Path, split_dir: Path, skips: SkipLog) -> TagInputs:
+    raw_root = Path(raw_root)
+    split_paths = check_layout(raw_root, split_dir)
+    try:
+        names = parse_categories((raw_root / CATEGORY_FILE).read_text(errors="replace"))
+    except ValueError as e:
+        raise click.ClickException(str(e)) from None
+    known_videos = {p.name for p in (raw_root / DATASET_DIR).iterdir() if p.is_dir()}
+    frames: dict[str, Frame] = {}
+    official: dict[str, list[str]] = {}
+    lines: dict[str, list[SplitLine]] = {}
+    files: dict[str, dict] = {}
+    sources = [{"raw_root": str(raw_root.resolve())}]
+    for spec in OFFICIAL_FILES:
+        path = split_paths[spec.split]
+        good, bad = read_lines(path)
+        stats = files[path.name] = {"split": spec.split, "lines": len(good) + len(bad),
+                                    "sha256": _sha256(path), "skipped": Counter()}
+        sources.append({"file": path.name, "split": spec.split, "sha256": stats["sha256"],
+                        "lines": stats["lines"]})
+
+        def reject(reason: str, example: str) -> None:
+            skips.add(reason, example)
+            stats["skipped"][reason] += 1
+
+        for b in bad:
+            reject("malformed_line", b.example())
+        refs, seen, kept = [], set(), []
+        for line in good:
+            where = f"{line.file}:{line.line}: {line.frame_ref},{line.label}"
+            if not valid_label(spec.task, line.label, len(names)):
+                reject("unknown_class", where)
+            elif line.frame_ref in seen:
+                reject("duplicate_line", where)
+            elif line.video_id not in known_videos:
+                reject("unknown_video", where)
+            else:
+                seen.add(line.frame_ref)
+                refs.append(line.frame_ref)
+                kept.append(line)
+        official[spec.split], lines[spec.split] = refs, kept
+        for line in kept:
+            entry = frames.setdefault(line.frame_ref, Frame(line.video_id, line.frame))
+            entry.sources.append({"file": line.file, "line": line.line})
+    _set_labels(frames, lines, official, files, skips)
+    label_txt = _labels_from_label_txt(raw_root / LABELS_FILE, frames, len(names), skips)
+    sources.append({"file": LABELS_FILE, "sha256": _sha256(raw_root / LABELS_FILE),
+                    "lines": label_txt["lines"]})
+    sources.append({"file": CATEGORY_FILE, "sha256": _sha256(raw_root / CATEGORY_FILE)})
+    return TagInputs(raw_root, names, frames, official, lines, files, sources, label_txt)
+
+
+def _set_labels(frames, lines, official, files, skips) -> None:
+    """Material from the material lists, roughness from the rough lists. A frame whose lists
+    contradict each other (e.g. material 3 in train.txt, 5 in test.txt) gets no sample."""
+    values: dict[str, dict[str, set[int]]] = defaultdict(lambda: defaultdict(set))
+    task_of = {s.split: s.task for s in OFFICIAL_FILES}
+    for split, split_lines in lines.items():
+        for line in split_lines:
+            values[line.frame_ref][task_of[split]].add(line.label)
+    contradicted = {ref for ref, tasks in values.items() if any(len(v) > 1 for v in tasks.values())}
+    for ref, tasks in values.items():
+        if ref not in contradicted:
+            frames[ref].material = next(iter(tasks["material"]), None)
+            frames[ref].rough = next(iter(tasks["rough"]), None)
+    if not contradicted:
+        return
+    for split, split_lines in lines.items():
+        file = next(name for name, st in files.items() if st["split"] == split)
+        for line in split_lines:
+            if line.frame_ref in contradicted:
+                skips.add("conflicting_labels", f"{line.file}:{line.line}: {line.frame_ref}")
+                files[file]["skipped"]["conflicting_labels"] += 1
+        lines[split] = [ln for ln in split_lines if ln.frame_ref not in contradicted]
+        official[split] = [r for r in official[split] if r not in contradicted]
+    for ref in contradicted:
+        del frames[ref]
+
+
+def _labels_from_label_txt(path: Path, frames: dict[str, Frame], num_materials: int,
+                           skips: SkipLog) -> dict:
+    """label.txt gives the material of frames that only the rough lists name; where it disagrees
+    with a material list, the list wins (and the disagreement is reported)."""
+    good, bad = read_lines(path)
+    for b in bad:
+        skips.add("malformed_line", b.example())
+    filled = disagree = unknown = 0
+    for line in good:
+        if line.label != INCONCLUSIVE and not 0 <= line.label < num_materials:
+            skips.add("unknown_class", f"{line.file}:{line.line}: {line.frame_ref},{line.label}")
+            unknown += 1
+            continue
+        entry = frames.get(line.frame_ref)
+        if entry is None or line.label == INCONCLUSIVE:
+            continue
+        if entry.material is None:
+            entry.material = line.label
+            filled += 1
+        elif entry.material != line.label:
+            disagree += 1
+    return {"lines": len(good) + len(bad), "malformed": len(bad), "unknown_class": unknown,
+            "materials_filled": filled, "disagreements": disagree}
