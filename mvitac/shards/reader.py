@@ -14,12 +14,16 @@ import os
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
-import webdataset as wds
 from braceexpand import braceexpand
 
 from . import schema
+
+if TYPE_CHECKING:
+    import webdataset as wds
 
 
 class UnsafeFieldError(ValueError):
@@ -132,6 +136,9 @@ def shard_pipeline(
       batches), the same on every rank.
     - ``fields``: decode only these fields; ``map_fn`` runs on each decoded sample.
     """
+    import webdataset as wds  # here, not at the top: it imports torch (~0.9 GB peak RSS), which
+    # the converters (and their worker processes) never need
+
     urls = expand_urls(urls)
     if resampled:
         stages = [wds.ResampledShards(urls, seed=seed, worker_seed=_worker_seed, deterministic=True)]
