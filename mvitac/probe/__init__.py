@@ -1,0 +1,12 @@
+"""``mvitac-probe``: linear probing of frozen encoders (and the supervised baseline) on the
+paper's four downstream tasks.
+
+- ``probe(config: ProbeConfig) -> dict``: run from code (the demo); also writes results.json.
+- ``main``: the ``mvitac-probe`` command (``mvitac.probe.cli``).
+"""
+
+from .config import ProbeConfig, ProbeError
+from .run import RESULTS, probe
+from .tasks import TASKS, Task, get_task
+
+__all__ = ["probe", "ProbeConfig", "ProbeError", "RESULTS", "TASKS", "Task", "get_task"]

@@ -1,0 +1,83 @@
+"""The frozen encoders a probe reads: an exported ``encoders.pt``, or the no-pre-training
+baselines ``random`` and ``imagenet``; plus the check that probing left them unchanged.
+
+Each resolved pair carries an *identity* (file sha256, or arch + seed, or the ImageNet weights'
+sha256) that keys the feature cache, so a changed encoder can never hit a stale cache entry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from ..encoders import EncoderLoadError, load_encoders
+from ..model import InitError, imagenet_weights_path, initial_backbone
+from ..shards.tario import sha256_file
+from .config import ProbeError
+
+BASELINES = ("random", "imagenet")
+
+
+@dataclass
+class Encoders:
+    vision: nn.Module
+    tactile: nn.Module
+    source: dict  # json: kind, path/sha256 or arch/seed, meta
+
+    def identity(self, modality: str) -> dict:
+        """What determines the weights of the ``modality`` backbone (for cache keys)."""
+        return {**{k: v for k, v in self.source.items() if k != "meta"}, "modality": modality}
+
+    def backbone(self, modality: str) -> nn.Module:
+        return self.vision if modality == "vision" else self.tactile
+
+
+def resolve_encoders(spec: str, tactile_channels: int, arch: str = "resnet18",
+                     seed: int = 0) -> Encoders:
+    """Load ``spec`` (path / random / imagenet) as two frozen backbones in ``eval()``."""
+    if spec in BASELINES:
+        try:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                vision = initial_backbone(spec, arch, 3, "vision")
+                tactile = initial_backbone(spec, arch, tactile_channels, "tactile")
+        except (InitError, ValueError) as exc:
+            raise ProbeError(str(exc)) from None
+        source = {"kind": spec, "arch": arch, "tactile_channels": tactile_channels}
+        if spec == "random":
+            source["seed"] = seed
+        else:
+            source["sha256"] = sha256_file(imagenet_weights_path())
+    else:
+        try:
+            vision, tactile, meta = load_encoders(Path(spec))
+        except EncoderLoadError as exc:
+            raise ProbeError(str(exc)) from None
+        if meta["tactile_channels"] != tactile_channels:
+            raise ProbeError(f"{spec}: its tactile encoder takes {meta['tactile_channels']} "
+                             f"channels, this task needs {tactile_channels}")
+        source = {"kind": "file", "path": str(Path(spec).resolve()), "sha256": sha256_file(spec),
+                  "arch": meta["arch"], "meta": meta}
+    for net in (vision, tactile):
+        net.requires_grad_(False).eval()
+    return Encoders(vision, tactile, source)
+
+
+def snapshot(module: nn.Module) -> dict[str, torch.Tensor]:
+    """Copies of every parameter and buffer (BatchNorm running stats included)."""
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def changed_keys(module: nn.Module, before: dict[str, torch.Tensor]) -> list[str]:
+    after = module.state_dict()
+    return sorted(k for k in before if not torch.equal(before[k], after[k].detach().to(before[k].device)))
+
+
+def assert_unchanged(module: nn.Module, before: dict[str, torch.Tensor], what: str) -> None:
+    """Raise if probing changed a frozen backbone (the published probe's BatchNorm drift)."""
+    changed = changed_keys(module, before)
+    if changed:
+        raise RuntimeError(f"the frozen {what} encoder changed during probing: {changed[:8]}")

@@ -1,0 +1,244 @@
+"""Frozen-encoder features of a shard set, extracted once and cached on disk.
+
+Extraction runs each backbone in ``eval()`` under ``torch.no_grad()`` on the deterministic test
+transform (resize 256-scaled → center crop → normalise), so BatchNorm uses its running statistics
+and never updates them, and dropout (if a backbone has any) is off.
+
+The cache holds one entry per *stream* (tactile or vision backbone) and shard set: a float32
+``.npy`` (read with ``allow_pickle=False``) and a ``.json`` with the sample keys, their labels
+(the sample json) and how many samples the phase filter excluded. The entry's name is a sha256 of
+everything the features depend on: the backbone's identity (encoder file sha256, or baseline arch
+and seed), every shard's sha256, the transform and image size, and the fields and phase read.
+Remote shards (URLs) cannot be hashed, so they are never cached.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import tarfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+import webdataset as wds
+from torch import nn
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from ..augment import resize_size, test_transform
+from ..shards import schema
+from ..shards.reader import decode_sample, tactile_image
+from ..shards.tario import sha256_file, write_bytes_atomic
+from .config import ProbeError
+from .tasks import Task
+
+CACHE_FORMAT = 1
+STREAMS = ("tactile", "vision")
+
+
+@dataclass
+class FeatureSet:
+    """Features of the samples of a shard set that the task reads, sorted by key."""
+
+    keys: list[str]
+    metas: list[dict]  # each sample's json
+    features: dict[str, np.ndarray] = field(default_factory=dict)  # stream -> N×D float32
+    excluded: dict[str, int] = field(default_factory=dict)  # reason -> count (phase filter)
+    cache: dict[str, str] = field(default_factory=dict)  # stream -> "hit" | "miss" | "off"
+
+
+def is_remote(url: str) -> bool:
+    url = str(url)
+    return "://" in url or url.startswith("pipe:")
+
+
+def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
+    """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards."""
+    out = []
+    for url in urls:
+        if is_remote(url):
+            out.append({"url": url, "sha256": None})
+        elif not Path(url).is_file():
+            raise ProbeError(f"no shard at {url}")
+        else:
+            out.append({"url": str(url), "sha256": sha256_file(url)})
+    return out
+
+
+def count_samples(urls: Sequence[str]) -> int | None:
+    """Samples in local shards, from the tar headers (for the progress bar)."""
+    if any(is_remote(u) for u in urls):
+        return None
+    total = 0
+    for url in urls:
+        with tarfile.open(url, mode="r:") as tar:
+            total += len({name.rsplit("/", 1)[-1].partition(".")[0] for name in tar.getnames()})
+    return total
+
+
+def extraction_options(task: Task, image_size: int) -> dict:
+    """What, besides weights and shards, the features depend on."""
+    return {"transform": "test_transform: resize (square) + center crop + ImageNet normalise",
+            "image_size": image_size, "resize": resize_size(image_size), "phase": task.phase,
+            "tactile_fields": list(task.tactile_fields)}
+
+
+def cache_key(identity: dict, fingerprints: list[dict], options: dict, stream: str) -> str | None:
+    if any(f["sha256"] is None for f in fingerprints):
+        return None
+    blob = json.dumps({"format": CACHE_FORMAT, "stream": stream, "encoder": identity,
+                       "shards": [f["sha256"] for f in fingerprints], "options": options},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+class _Prepare:
+    """Raw sample → {key, meta, images | None}; runs in DataLoader workers. Samples of another
+    phase are passed on without their images (decoded lazily) so the main process counts them."""
+
+    def __init__(self, task: Task, streams: Sequence[str], image_size: int):
+        self.task, self.streams = task, tuple(streams)
+        self.transform = test_transform(image_size)
+
+    def __call__(self, raw: dict) -> dict:
+        key = raw["__key__"]
+        if schema.META not in raw:
+            raise ProbeError(f"sample {key!r} in {raw.get('__url__')} has no json")
+        meta = json.loads(raw[schema.META])
+        if self.task.phase is not None and meta.get("phase") != self.task.phase:
+            return {"key": key, "meta": meta, "images": None}
+        needed = set(self.task.tactile_fields) | ({schema.VISION} if "vision" in self.streams else set())
+        missing = sorted(needed - set(raw))
+        if missing:
+            raise ProbeError(f"sample {key!r} in {raw.get('__url__')} lacks {', '.join(missing)} "
+                             f"(task {self.task.name} reads {self.task.dataset} shards)")
+        decoded = decode_sample(raw, sorted(needed))
+        images = {}
+        for stream in self.streams:
+            image = decoded[schema.VISION] if stream == "vision" else tactile_image(decoded)
+            images[stream] = self.transform(image)
+        return {"key": key, "meta": meta, "images": images}
+
+
+def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task: Task,
+                     image_size: int, batch_size: int = 64, device="cpu", workers: int = 0,
+                     progress: bool = True) -> FeatureSet:
+    """Run each ``backbones[stream]`` over the task's samples of ``urls`` (eval, no grad)."""
+    streams, urls = list(backbones), [str(u) for u in urls]
+    for net in backbones.values():
+        net.eval()
+    pipeline = wds.DataPipeline(wds.SimpleShardList(list(urls)), wds.split_by_worker,
+                                wds.tarfile_to_samples(), wds.map(_Prepare(task, streams, image_size)))
+    loader = DataLoader(pipeline, batch_size=None, num_workers=workers)
+    keys, metas, chunks, pending = [], [], {s: [] for s in streams}, []
+    excluded: dict[str, int] = {}
+
+    def flush():
+        with torch.no_grad():
+            for stream in streams:
+                batch = torch.stack([p["images"][stream] for p in pending]).to(device)
+                chunks[stream].append(backbones[stream](batch).float().cpu().numpy())
+        pending.clear()
+
+    bar = tqdm(total=count_samples(urls), desc="features", unit="sample", disable=not progress,
+               leave=False)
+    for item in _reraise_one_line(loader):
+        bar.update(1)
+        if item["images"] is None:
+            reason = f"phase is {item['meta'].get('phase')!r}, task {task.name} uses {task.phase!r}"
+            excluded[reason] = excluded.get(reason, 0) + 1
+            continue
+        keys.append(item["key"])
+        metas.append(item["meta"])
+        pending.append(item)
+        if len(pending) >= batch_size:
+            flush()
+    if pending:
+        flush()
+    bar.close()
+    if len(set(keys)) != len(keys):
+        raise ProbeError(f"duplicate sample keys in {list(urls)[:3]}...")
+    order = np.argsort(np.array(keys, dtype=object), kind="stable") if keys else np.array([], int)
+    features = {}
+    for stream in streams:
+        dim = getattr(backbones[stream], "out_dim", 0)
+        stacked = np.concatenate(chunks[stream]) if chunks[stream] else np.zeros((0, dim), np.float32)
+        features[stream] = np.ascontiguousarray(stacked[order], dtype=np.float32)
+    return FeatureSet([keys[i] for i in order], [metas[i] for i in order], features,
+                      dict(sorted(excluded.items())))
+
+
+def _reraise_one_line(loader):
+    """A ProbeError raised in a DataLoader worker arrives wrapped with the worker's traceback;
+    keep the message only."""
+    try:
+        yield from loader
+    except ProbeError as exc:
+        lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
+        raise ProbeError(lines[-1].split("ProbeError: ", 1)[-1]) from None
+
+
+def _save_entry(cache_dir: Path, key: str, features: np.ndarray, fs: FeatureSet, info: dict) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, features, allow_pickle=False)
+    write_bytes_atomic(cache_dir / f"{key}.npy", buffer.getvalue())
+    record = {"format": CACHE_FORMAT, **info, "keys": fs.keys, "metas": fs.metas,
+              "excluded": fs.excluded}
+    write_bytes_atomic(cache_dir / f"{key}.json", json.dumps(record, sort_keys=True).encode())
+
+
+def _load_entry(cache_dir: Path, key: str):
+    npy, meta = cache_dir / f"{key}.npy", cache_dir / f"{key}.json"
+    if not (npy.is_file() and meta.is_file()):
+        return None
+    record = json.loads(meta.read_text())
+    features = np.load(npy, allow_pickle=False)
+    if record.get("format") != CACHE_FORMAT or len(features) != len(record["keys"]):
+        return None
+    return features, record
+
+
+def load_features(backbones: dict[str, nn.Module], identities: dict[str, dict],
+                  urls: Sequence[str], task: Task, image_size: int, cache_dir: Path | None,
+                  fingerprints: list[dict] | None = None, **extract_kwargs) -> FeatureSet:
+    """Features of ``urls`` for every stream, from the cache where present; the streams that
+    miss are extracted in one pass and stored."""
+    urls = [str(u) for u in urls]
+    fingerprints = fingerprints if fingerprints is not None else shard_fingerprints(urls)
+    options = extraction_options(task, image_size)
+    keys = {s: (cache_key(identities[s], fingerprints, options, s) if cache_dir else None)
+            for s in backbones}
+    hits = {}
+    for stream, key in keys.items():
+        entry = _load_entry(Path(cache_dir), key) if key else None
+        if entry is not None:
+            hits[stream] = entry
+    records = [r for _, r in hits.values()]
+    if any(r["keys"] != records[0]["keys"] for r in records):
+        hits = {}  # entries disagree on the samples: recompute everything
+    missing = {s: net for s, net in backbones.items() if s not in hits}
+    if missing:
+        fs = extract_features(missing, urls, task, image_size, **extract_kwargs)
+        if hits and next(iter(hits.values()))[1]["keys"] != fs.keys:
+            raise ProbeError("cached features and the shards disagree on the samples; clear "
+                             f"{cache_dir}")
+    else:
+        first = next(iter(hits.values()))[1]
+        fs = FeatureSet(first["keys"], first["metas"], {}, first["excluded"])
+    for stream in backbones:
+        if stream in hits:
+            fs.features[stream] = hits[stream][0]
+            fs.cache[stream] = "hit"
+        elif keys[stream]:
+            Path(cache_dir).mkdir(parents=True, exist_ok=True)
+            _save_entry(Path(cache_dir), keys[stream], fs.features[stream], fs,
+                        {"stream": stream, "encoder": identities[stream], "shards": fingerprints,
+                         "options": options})
+            fs.cache[stream] = "miss"
+        else:
+            fs.cache[stream] = "off"
+    return fs

@@ -1,0 +1,156 @@
+"""``probe(config) -> results``: one task, one modality, one encoder pair, several seeds.
+
+Order of work: resolve and freeze the encoders → features of train and test (cached) → labels
+(null labels excluded and counted) → optional validation split by episode → one linear classifier
+per seed → test accuracy of the selected (final or best-validation) epoch, evaluated once →
+check that the encoders did not change → results.json.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..shards.reader import expand_urls
+from ..shards.tario import write_bytes_atomic
+from . import evaluate
+from .backbones import assert_unchanged, resolve_encoders, snapshot
+from .config import ProbeConfig, ProbeError, resolve_device
+from .features import load_features, shard_fingerprints
+from .linear import LinearOptions, predict, train_linear
+from .tasks import check_modality, get_task, task_labels
+from .validation import carve_validation
+
+RESULTS = "results.json"
+RESULTS_FORMAT = 1
+OBJECTIVE_METHODS = {"mvitac": "MViTac", "inter": "inter-modal only (SSVTP-style)",
+                     "intra": "intra-modal only"}
+BASELINE_METHODS = {"random": "random init", "imagenet": "ImageNet"}
+
+
+def method_name(config: ProbeConfig, encoder_meta: dict | None) -> str:
+    """The table's row label: given, or derived from the encoders (objective of the run)."""
+    if config.method:
+        return config.method
+    if config.supervised:
+        return "supervised"
+    if config.encoders in BASELINE_METHODS:
+        return BASELINE_METHODS[config.encoders]
+    objective = (encoder_meta or {}).get("objective", "mvitac")
+    return OBJECTIVE_METHODS.get(objective, objective)
+
+
+def expand(specs: list[str], what: str) -> list[str]:
+    try:
+        return expand_urls(specs)
+    except FileNotFoundError as exc:
+        raise ProbeError(f"--{what}: {exc}") from None
+
+
+def split_summary(fingerprints, labels, excluded, episodes, num_classes) -> dict:
+    return {"shards": fingerprints, "count": len(labels), "excluded": excluded,
+            "class_counts": evaluate.class_counts(np.asarray(labels), num_classes),
+            "episodes": len(set(episodes))}
+
+
+def probe(config: ProbeConfig) -> dict:
+    """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
+    try:
+        task = get_task(config.task)
+        check_modality(config.modality)
+    except ValueError as exc:
+        raise ProbeError(str(exc)) from None
+    if not config.seeds:
+        raise ProbeError("--seeds: give at least one seed")
+    train_urls, test_urls = expand(config.train, "train"), expand(config.test, "test")
+    device = resolve_device(config.device)
+    if config.supervised:
+        from .supervised import probe_supervised
+
+        return finish(config, probe_supervised(config, task, train_urls, test_urls, device))
+    encoders = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
+                                config.encoder_seed)
+    before = {m: snapshot(encoders.backbone(m)) for m in ("vision", "tactile")}
+    streams = ["tactile"] + (["vision"] if "vision" in config.modality else [])
+    backbones = {s: encoders.backbone(s).to(device) for s in streams}
+    identities = {s: encoders.identity(s) for s in streams}
+    sets, summaries = {}, {}
+    for name, urls in (("train", train_urls), ("test", test_urls)):
+        fingerprints = shard_fingerprints(urls)
+        fs = load_features(backbones, identities, urls, task, config.image_size,
+                           config.resolved_cache_dir(), fingerprints=fingerprints,
+                           batch_size=config.extract_batch_size, device=device,
+                           workers=config.workers, progress=config.progress)
+        try:
+            idx, labels, null = task_labels(fs.metas, task, f" in --{name}")
+        except ValueError as exc:
+            raise ProbeError(str(exc)) from None
+        if not idx:
+            raise ProbeError(f"--{name}: no sample has a {task.label} label")
+        x = np.concatenate([fs.features[s][idx] for s in streams], axis=1)
+        episodes = [fs.metas[i]["episode"] for i in idx]
+        sets[name] = (x, np.asarray(labels, np.int64), episodes)
+        summaries[name] = split_summary(fingerprints, labels, {**fs.excluded, **null}, episodes,
+                                        task.num_classes)
+        summaries[name]["feature_cache"] = fs.cache
+    (x_train, y_train, ep_train), (x_test, y_test, ep_test) = sets["train"], sets["test"]
+    validation = None
+    if config.val_fraction:
+        val_mask = carve_validation(ep_train, config.val_fraction)
+        validation = (x_train[val_mask], y_train[val_mask])
+        val_episodes = sorted(set(np.asarray(ep_train, object)[val_mask].tolist()))
+        x_train, y_train = x_train[~val_mask], y_train[~val_mask]
+        summaries["train"].update(count=len(y_train), class_counts=evaluate.class_counts(
+            y_train, task.num_classes), episodes=len(set(ep_train) - set(val_episodes)))
+        summaries["validation"] = {"fraction": config.val_fraction, "count": int(val_mask.sum()),
+                                   "episode_ids": val_episodes}
+    options = LinearOptions(config.epochs, config.lr, config.batch_size, config.dropout)
+    per_seed = []
+    for seed in config.seeds:
+        trained = train_linear(x_train, y_train, task.num_classes, options, seed, validation, device)
+        predicted = predict(trained.model, x_test, device)  # the test set, once, after training
+        per_seed.append({"seed": seed, "accuracy": evaluate.top1(predicted, y_test),
+                         "per_class_accuracy": evaluate.per_class_accuracy(predicted, y_test,
+                                                                           task.num_classes),
+                         "confusion_matrix": evaluate.confusion_matrix(predicted, y_test,
+                                                                       task.num_classes),
+                         "selected_epoch": trained.selected_epoch, "history": trained.history})
+    for modality, state in before.items():
+        assert_unchanged(encoders.backbone(modality), state, modality)
+    results = {
+        "encoders": {"spec": config.encoders, **encoders.source},
+        "feature_dim": int(x_train.shape[1]),
+        "epoch_selection": trained.rule,
+        "encoders_unchanged": True,
+        **summaries,
+        "episodes_shared_by_train_and_test": len(set(ep_train) & set(ep_test)),
+        "chance": evaluate.chance_rate(y_test, task.num_classes),
+        "per_seed": per_seed,
+    }
+    return finish(config, results, task, encoders.source.get("meta"))
+
+
+def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> dict:
+    """Common fields, the seed summary, and results.json."""
+    task = task or get_task(config.task)
+    per_seed = results["per_seed"]
+    ordered = {
+        "format": RESULTS_FORMAT, "tool_version": __version__,
+        "task": task.name, "dataset": task.dataset, "label": task.label,
+        "classes": list(task.class_names), "num_classes": task.num_classes,
+        "modality": config.modality, "method": method_name(config, encoder_meta),
+        "supervised": config.supervised,
+        "accuracy": {**evaluate.mean_std([r["accuracy"] for r in per_seed]),
+                     "per_seed": [r["accuracy"] for r in per_seed], "seeds": list(config.seeds)},
+        "per_class_accuracy": evaluate.mean_per_class([r["per_class_accuracy"] for r in per_seed]),
+        **results,
+        "options": config.to_dict(),
+    }
+    if config.out:
+        out = Path(config.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(out / RESULTS, (json.dumps(ordered, indent=2) + "\n").encode())
+    return ordered

@@ -1,0 +1,201 @@
+"""The supervised baseline (``mvitac-probe --supervised``): ResNet-18(s) trained end to end with
+labels, the paper's "pair of ResNet-18 encoders that independently generate tactile and visual
+representations, which are subsequently concatenated and directly subjected to the classification".
+
+The backbones start from ``--encoders`` (``imagenet``, as in the paper's baselines; ``random``; or an
+encoders.pt to fine-tune) and train with the same augmentations as pre-training (grayscale off for
+6-channel grasp data), in ``train()``; evaluation uses the test transform in ``eval()``. Epoch
+selection follows the probe's rule: final epoch, or best accuracy on a validation split carved
+from train by episode; the test set is evaluated once, at the end.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Sequence
+
+import numpy as np
+import torch
+import webdataset as wds
+from torch import nn
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from ..augment import GRAYSCALE_P, test_transform, train_transform
+from ..shards import schema
+from ..shards.reader import decode_sample, tactile_image
+from . import evaluate
+from .backbones import resolve_encoders
+from .config import ProbeConfig, ProbeError
+from .features import shard_fingerprints
+from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier
+from .tasks import Task, task_labels
+from .validation import carve_validation
+
+
+class SupervisedNet(nn.Module):
+    """Tactile backbone (+ vision backbone) → concatenated features → dropout + Linear."""
+
+    def __init__(self, tactile: nn.Module, vision: nn.Module | None, num_classes: int,
+                 dropout: float):
+        super().__init__()
+        self.tactile, self.vision = tactile, vision
+        dim = tactile.out_dim + (vision.out_dim if vision is not None else 0)
+        self.head = LinearClassifier(dim, num_classes, dropout)
+
+    def forward(self, tactile: torch.Tensor, vision: torch.Tensor | None = None) -> torch.Tensor:
+        features = self.tactile(tactile)
+        if self.vision is not None:
+            features = torch.cat([features, self.vision(vision)], dim=1)
+        return self.head(features)
+
+
+def scan_labels(urls: Sequence[str], task: Task, where: str) -> tuple[dict[str, int], dict, dict]:
+    """({key: label} of the usable samples, {key: episode}, {reason: count} excluded), from the
+    json of every sample (images are not decoded)."""
+    metas, excluded = [], {}
+    for raw in wds.DataPipeline(wds.SimpleShardList(list(urls)), wds.tarfile_to_samples()):
+        meta = json.loads(raw[schema.META])
+        if task.phase is not None and meta.get("phase") != task.phase:
+            reason = f"phase is {meta.get('phase')!r}, task {task.name} uses {task.phase!r}"
+            excluded[reason] = excluded.get(reason, 0) + 1
+            continue
+        metas.append(meta)
+    try:
+        idx, labels, null = task_labels(metas, task, where)
+    except ValueError as exc:
+        raise ProbeError(str(exc)) from None
+    keys = [metas[i]["key"] for i in idx]
+    episodes = {k: metas[i]["episode"] for k, i in zip(keys, idx)}
+    return dict(zip(keys, labels)), episodes, dict(sorted({**excluded, **null}.items()))
+
+
+class _Prepare:
+    """Raw sample → (tactile, vision or empty, label), or None for samples outside ``labels``."""
+
+    def __init__(self, labels: dict[str, int], transform, with_vision: bool):
+        self.labels, self.transform, self.with_vision = labels, transform, with_vision
+
+    def __call__(self, raw: dict):
+        label = self.labels.get(raw["__key__"])
+        if label is None:
+            return None
+        fields = [f for f in raw if f.endswith(("jpg", "jpeg", "png"))]
+        decoded = decode_sample(raw, fields)
+        vision = self.transform(decoded[schema.VISION]) if self.with_vision else torch.zeros(0)
+        return self.transform(tactile_image(decoded)), vision, label
+
+
+def _collate(items):
+    tactile, vision, labels = zip(*items)
+    return torch.stack(tactile), torch.stack(vision), torch.tensor(labels)
+
+
+def _loader(urls, labels, transform, with_vision, batch_size, workers, shuffle_seed=None):
+    stages = [wds.SimpleShardList(list(urls))]
+    if shuffle_seed is not None:
+        stages.append(wds.shuffle(len(urls), initial=len(urls), seed=shuffle_seed))
+    stages += [wds.split_by_worker, wds.tarfile_to_samples()]
+    if shuffle_seed is not None:
+        stages.append(wds.shuffle(1000, initial=100, seed=shuffle_seed))
+    stages += [wds.map(_Prepare(labels, transform, with_vision)),
+               wds.batched(batch_size, collation_fn=_collate, partial=True)]
+    return DataLoader(wds.DataPipeline(*stages), batch_size=None, num_workers=workers)
+
+
+def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:
+    model.eval()
+    predicted, labels = [], []
+    with torch.no_grad():
+        for tactile, vision, y in loader:
+            logits = model(tactile.to(device), vision.to(device) if model.vision is not None else None)
+            predicted.append(logits.argmax(1).cpu().numpy())
+            labels.append(y.numpy())
+    return np.concatenate(predicted), np.concatenate(labels)
+
+
+def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val_labels,
+                     test_labels, train_urls, test_urls, seed: int, device) -> dict:
+    with_vision = "vision" in config.modality
+    grayscale = 0.0 if task.tactile_channels == 6 else GRAYSCALE_P
+    evaluation = test_transform(config.image_size)
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(seed)
+        model = SupervisedNet(copy.deepcopy(initial.tactile).requires_grad_(True),
+                              copy.deepcopy(initial.vision).requires_grad_(True) if with_vision else None,
+                              task.num_classes, config.dropout).to(device)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, **PAPER_ADAM)
+        loss_fn = nn.CrossEntropyLoss()
+        best_acc, best_state, history = -1.0, None, []
+        selected = config.epochs
+        for epoch in tqdm(range(1, config.epochs + 1), desc=f"supervised seed {seed}",
+                          disable=not config.progress, leave=False):
+            model.train()
+            total, count = 0.0, 0
+            loader = _loader(train_urls, train_labels, train_transform(config.image_size, grayscale),
+                             with_vision, config.batch_size, config.workers,
+                             shuffle_seed=seed * 100_003 + epoch)
+            for tactile, vision, y in loader:
+                logits = model(tactile.to(device), vision.to(device) if with_vision else None)
+                loss = loss_fn(logits, y.to(device))
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                total, count = total + loss.item() * len(y), count + len(y)
+            record = {"epoch": epoch, "train_loss": total / max(count, 1)}
+            if val_labels:
+                pred, y = _evaluate(model, _loader(train_urls, val_labels, evaluation, with_vision,
+                                                   config.batch_size, config.workers), device)
+                record["val_accuracy"] = evaluate.top1(pred, y)
+                if record["val_accuracy"] > best_acc:
+                    best_acc, selected = record["val_accuracy"], epoch
+                    best_state = copy.deepcopy(model.state_dict())
+            history.append(record)
+        if best_state is not None:
+            model.load_state_dict(best_state)
+        predicted, y_test = _evaluate(model, _loader(test_urls, test_labels, evaluation, with_vision,
+                                                     config.batch_size, config.workers), device)
+    return {"seed": seed, "accuracy": evaluate.top1(predicted, y_test),
+            "per_class_accuracy": evaluate.per_class_accuracy(predicted, y_test, task.num_classes),
+            "confusion_matrix": evaluate.confusion_matrix(predicted, y_test, task.num_classes),
+            "selected_epoch": selected, "history": history}
+
+
+def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, device) -> dict:
+    """The supervised baseline's results (same fields as the linear probe's)."""
+    initial = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
+                               config.encoder_seed)
+    train_labels, train_episodes, train_excluded = scan_labels(train_urls, task, " in --train")
+    test_labels, test_episodes, test_excluded = scan_labels(test_urls, task, " in --test")
+    for name, labels in (("train", train_labels), ("test", test_labels)):
+        if not labels:
+            raise ProbeError(f"--{name}: no sample has a {task.label} label")
+    summaries = {}
+    val_labels = {}
+    if config.val_fraction:
+        keys = sorted(train_labels)
+        mask = carve_validation([train_episodes[k] for k in keys], config.val_fraction)
+        val_labels = {k: train_labels[k] for k, m in zip(keys, mask) if m}
+        train_labels = {k: v for k, v in train_labels.items() if k not in val_labels}
+        summaries["validation"] = {"fraction": config.val_fraction, "count": len(val_labels),
+                                   "episode_ids": sorted({train_episodes[k] for k in val_labels})}
+    for name, urls, labels, episodes, excluded in (
+            ("train", train_urls, train_labels, train_episodes, train_excluded),
+            ("test", test_urls, test_labels, test_episodes, test_excluded)):
+        summaries[name] = {"shards": shard_fingerprints(urls), "count": len(labels),
+                           "excluded": excluded,
+                           "class_counts": evaluate.class_counts(np.array(list(labels.values())),
+                                                                 task.num_classes),
+                           "episodes": len({episodes[k] for k in labels})}
+    per_seed = [train_supervised(config, task, initial, train_labels, val_labels, test_labels,
+                                 train_urls, test_urls, seed, device) for seed in config.seeds]
+    return {
+        "encoders": {"spec": config.encoders, "role": "initialisation, trained end to end",
+                     **initial.source},
+        "epoch_selection": BEST_VALIDATION if val_labels else FINAL_EPOCH,
+        **summaries,
+        "episodes_shared_by_train_and_test": len(set(train_episodes.values()) & set(test_episodes.values())),
+        "chance": evaluate.chance_rate(np.array(list(test_labels.values())), task.num_classes),
+        "per_seed": per_seed,
+    }
