@@ -141,8 +141,11 @@ def command(ctx: click.Context, **options) -> None:
 
 def _one_line(exc: Exception) -> str:
     # errors raised in a DataLoader worker arrive wrapped with the worker's traceback
-    lines = [line for line in str(exc).splitlines() if line.strip()]
-    return lines[-1].strip() if lines else exc.__class__.__name__
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if not lines:
+        return exc.__class__.__name__
+    prefix = f"{exc.__class__.__module__}.{exc.__class__.__name__}: "
+    return lines[-1].removeprefix(prefix)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import re
+import tarfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +30,7 @@ from ..momentum import momentum_at, update_momentum
 from ..shards import expand_urls
 from . import checkpoint as ckpt
 from .config import TrainConfig, grayscale_probability
-from .data import count_samples, detect_tactile_channels, segment_seed, train_loader
+from .data import DataError, count_samples, detect_tactile_channels, segment_seed, train_loader
 from .metrics import LOSS_CURVE, METRICS, MetricsLog, plot_loss_curve
 
 ENCODERS = "encoders.pt"
@@ -121,6 +123,19 @@ def train_step(engine, optimizer: torch.optim.Optimizer, batch, config: TrainCon
     terms["loss"].backward()
     optimizer.step()
     return logged
+
+
+def next_batch(batches):
+    """The next batch; a shard that breaks mid-stream becomes a DataError naming the problem."""
+    try:
+        return next(batches)
+    except DataError:
+        raise
+    except (OSError, tarfile.TarError, ValueError) as exc:
+        # from a DataLoader worker the message carries the worker's traceback: keep its last line
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        last = re.sub(r"^[\w.]+(Error|Exception): ", "", lines[-1]) if lines else type(exc).__name__
+        raise DataError(f"reading the training shards failed: {last}") from None
 
 
 def _make_model(config: TrainConfig, tactile_channels: int, dist_info: DistInfo,
@@ -234,8 +249,9 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
                 for group in optimizer.param_groups:
                     group["lr"] = lr
                 m = momentum_at(step, steps, config.optim.momentum, config.optim.momentum_schedule)
+                batch = next_batch(batches)
                 try:
-                    terms = train_step(engine, optimizer, next(batches), config, device)
+                    terms = train_step(engine, optimizer, batch, config, device)
                 except NonFiniteLossError as exc:
                     kept = (f"the last good checkpoint {checkpoint_path} (step {last_saved}) is kept"
                             if last_saved is not None else "no checkpoint was written yet")

@@ -1,0 +1,125 @@
+"""The real ``mvitac-train`` command, in-process, on synthetic TAG and Calandra shards."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from mvitac.encoders import load_encoders
+from mvitac.shards import TarWriter, make_sample, schema
+from mvitac.train import main
+from mvitac.train.checkpoint import load_checkpoint
+from train_helpers import write_shards
+
+FAST = ["--image-size", "32", "--batch-size", "4", "--workers", "0", "--shuffle-buffer", "8",
+        "--init", "random", "--no-progress", "--log-every", "1"]
+
+
+def test_cli_trains_resnet18_on_tag_shards_and_writes_every_artefact(tmp_path, capsys):
+    write_shards(tmp_path / "tag", "tag", samples=16, shards=2)
+    run = tmp_path / "run"
+    code = main([str(tmp_path / "tag" / "train-{000000..000001}.tar"), "--out", str(run),
+                 "--steps", "3", "--checkpoint-every", "2", "--lambda-inter", "0.5", *FAST])
+    assert code == 0, capsys.readouterr().err
+    assert "trained 3 steps" in capsys.readouterr().out
+
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 3
+    assert {"config", "online", "momentum", "optimizer", "rng"} <= set(state)
+    assert state["config"]["objective"]["lambda_inter"] == 0.5
+    assert state["config"]["model"]["backbone"] == "resnet18"
+    assert any(k.startswith("tactile_momentum.inter.") for k in state["momentum"])
+    assert isinstance(state["rng"]["torch"], torch.Tensor)
+
+    vision, tactile, meta = load_encoders(run / "encoders.pt")
+    assert (meta["arch"], meta["vision_channels"], meta["tactile_channels"]) == ("resnet18", 3, 3)
+    torch.testing.assert_close(tactile.layer1[0].conv1.weight,
+                               state["online"]["tactile.backbone.layer1.0.conv1.weight"])
+
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2, 3]
+    for r in records:
+        assert {"loss", "loss_vv", "loss_tt", "loss_vt", "loss_tv", "lr", "momentum",
+                "samples_per_s", "epoch"} <= set(r)
+        assert r["loss"] == pytest.approx(r["loss_vv"] + r["loss_tt"]
+                                          + 0.5 * (r["loss_vt"] + r["loss_tv"]), rel=1e-5)
+    curve = cv2.imread(str(run / "loss_curve.png"))
+    assert curve is not None and curve.shape[0] > 100
+    assert json.loads((run / "config.json").read_text())["run"]["steps"] == 3
+
+
+def test_cli_on_calandra_shards_gives_six_channel_tactile_and_resumes(tmp_path, capsys):
+    write_shards(tmp_path / "cal", "calandra", samples=12, shards=2)
+    run = tmp_path / "run"
+    args = [str(tmp_path / "cal"), "--out", str(run), "--backbone", "tiny", "--objective", "inter",
+            *FAST]
+    assert main([*args, "--steps", "2"]) == 0
+    _, tactile, meta = load_encoders(run / "encoders.pt")
+    assert meta["tactile_channels"] == 6 and meta["objective"] == "inter"
+    assert tactile.features[0].in_channels == 6
+    first = json.loads((run / "config.json").read_text())
+    assert first["data"]["grayscale_p"] is None  # auto: off for 6-channel data
+
+    assert main(["--resume", str(run), "--steps", "4", "--no-progress"]) == 0
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 4
+    records = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2, 3, 4]
+    assert "loss_vv" not in records[0] and "loss_vt" in records[0]
+
+    capsys.readouterr()
+    assert main(["--resume", str(run), "--lr", "0.1"]) == 2
+    assert "--lr cannot change when resuming" in capsys.readouterr().err
+
+
+def one_line_error(capsys):
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_user_mistakes_are_one_line_errors(tmp_path, capsys, monkeypatch):
+    shards = write_shards(tmp_path / "tag", "tag", samples=8, shards=1)
+    assert main(["--out", str(tmp_path / "r"), "--steps", "1"]) == 2
+    assert "SHARDS" in capsys.readouterr().err
+    assert main([str(tmp_path / "none-*.tar"), "--out", str(tmp_path / "r"), "--steps", "1"]) == 1
+    assert "no shards match" in one_line_error(capsys)
+    assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "1",
+                 "--init", "nowhere.pt"]) == 2
+    assert "--init" in capsys.readouterr().err
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "cache"))
+    assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "1",
+                 "--image-size", "32", "--workers", "0", "--no-progress"]) == 1  # --init imagenet
+    assert "ImageNet weights not found" in one_line_error(capsys)
+    bad = tmp_path / "bad.tar"
+    bad.write_bytes(b"\0" * 100)
+    assert main([str(bad), "--out", str(tmp_path / "r"), "--steps", "1", *FAST]) == 1
+    assert "cannot read shard" in one_line_error(capsys)
+
+
+@pytest.mark.parametrize("workers", ["0", "1"])
+def test_undecodable_image_stops_training_with_one_line(tmp_path, capsys, workers):
+    with TarWriter(tmp_path / "broken.tar") as tw:
+        for i in range(4):
+            tw.write(make_sample(schema.tag_key("20220601_182052", i),
+                                 {schema.VISION: b"not a jpeg", schema.TACTILE: b"nor this"},
+                                 {"dataset": "tag", "episode": "20220601_182052"}))
+    assert main([str(tmp_path / "broken.tar"), "--out", str(tmp_path / "r"), "--steps", "2",
+                 "--backbone", "tiny", *FAST, "--workers", workers]) == 1
+    assert one_line_error(capsys) == ("Error: reading the training shards failed: "
+                                      "image bytes do not decode")
+
+
+def test_cli_nan_loss_exits_with_one_line(tmp_path, capsys, monkeypatch):
+    from mvitac.train import loop
+
+    shards = write_shards(tmp_path / "tag", "tag", samples=8, shards=1)
+    real = loop.mvitac_loss
+    monkeypatch.setattr(loop, "mvitac_loss", lambda *a, **k: {
+        name: value * float("nan") for name, value in real(*a, **k).items()})
+    assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "2",
+                 "--backbone", "tiny", *FAST]) == 1
+    err = one_line_error(capsys)
+    assert "non-finite loss at step 1" in err and "no checkpoint was written yet" in err

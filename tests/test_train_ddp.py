@@ -1,0 +1,95 @@
+"""Two CPU processes (gloo) compute what one process computes on the concatenated batch."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+from torch.nn.parallel import DistributedDataParallel
+
+from mvitac.model import MViTac, TinyCNN
+from mvitac.momentum import update_momentum
+from mvitac.train.config import TrainConfig
+from mvitac.train.loop import train_step
+from train_helpers import write_shards
+
+BATCH = 8
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def seeded_model():
+    torch.manual_seed(0)
+    return MViTac(TinyCNN(3), TinyCNN(3), projection_dim=16)
+
+
+def full_batch():
+    g = torch.Generator().manual_seed(1)
+    return [torch.randn(BATCH, 3, 24, 24, generator=g) for _ in range(4)]
+
+
+def one_step(engine, model, views):
+    config = TrainConfig()
+    config.objective.temperature = 0.2
+    # plain SGD: the step is linear in the gradient, so equal gradients show as equal weights
+    optimizer = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=0.5)
+    terms = train_step(engine, optimizer, views, config, torch.device("cpu"))
+    update_momentum(model.momentum_pairs, 0.9)
+    return terms
+
+
+def rank_main(rank, world, port, out):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(world))
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    model = seeded_model()
+    share = BATCH // world
+    local = [v[rank * share:(rank + 1) * share] for v in full_batch()]
+    terms = one_step(DistributedDataParallel(model), model, local)
+    if rank == 0:
+        torch.save({"terms": terms, "state": model.state_dict()}, out)
+    dist.destroy_process_group()
+
+
+def test_two_gloo_ranks_match_one_process_on_the_concatenated_batch(tmp_path):
+    out = tmp_path / "rank0.pt"
+    mp.spawn(rank_main, args=(2, free_port(), str(out)), nprocs=2, join=True)
+    ddp = torch.load(out, weights_only=True)
+
+    model = seeded_model()
+    single = one_step(model, model, full_batch())
+    assert set(ddp["terms"]) == set(single) == {"loss", "vv", "tt", "vt", "tv"}
+    for name, value in single.items():
+        assert abs(ddp["terms"][name] - value) < 1e-5 * max(1.0, abs(value)), name
+    for key, value in model.state_dict().items():  # same gradients → same Adam step and EMA
+        torch.testing.assert_close(ddp["state"][key], value, rtol=1e-5, atol=1e-6)
+    assert not torch.equal(model.state_dict()["vision.inter.net.0.weight"],
+                           seeded_model().state_dict()["vision.inter.net.0.weight"])
+
+
+def test_torchrun_two_processes_trains_end_to_end(tmp_path):
+    shards = write_shards(tmp_path / "shards", "tag", samples=16, shards=4)
+    run = tmp_path / "run"
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
+               "--nproc_per_node", "2", "-m", "mvitac.train.cli", str(tmp_path / "shards"),
+               "--out", str(run), "--steps", "3", "--backbone", "tiny", "--init", "random",
+               "--image-size", "32", "--batch-size", "4", "--workers", "0",
+               "--shuffle-buffer", "8", "--log-every", "1", "--no-progress", "--device", "cpu"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.count("trained 3 steps") == 1  # only rank 0 reports
+    records = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2, 3]  # written once, by rank 0
+    assert records[-1]["samples_seen"] == 3 * 4 * 2
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 3
+    assert (run / "encoders.pt").is_file() and (run / "loss_curve.png").is_file()
+    assert len(shards) == 4
