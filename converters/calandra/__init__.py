@@ -1,0 +1,1 @@
+"""Calandra "The Feeling of Success" (CoRL 2017) grasping files → mvitac shards."""

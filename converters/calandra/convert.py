@@ -1,0 +1,244 @@
+"""Calandra grasp files → mvitac shards. The engine stages one fragment per h5 file (in worker
+processes with ``--workers``) and packs them; this module only says how a file becomes samples
+and how samples map to splits.
+
+Shard layout: ``OUT/calandra/<split name>/<train|test>_<phase>-NNNNNN.tar`` (e.g.
+``OUT/calandra/mvitac-40/test_during-000000.tar``), so a probe reads the ``during`` phase alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import click
+import h5py
+
+from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
+
+from ..engine import (already_complete, manifest_name, print_summary, select_part, stage,
+                      unit_reports, write_dataset)
+from ..options import ConvertOptions, encode_jpeg, resize_short_side
+from . import h5read
+from .report import completeness, report_lines
+from .splits import CalandraSplit, load_calandra_split, published_objects, published_totals
+
+DATASET = "calandra"
+FIELDS = [schema.META, schema.TACTILE_LEFT, schema.TACTILE_RIGHT, schema.VISION]
+
+
+@dataclass(frozen=True)
+class FileJob:
+    """Everything a worker needs to convert one file (picklable)."""
+
+    path: str
+    split_name: str
+    split_of: dict  # object -> train/test
+    known_objects: frozenset
+    phases: tuple[str, ...]
+    resize: int | None
+    quality: int
+
+
+def convert_file(job: FileJob, skips: SkipLog, tick) -> Iterator[Sample]:
+    """Samples of one file, grasp by grasp in numeric index order; every bad input is a skip.
+
+    ``skips.extra`` gets the file's facts: ``readable``, ``objects`` = {name: [grasps,
+    successes]} of every labelled grasp, ``excluded`` = {name: grasps outside the split} and
+    ``samples`` = [[key, object], ...] of what was written."""
+    path = Path(job.path)
+    facts = skips.extra
+    facts.update(file=path.name, readable=False, objects={}, excluded={}, samples=[])
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as e:
+        skips.add("unreadable HDF5 file (truncated or corrupt)", f"{path.name}: {e}")
+        return
+    with h5:
+        try:
+            grasps, others = h5read.grasp_groups(h5)
+        except h5read.BadGrasp as e:
+            skips.add(e.reason, path.name)
+            return
+        except (OSError, RuntimeError) as e:
+            skips.add("unreadable HDF5 file (truncated or corrupt)", f"{path.name}: {e}")
+            return
+        facts["readable"] = True
+        for name in others:
+            skips.add("not a grasp group (want /data/i<N>)", f"{path.name}:/data/{name}")
+        for index, name in grasps:
+            yield from _grasp_samples(h5, path, index, name, job, skips, facts)
+            tick(1)
+
+
+def _grasp_samples(h5, path: Path, index: int, name: str, job: FileJob, skips: SkipLog,
+                   facts: dict) -> Iterator[Sample]:
+    where = f"{path.name}:/data/{name}"
+    try:
+        group = h5[h5read.DATA_GROUP][name]
+        obj, success = h5read.grasp_labels(group)
+    except h5read.BadGrasp as e:
+        skips.add(e.reason, f"{where} {e.detail}".strip())
+        return
+    except (OSError, RuntimeError, KeyError) as e:
+        skips.add("unreadable grasp group", f"{where}: {e}")
+        return
+    counts = facts["objects"].setdefault(obj, [0, 0])
+    counts[0] += 1
+    counts[1] += success
+    if obj not in job.known_objects:
+        skips.add("unknown object (not in splits/calandra/objects.json)", f"{where}: {obj}")
+        return
+    if obj not in job.split_of:  # a real object that this split does not use: excluded, counted
+        facts["excluded"][obj] = facts["excluded"].get(obj, 0) + 1
+        return
+    for phase, images in h5read.iter_phases(group, job.phases):
+        if isinstance(images, h5read.BadGrasp):
+            skips.add(images.reason, f"{where} {images.detail}".strip())
+            continue
+        key = schema.calandra_key(path.stem, index, phase)
+        jpegs = {field: encode_jpeg(resize_short_side(image, job.resize), job.quality)
+                 for field, image in images.items()}
+        meta = {"dataset": DATASET, "episode": obj, "object": obj, "success": success,
+                "file": path.name, "index": index, "phase": phase}
+        facts["samples"].append([key, obj])
+        yield make_sample(key, jpegs, meta)
+
+
+# --- the whole conversion ---------------------------------------------------------------------
+
+
+def find_files(raw_dir: Path) -> list[Path]:
+    files = sorted(p for p in Path(raw_dir).glob("*.h5") if p.is_file())
+    if not files:
+        raise click.ClickException(f"no .h5 files in {raw_dir} (expected calandra_corl2017_NNN.h5)")
+    for p in files:
+        try:
+            schema.calandra_key(p.stem, 0, "during")
+        except ValueError:
+            raise click.ClickException(f"file name {p.name!r} cannot be part of a sample key: "
+                                       "rename it using letters, digits, '_' and '-'") from None
+    return files
+
+
+def unit_name(path: Path, fingerprint: str) -> str:
+    """A file's staging unit; the fingerprint of the options that shape its samples makes a
+    rerun with other options restage instead of reusing fragments made differently."""
+    return f"{path.stem}-{fingerprint}"
+
+
+def count_grasps(path: Path) -> int:
+    """Grasp groups in a file (cheap: names only), for the progress bar's total."""
+    try:
+        with h5py.File(path, "r") as h5:
+            return len(h5read.grasp_groups(h5)[0])
+    except (OSError, RuntimeError, h5read.BadGrasp):
+        return 0
+
+
+def phase_splits(split: CalandraSplit, phases: Sequence[str], extras: dict[str, dict]) -> dict:
+    """``{train_during: [(unit, key, object), ...], ...}`` from the staged samples."""
+    splits = {split.phase_split(s, p): [] for s in split.splits for p in phases}
+    for unit, facts in extras.items():
+        for key, obj in facts.get("samples", []):
+            phase = key.rsplit("-", 1)[1]
+            splits[split.phase_split(split.split_of[obj], phase)].append((unit, key, obj))
+    return splits
+
+
+def check_output(dataset_dir: Path, split: str, opts: ConvertOptions) -> None:
+    """One conversion per OUT/calandra: refuse to overwrite another split set's manifest."""
+    path = dataset_dir / manifest_name(opts)
+    if not path.is_file():
+        return
+    try:
+        sets = set(json.loads(path.read_text()).get("split_sets", {}))
+    except json.JSONDecodeError:
+        return
+    if sets and sets != {split}:
+        raise click.ClickException(
+            f"{dataset_dir} already holds the split set(s) {', '.join(sorted(sets))}; convert "
+            f"--split {split} into another OUT (or remove {dataset_dir})")
+
+
+def remove_dropped_splits(directory: Path, keep: set[str], part: int | None) -> None:
+    """Shards of this part whose split is no longer produced (e.g. a phase left out on rerun)."""
+    for path in directory.glob("*.tar"):
+        m = schema.SHARD_RE.match(path.name)
+        if m and m["split"] not in keep and (m["part"] is None) == (part is None) and \
+                (part is None or m["part"] == f"{part:03d}"):
+            path.unlink()
+
+
+def excluded_summary(split: str, extras: dict[str, dict]) -> dict:
+    by_object = Counter()
+    for facts in extras.values():
+        by_object.update(facts.get("excluded", {}))
+    return {"reason": f"object not in split {split}", "grasps": sum(by_object.values()),
+            "objects": dict(sorted(by_object.items()))}
+
+
+def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[str],
+                     opts: ConvertOptions) -> dict:
+    """Convert every ``*.h5`` in ``raw_dir`` (this part's share of them) into
+    ``out/calandra``; returns the manifest. Prints the summary and the completeness report."""
+    files = find_files(raw_dir)
+    chosen = load_calandra_split(split)
+    published = published_objects()
+    phases = tuple(phases)
+    dataset_dir = schema.dataset_dir(out, DATASET)
+    options_json = {**opts.output_options(), "split": split, "phases": list(phases)}
+    part_label = f"{opts.part} of {opts.num_parts}" if opts.num_parts > 1 else None
+    check_output(dataset_dir, split, opts)
+    done = already_complete(dataset_dir, options_json, opts)
+    if done is not None:
+        click.echo(f"{dataset_dir} is already complete with these options; nothing to do")
+        _echo_report(done, published, part_label)
+        return done
+
+    shaping = {k: options_json[k] for k in ("split", "phases", "resize", "quality")}
+    fingerprint = hashlib.sha256(json.dumps(shaping, sort_keys=True).encode()).hexdigest()[:8]
+    by_unit = {unit_name(p, fingerprint): p for p in files}
+    units = select_part(list(by_unit), opts.num_parts, opts.part)
+    jobs = [(u, FileJob(str(by_unit[u]), split, chosen.split_of, frozenset(published), phases,
+                        opts.resize, opts.quality)) for u in units]
+    store = stage(dataset_dir, jobs, convert_file, opts=opts, desc="calandra", unit="grasps",
+                  total=sum(count_grasps(by_unit[u]) for u in units))
+    skips, extras = unit_reports(store, units)
+
+    manifest = new_manifest(
+        DATASET, options=options_json, fields=FIELDS,
+        sources=[{"file": by_unit[u].name, "bytes": by_unit[u].stat().st_size} for u in units],
+        labels={"success": list(schema.GRASP_NAMES), "phase": list(phases)})
+    manifest["skipped"] = skips.to_json()
+    manifest["excluded"] = excluded_summary(split, extras)
+    manifest["completeness"] = completeness(extras, published, published_totals())
+    manifest["notes"] = [
+        f"split set {split!r}: object-wise {' / '.join(chosen.splits)}; one split per phase "
+        f"({', '.join(phases)}), e.g. test_during. 'after' shows the outcome: never a probe input "
+        "for outcome prediction.",
+        "tactile_left.jpg = gelsightA, tactile_right.jpg = gelsightB, vision.jpg = kinectA_rgb; "
+        "6-channel tactile input = [A.R, A.G, A.B, B.R, B.G, B.B].",
+    ]
+    splits = phase_splits(chosen, phases, extras)
+    remove_dropped_splits(schema.shard_set_dir(out, DATASET, split), set(splits),
+                          opts.part if opts.num_parts > 1 else None)
+    manifest = write_dataset(dataset_dir, store, manifest=manifest, opts=opts, split_sets={
+        split: {"disjoint": chosen.disjoint_pairs(phases), "splits": splits}})
+    print_summary(manifest, skips)
+    _echo_report(manifest, published, part_label)
+    return manifest
+
+
+def _echo_report(manifest: dict, published: dict, part_label: str | None) -> None:
+    excluded = manifest["excluded"]
+    if excluded["grasps"]:
+        click.echo(f"excluded {excluded['grasps']:,} grasps of {len(excluded['objects'])} objects "
+                   f"outside the split (manifest.json 'excluded')")
+    for line in report_lines(manifest["completeness"], published, part_label):
+        click.echo(line)
+

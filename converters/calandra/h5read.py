@@ -1,0 +1,120 @@
+"""Lazy reading of Calandra grasp files with plain h5py: one grasp group, one phase at a time.
+
+The published loaders ``deepdish.io.load`` the whole file (~6 GB decoded); here only the three
+arrays of one (grasp, phase) are in memory at once. Shapes and dtypes are checked from the HDF5
+metadata before any pixel is decompressed.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Iterator
+
+import h5py
+import numpy as np
+
+from mvitac.shards import schema
+
+DATA_GROUP = "data"
+GRASP_RE = re.compile(r"^i(\d+)$")
+# shard field -> dataset name prefix in a grasp group (suffix: _before / _during / _after)
+CAMERAS = {schema.VISION: "kinectA_rgb", schema.TACTILE_LEFT: "gelsightA",
+           schema.TACTILE_RIGHT: "gelsightB"}
+
+
+class BadGrasp(Exception):
+    """A grasp (or one phase of it) that cannot become a sample; ``reason`` is the skip reason."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason, self.detail = reason, detail
+
+
+def grasp_groups(h5: h5py.File) -> tuple[list[tuple[int, str]], list[str]]:
+    """``([(index, name), ...] in numeric order, [names that are not grasps])`` of ``/data``.
+
+    The index is the integer in the name (``i17`` → 17): h5py lists ``i0, i1, i10, …``."""
+    if DATA_GROUP not in h5 or not isinstance(h5[DATA_GROUP], h5py.Group):
+        raise BadGrasp("no /data group in file")
+    data, grasps, others = h5[DATA_GROUP], [], []
+    for name in data:
+        m = GRASP_RE.match(name)
+        if m and data.get(name, getclass=True) is h5py.Group:
+            grasps.append((int(m[1]), name))
+        else:
+            others.append(name)
+    return sorted(grasps), others
+
+
+def as_text(value) -> str:
+    """``object_name`` as PyTables/deepdish stores it (bytes, numpy bytes, str, 1-element array)."""
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.reshape(()).item()
+    if isinstance(value, (bytes, np.bytes_)):
+        try:
+            return bytes(value).decode("utf-8").strip()
+        except UnicodeDecodeError:
+            raise BadGrasp("object_name is not text", repr(value)) from None
+    if isinstance(value, (str, np.str_)):
+        return str(value).strip()
+    raise BadGrasp("object_name is not text", f"{type(value).__name__} {value!r}")
+
+
+def as_success(value) -> int:
+    """``is_gripping``: a PyTables bool that h5py returns as uint8 (or bool) → 0 or 1."""
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.reshape(()).item()
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (int, np.integer)) and int(value) in (0, 1):
+        return int(value)
+    raise BadGrasp("is_gripping is not a bool", repr(value))
+
+
+def grasp_labels(group: h5py.Group) -> tuple[str, int]:
+    """``(object name, success)`` from the group's attributes; PyTables' own attributes
+    (CLASS, TITLE, VERSION, ...) are ignored."""
+    for attr in ("object_name", "is_gripping"):
+        if attr not in group.attrs:
+            raise BadGrasp(f"missing attribute {attr}")
+    name = as_text(group.attrs["object_name"])
+    if not name:
+        raise BadGrasp("object_name is empty")
+    return name, as_success(group.attrs["is_gripping"])
+
+
+def check_image(group: h5py.Group, dataset: str) -> h5py.Dataset:
+    """The dataset if it is an H×W×3 uint8 image, from metadata only."""
+    node = group.get(dataset)
+    if node is None:
+        raise BadGrasp(f"missing dataset {dataset.rsplit('_', 1)[0]}_<phase>", dataset)
+    if not isinstance(node, h5py.Dataset):
+        raise BadGrasp("not an image dataset", dataset)
+    if node.dtype != np.uint8:
+        raise BadGrasp("wrong dtype (want uint8)", f"{dataset} {node.dtype}")
+    if node.ndim != 3 or node.shape[2] != 3 or min(node.shape) == 0:
+        raise BadGrasp("wrong shape (want H x W x 3)", f"{dataset} {node.shape}")
+    return node
+
+
+def phase_images(group: h5py.Group, phase: str) -> dict[str, np.ndarray]:
+    """``{field: H×W×3 uint8 RGB}`` of one phase. Raises BadGrasp before reading pixels when a
+    dataset is missing or malformed, or when the two GelSights differ in shape."""
+    nodes = {field: check_image(group, f"{prefix}_{phase}") for field, prefix in CAMERAS.items()}
+    left, right = nodes[schema.TACTILE_LEFT], nodes[schema.TACTILE_RIGHT]
+    if left.shape != right.shape:
+        raise BadGrasp("GelSight A and B differ in shape", f"{phase}: {left.shape} vs {right.shape}")
+    try:
+        return {field: node[()] for field, node in nodes.items()}
+    except (OSError, ValueError, RuntimeError) as e:  # corrupt chunk, failed decompression
+        raise BadGrasp("unreadable grasp data", f"{phase}: {e}") from None
+
+
+def iter_phases(group: h5py.Group, phases) -> Iterator[tuple[str, dict | BadGrasp]]:
+    """``(phase, images)`` per phase, or ``(phase, BadGrasp)`` for a phase that cannot be read,
+    so that one bad phase does not cost the others."""
+    for phase in phases:
+        try:
+            yield phase, phase_images(group, phase)
+        except BadGrasp as e:
+            yield phase, e
