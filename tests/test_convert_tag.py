@@ -164,6 +164,15 @@ def test_published_split_for_real_video_ids(tree, tmp_path):
     for split in ("train", "test"):
         videos = manifest["split_sets"]["by_video"]["splits"][split]["episode_ids"]
         assert videos and all(published[v] == split for v in videos)
+    # Only some videos known: the published split still decides, the others are counted out.
+    unknown = real[0].replace("2022", "2023", 1)
+    rename_videos(raw, split_dir, {real[0]: unknown})
+    result, manifest = convert(raw, split_dir, tmp_path / "out2", "--split-set", "by-video")
+    assert result.exit_code == 0, result.output
+    assert manifest["tag"]["by_video"]["videos_not_covered"] == [unknown]
+    frames = {f for lines in (read_list(split_dir / n) for n in SPLIT_OF_FILE)
+              for v, f, _ in lines if v == unknown}
+    assert manifest["skipped"]["counts"] == {"video_not_in_by_video_split": len(frames)}
 
 
 def test_deterministic_across_runs_and_workers(tree, from_video, tmp_path):
@@ -178,8 +187,8 @@ def test_deterministic_across_runs_and_workers(tree, from_video, tmp_path):
     assert shards(first) == shards(second)
 
 
-def test_interrupted_run_resumes(tree, from_video, tmp_path, monkeypatch):
-    out = tmp_path / "out"
+def _interrupt(tree, out, monkeypatch) -> None:
+    """Run a conversion that dies in the middle of its third video."""
     real = tag_convert.read_video_pairs
     calls = []
 
@@ -193,17 +202,33 @@ def test_interrupted_run_resumes(tree, from_video, tmp_path, monkeypatch):
     monkeypatch.setattr(tag_convert, "read_video_pairs", dies_in_third_video)
     with pytest.raises(RuntimeError, match="power cut"):
         tag_convert.convert_tag(tree[0], out, tree[1], source="video", opts=ConvertOptions())
-    staging = out / "tag" / ".staging"
-    assert len(list(staging.glob("*.json"))) == 2  # two complete fragments, not the third
-    assert not list(staging.glob("*.tar")) or len(list(staging.glob("*.tar"))) == 2
-    assert not (out / "tag" / "manifest.json").exists()
-    assert not list((out / "tag").rglob("official/*.tar"))
     monkeypatch.setattr(tag_convert, "read_video_pairs", real)
+
+
+def test_interrupted_run_resumes(tree, from_video, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    _interrupt(tree, out, monkeypatch)
+    staging = out / "tag" / ".staging"
+    assert len(list(staging.glob("*.json"))) == 2 + 1  # two complete fragments + options marker
+    assert len(list(staging.glob("*.tar"))) == 2  # and no partial third
+    assert not (out / "tag" / "manifest.json").exists()
+    assert sorted((out / "tag").rglob("*.tar")) == sorted(staging.glob("*.tar"))  # no shard yet
     result, manifest = convert(*tree, out, "--source", "video")
     assert result.exit_code == 0 and "resuming: 2 of 6 units already staged" in result.output
     assert manifest["split_sets"] == from_video[1]["split_sets"]  # same shards, same sha256
     again, _ = convert(*tree, out, "--source", "video")
     assert again.exit_code == 0 and "already complete" in again.output
+
+
+def test_staged_videos_of_other_options_are_not_reused(tree, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    _interrupt(tree, out, monkeypatch)
+    result, manifest = convert(*tree, out, "--source", "video", "--quality", 60)
+    assert result.exit_code == 0, result.output
+    assert "staging them again" in result.output and "resuming" not in result.output
+    fresh, fresh_manifest = convert(*tree, tmp_path / "fresh", "--source", "video",
+                                    "--quality", 60)
+    assert manifest["split_sets"] == fresh_manifest["split_sets"]
 
 
 def _distinct_frames(lists, video):

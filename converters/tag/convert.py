@@ -6,6 +6,7 @@ names are staged once, then every split set selects from the staged samples.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Iterator
 
@@ -14,7 +15,8 @@ import cv2
 import numpy as np
 
 from mvitac.published_splits import load_split
-from mvitac.shards import SkipLog, make_sample, new_manifest, schema
+from mvitac.shards import FragmentStore, SkipLog, make_sample, new_manifest, schema
+from mvitac.shards.writer import STAGING
 
 from .. import engine
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
@@ -28,6 +30,8 @@ SOURCES = ("auto", "video", "frames")
 SPLIT_SETS = {"official": ("official",), "by-video": ("by_video",), "all": ("official", "by_video")}
 OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
 BY_VIDEO_FILE = "tag/by_video.json"
+STAGING_MARKER = "tag-options.json"
+STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256")  # what a fragment depends on
 
 
 # --- one video (runs in worker processes) ------------------------------------------------------
@@ -64,13 +68,19 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
         source = "frames" if has_frame_folders(video_dir) else "video"
     skips.extra.update(source=source, skipped_frames=skipped)
     resize, quality = payload["resize"], payload["quality"]
+    ticked = 0
+
+    def count(n: int) -> None:
+        nonlocal ticked
+        ticked += n
+        tick(n)
 
     def encode_bgr(bgr) -> bytes:
         rgb = resize_short_side(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), resize)
         return encode_jpeg(rgb, quality)
 
     if source == "frames":
-        for frame, vision, tactile in read_frame_files(video_dir, wanted, skip, tick):
+        for frame, vision, tactile in read_frame_files(video_dir, wanted, skip, count):
             if resize is not None:  # re-encoding only when asked to change the pixels
                 vision, tactile = (encode_bgr(cv2.imdecode(_buffer(b), cv2.IMREAD_COLOR))
                                    for b in (vision, tactile))
@@ -78,8 +88,9 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
     else:
         facts: dict = {}
         skips.extra["streams"] = facts
-        for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, tick, facts):
+        for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, count, facts):
             yield _sample(video_id, frame, encode_bgr(vision), encode_bgr(tactile), metas[frame])
+    tick(max(0, wanted[-1] + 1 - ticked))  # frames a broken video never reached
 
 
 def _buffer(data: bytes) -> np.ndarray:
@@ -139,6 +150,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         engine.print_summary(done, SkipLog.from_json(done["skipped"]))
         return done
 
+    _reset_stale_staging(dataset_dir, options)
     jobs = video_jobs(inputs, videos, source=source, opts=opts)
     total = sum(max(m["frame"] for m in p["metas"]) + 1 for _, p in jobs)
     store = engine.stage(dataset_dir, jobs, convert_video, opts=opts, desc="TAG videos",
@@ -172,6 +184,19 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
                                     opts=opts)
     engine.print_summary(manifest, skips)
     return manifest
+
+
+def _reset_stale_staging(dataset_dir: Path, options: dict) -> None:
+    """Fragments left by an interrupted run are reused only if they were made from the same
+    inputs with the same pixel options; otherwise they are made again."""
+    relevant = {k: options[k] for k in STAGING_OPTIONS}
+    marker = Path(dataset_dir) / STAGING / STAGING_MARKER
+    text = json.dumps(relevant, sort_keys=True)
+    if marker.is_file() and marker.read_text() != text:
+        click.echo("staged videos were made from other inputs or options: staging them again")
+        FragmentStore(dataset_dir).remove()
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.write_text(text)
 
 
 def _official_splits(inputs: TagInputs, staged: dict[str, set[str]]) -> dict:

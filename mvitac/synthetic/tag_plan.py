@@ -75,8 +75,10 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
     """Plan ``videos`` videos of about ``frames`` frames each.
 
     Materials are dealt to the touch segments from a seeded permutation, cycling, so every class
-    appears in several videos. The official-style material split assigns whole touches (not
-    videos) to test, per class; the rough split takes every other video and assigns whole videos.
+    appears in several videos (small sets use the first ``slots // 2`` materials only). The
+    official-style material split assigns whole touches (not videos) to test, per class; the
+    rough split takes every other video (all of them below 4 videos) and assigns whole videos,
+    at least one to each side.
     One video in three has fewer tactile than vision frames, one in three the reverse."""
     if videos < 2:
         raise ValueError("need at least 2 videos")
@@ -85,12 +87,15 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
     rng = np.random.default_rng(seed)
     ids = video_ids(videos, rng)
     slots = videos * segments
+    # Every class needs two touches or more to appear in both material lists: small sets use
+    # fewer classes.
+    materials = tuple(materials[:max(2, min(len(materials), slots // 2))])
     deal = [materials[i] for i in
             np.concatenate([rng.permutation(len(materials)) for _ in range(-(-slots // len(materials)))])]
     test_slots = _test_touches(deal[:slots], material_test_fraction, rng)
-    rough_videos = list(range(0, videos, 2))
-    rough_test = set(rng.choice(rough_videos, max(1, round(rough_test_fraction * len(rough_videos))),
-                                replace=False).tolist())
+    rough_videos = list(range(0, videos, 2)) if videos >= 4 else list(range(videos))
+    n_test = min(len(rough_videos) - 1, max(1, round(rough_test_fraction * len(rough_videos))))
+    rough_test = set(rng.choice(rough_videos, n_test, replace=False).tolist())
     plans = []
     for v, video_id in enumerate(ids):
         drop = int(rng.integers(2, 8))
