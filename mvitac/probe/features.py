@@ -96,6 +96,12 @@ def cache_key(identity: dict, fingerprints: list[dict], options: dict, stream: s
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def check_phase(meta: dict, task: Task, where) -> None:
+    if task.phase is not None and "phase" not in meta:
+        raise ProbeError(f"sample {meta.get('key')!r} in {where} has no 'phase': task {task.name} "
+                         f"needs {task.dataset} shards ({', '.join(task.tactile_fields)})")
+
+
 class _Prepare:
     """Raw sample → {key, meta, images | None}; runs in DataLoader workers. Samples of another
     phase are passed on without their images (decoded lazily) so the main process counts them."""
@@ -109,7 +115,8 @@ class _Prepare:
         if schema.META not in raw:
             raise ProbeError(f"sample {key!r} in {raw.get('__url__')} has no json")
         meta = json.loads(raw[schema.META])
-        if self.task.phase is not None and meta.get("phase") != self.task.phase:
+        check_phase(meta, self.task, raw.get("__url__"))
+        if self.task.phase is not None and meta["phase"] != self.task.phase:
             return {"key": key, "meta": meta, "images": None}
         needed = set(self.task.tactile_fields) | ({schema.VISION} if "vision" in self.streams else set())
         missing = sorted(needed - set(raw))

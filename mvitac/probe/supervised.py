@@ -28,7 +28,7 @@ from ..shards.reader import decode_sample, tactile_image
 from . import evaluate
 from .backbones import resolve_encoders
 from .config import ProbeConfig, ProbeError
-from .features import shard_fingerprints
+from .features import check_phase, shard_fingerprints
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier
 from .tasks import Task, task_labels
 from .validation import carve_validation
@@ -57,6 +57,7 @@ def scan_labels(urls: Sequence[str], task: Task, where: str) -> tuple[dict[str, 
     metas, excluded = [], {}
     for raw in wds.DataPipeline(wds.SimpleShardList(list(urls)), wds.tarfile_to_samples()):
         meta = json.loads(raw[schema.META])
+        check_phase(meta, task, raw.get("__url__"))
         if task.phase is not None and meta.get("phase") != task.phase:
             reason = f"phase is {meta.get('phase')!r}, task {task.name} uses {task.phase!r}"
             excluded[reason] = excluded.get(reason, 0) + 1

@@ -1,0 +1,212 @@
+"""``mvitac report RUN...``: merge probe results.json files into the shape of the paper's tables.
+
+Table I (Touch-and-Go): rows method × modality, columns category / hard-soft / rough-smooth.
+Table II (Calandra): rows method × modality, one column, grasp success. Each has a chance row (the
+majority-class rate of our test set) and, in separate columns marked "paper", the numbers the
+MViTac paper publishes, for reference only: they come from other code, other splits and other
+training budgets, so they are never mixed into our cells.
+
+Accuracies in results.json are fractions; the tables show percent.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from .shards.tario import write_bytes_atomic
+
+REPORT_FORMAT = 1
+MODALITY_ORDER = ("tactile", "tactile+vision")
+METHOD_ORDER = ("random init", "ImageNet", "supervised", "inter-modal only (SSVTP-style)",
+                "intra-modal only", "MViTac")
+TABLES = {
+    "table1": {"title": "Table I: material properties (Touch-and-Go), top-1 accuracy %",
+               "tasks": {"material": "Category", "hard_soft": "Hard/Soft",
+                         "rough_smooth": "Rough/Smooth"}},
+    "table2": {"title": "Table II: grasp success (Calandra, 'during' phase), top-1 accuracy %",
+               "tasks": {"grasp": "Grasping pred."}},
+}
+
+# The paper's published numbers (mvitac-paper.tex, Tables I and II), percent, verbatim.
+PAPER = {
+    "table1": [
+        ("Chance", "tactile", {"material": 18.6, "hard_soft": 66.1, "rough_smooth": 56.3}),
+        ("ResNet18 supervised", "tactile", {"material": 57.4, "hard_soft": 89.1, "rough_smooth": 79.3}),
+        ("ResNet18 supervised", "tactile+vision", {"material": 48.0, "hard_soft": 85.9, "rough_smooth": 80.0}),
+        ("TAG (CMC)", "tactile", {"material": 54.7, "hard_soft": 77.3, "rough_smooth": 79.4}),
+        ("TAG (CMC)", "tactile+vision", {"material": 68.6, "hard_soft": 87.1, "rough_smooth": 82.4}),
+        ("SSVTP (InfoNCE)", "tactile", {"material": 46.1, "hard_soft": 79.7, "rough_smooth": 75.8}),
+        ("SSVTP (InfoNCE)", "tactile+vision", {"material": 70.7, "hard_soft": 88.6, "rough_smooth": 83.6}),
+        ("MViTac", "tactile", {"material": 57.6, "hard_soft": 86.2, "rough_smooth": 82.1}),
+        ("MViTac", "tactile+vision", {"material": 74.9, "hard_soft": 91.8, "rough_smooth": 84.1}),
+    ],
+    "table2": [  # the paper probes grasping on tactile + vision ('during' samples)
+        ("TAG (CMC)", "tactile+vision", {"grasp": 56.3}),
+        ("MViTac", "tactile+vision", {"grasp": 60.3}),
+        ("Calandra et al. supervised", "tactile+vision", {"grasp": 73.1}),
+    ],
+}
+# Our method name → the paper's row that runs the same protocol.
+PAPER_EQUIVALENT = {
+    "table1": {"MViTac": "MViTac", "supervised": "ResNet18 supervised",
+               "inter-modal only (SSVTP-style)": "SSVTP (InfoNCE)", "chance": "Chance"},
+    "table2": {"MViTac": "MViTac"},
+}
+
+
+class ReportError(ValueError):
+    """Results that cannot be put in one table (named in the message)."""
+
+
+def collect_results(paths: list[Path]) -> list[tuple[Path, dict]]:
+    """results.json files given directly or found under the given folders (recursively)."""
+    found = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            files = sorted(path.rglob("results.json"))
+            if not files:
+                raise ReportError(f"no results.json under {path}")
+            found += files
+        elif path.is_file():
+            found.append(path)
+        else:
+            raise ReportError(f"no such run folder or results file: {path}")
+    out = []
+    for file in dict.fromkeys(found):
+        try:
+            result = json.loads(file.read_text())
+        except json.JSONDecodeError as exc:
+            raise ReportError(f"{file}: not json ({exc})") from None
+        missing = [k for k in ("task", "modality", "method", "accuracy", "chance", "test") if k not in result]
+        if missing:
+            raise ReportError(f"{file}: not a probe results.json (lacks {', '.join(missing)})")
+        out.append((file, result))
+    return out
+
+
+def _order(method: str, modality: str):
+    rank = METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER)
+    return rank, method, MODALITY_ORDER.index(modality) if modality in MODALITY_ORDER else 9, modality
+
+
+def _test_set(result: dict) -> list:
+    return [s.get("sha256") or s.get("url") for s in result["test"]["shards"]]
+
+
+def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) -> dict | None:
+    """One table as json: rows with our cells (mean, std, n, source) and the paper's numbers."""
+    spec = TABLES[name]
+    tasks = list(spec["tasks"])
+    runs = [(p, r) for p, r in runs if r["task"] in tasks]
+    if not runs:
+        return None
+    cells, chance, test_sets = {}, {}, {}
+    for path, r in runs:
+        slot = (r["method"], r["modality"], r["task"])
+        if slot in cells:
+            raise ReportError(f"two results for {r['method']} / {r['modality']} / {r['task']}: "
+                              f"{cells[slot]['source']} and {path} (give them distinct --method names)")
+        first = test_sets.setdefault(r["task"], (path, _test_set(r)))
+        if first[1] != _test_set(r):
+            raise ReportError(f"{r['task']}: {first[0]} and {path} were tested on different test "
+                              "shards; a table compares methods on one test set")
+        acc = r["accuracy"]
+        cells[slot] = {"mean": 100 * acc["mean"], "std": 100 * acc["std"], "n": acc["n"],
+                       "source": str(path)}
+        chance[r["task"]] = {"mean": 100 * r["chance"]["rate"], "std": 0.0, "n": 1,
+                             "test_count": r["test"]["count"]}
+    published = {(m, mod): values for m, mod, values in PAPER[name]} if paper else {}
+    equivalent = PAPER_EQUIVALENT[name]
+    rows = [{"kind": "chance", "method": "chance (majority class of the test set)", "modality": "-",
+             "cells": {t: chance.get(t) for t in tasks},
+             "paper": published.get(("Chance", "tactile"), {}) if paper else {}}]
+    used = {("Chance", "tactile")}
+    for method, modality in sorted({(m, mod) for m, mod, _ in cells}, key=lambda mm: _order(*mm)):
+        paper_row = (equivalent.get(method), modality)
+        used.add(paper_row)
+        rows.append({"kind": "ours", "method": method, "modality": modality,
+                     "cells": {t: cells.get((method, modality, t)) for t in tasks},
+                     "paper": published.get(paper_row, {})})
+    for (method, modality), values in published.items():
+        if (method, modality) not in used:
+            rows.append({"kind": "paper only", "method": method, "modality": modality,
+                         "cells": {t: None for t in tasks}, "paper": values})
+    return {"title": spec["title"], "tasks": tasks, "columns": spec["tasks"], "rows": rows}
+
+
+def build_report(runs: list[tuple[Path, dict]], paper: bool = True) -> dict:
+    if not runs:
+        raise ReportError("no results to report")
+    known = {t for spec in TABLES.values() for t in spec["tasks"]}
+    unknown = sorted({r["task"] for _, r in runs} - known)
+    if unknown:
+        raise ReportError(f"unknown tasks {unknown} in the results")
+    tables = {name: build_table(name, runs, paper) for name in TABLES}
+    return {"format": REPORT_FORMAT, "paper_column": paper,
+            "tables": {k: v for k, v in tables.items() if v is not None},
+            "runs": [str(p) for p, _ in runs]}
+
+
+def format_cell(cell: dict | None) -> str:
+    if cell is None:
+        return "–"
+    if cell["n"] > 1:
+        return f"{cell['mean']:.1f} ± {cell['std']:.1f} (n={cell['n']})"
+    return f"{cell['mean']:.1f}"
+
+
+def render_markdown(report: dict) -> str:
+    lines = []
+    for table in report["tables"].values():
+        columns = [table["columns"][t] for t in table["tasks"]]
+        header = ["Method", "Modality"] + columns
+        if report["paper_column"]:
+            header += [f"paper: {c}" for c in columns]
+        lines += [f"## {table['title']}", "", "| " + " | ".join(header) + " |",
+                  "|" + "---|" * 2 + "---:|" * (len(header) - 2)]
+        for row in table["rows"]:
+            method = row["method"] + (" (paper only)" if row["kind"] == "paper only" else "")
+            values = [format_cell(row["cells"][t]) for t in table["tasks"]]
+            if report["paper_column"]:
+                values += [f"{row['paper'][t]:.1f}" if t in row["paper"] else "–"
+                           for t in table["tasks"]]
+            lines.append("| " + " | ".join([method, row["modality"]] + values) + " |")
+        lines += [""]
+    lines += ["Our cells: mean ± standard deviation over classifier seeds (n = seeds; one seed shows "
+              "the value alone); the test set is evaluated once, at the epoch chosen without it.",
+              ]
+    if report["paper_column"]:
+        lines += ["", "Columns marked \"paper\" are the numbers published in the MViTac paper "
+                  "(its Tables I and II), for reference: they come from the authors' code, splits "
+                  "and training budget, not from these runs."]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: dict, out: Path) -> tuple[Path, Path]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    md, js = out / "report.md", out / "report.json"
+    write_bytes_atomic(md, render_markdown(report).encode())
+    write_bytes_atomic(js, (json.dumps(report, indent=2) + "\n").encode())
+    return md, js
+
+
+@click.command("report")
+@click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Write report.md and report.json here (the markdown is printed either way).")
+@click.option("--no-paper", is_flag=True, help="Leave out the paper's published numbers.")
+def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> None:
+    """Merge probe results (RUN = a results.json or a folder searched for them) into the shape
+    of the paper's Table I (material, hard/soft, rough/smooth) and Table II (grasp)."""
+    try:
+        report = build_report(collect_results(list(runs)), paper=not no_paper)
+    except ReportError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(render_markdown(report), nl=False)
+    if out is not None:
+        md, js = write_report(report, out)
+        click.echo(f"\nwritten: {md}, {js}")

@@ -1,0 +1,145 @@
+"""``mvitac-probe`` end to end on tiny shards: protocol (strict, frozen, no test selection),
+exclusions, results.json."""
+
+import json
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from mvitac.model import build_backbone
+from mvitac.probe import ProbeConfig, ProbeError, probe
+from mvitac.probe.backbones import assert_unchanged, snapshot
+from mvitac.probe.cli import main
+
+from probe_helpers import calandra_split, save_random_encoders, tag_split
+
+FAST = dict(image_size=32, workers=0, progress=False, epochs=15, lr=1e-2)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("probe")
+    return {"root": root,
+            "train": tag_split(root, "train", 0, 8, frames=3, rough_null_every=3),
+            "test": tag_split(root, "test", 8, 4, frames=3),
+            "test_other": tag_split(root, "other", 12, 4, frames=3),
+            "enc": save_random_encoders(root / "enc.pt"),
+            "resnet": save_random_encoders(root / "resnet.pt", arch="resnet18")}
+
+
+def run_cli(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def test_cli_writes_results_with_the_protocol(data, tmp_path):
+    out = tmp_path / "run"
+    result = run_cli("--encoders", data["enc"], "--train", data["train"][0], "--train",
+                     *data["train"][1:2], "--test", data["root"] / "tag" / "by_video" / "test-*.tar",
+                     "--task", "hard_soft", "--modality", "tactile+vision", "--out", out,
+                     "--seeds", "0,1", "--epochs", 10, "--lr", 1e-2, "--image-size", 32,
+                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--quiet")
+    assert result.exit_code == 0, result.output
+    r = json.loads((out / "results.json").read_text())
+    assert (r["task"], r["modality"], r["method"], r["num_classes"]) == (
+        "hard_soft", "tactile+vision", "MViTac", 2)
+    assert r["feature_dim"] == 2 * 64  # tiny backbone: 64-d per modality, concatenated
+    assert r["accuracy"]["seeds"] == [0, 1] and len(r["accuracy"]["per_seed"]) == 2
+    assert r["encoders"]["sha256"] and r["encoders_unchanged"] is True
+    assert r["epoch_selection"].startswith("final epoch")
+    assert all(s["selected_epoch"] == 10 for s in r["per_seed"])
+    assert len(r["test"]["shards"]) == 2 and r["test"]["count"] == 12
+    assert r["train"]["count"] == 2 * 8  # the first two train shards of 8 samples each
+    assert r["chance"]["rate"] == 0.5  # test: 2 hard and 2 soft videos
+    assert "top-1" in result.output
+
+
+def test_null_labels_are_excluded_and_counted(data):
+    r = probe(ProbeConfig(encoders=str(data["enc"]), train=data["train"], test=data["test"],
+                          task="rough_smooth", cache_dir="", **FAST))
+    # videos 0, 3, 6 of the 8 training videos have rough_smooth = null, 3 frames each
+    assert r["train"]["excluded"] == {"rough_smooth is null": 9}
+    assert r["train"]["count"] == 24 - 9 and r["test"]["excluded"] == {}
+
+
+def test_tampered_encoders_file_fails_naming_the_keys(data, tmp_path):
+    payload = torch.load(data["enc"], weights_only=True)
+    payload["tactile"]["features.9.weight"] = payload["tactile"].pop("features.0.weight")
+    torch.save(payload, tmp_path / "bad.pt")
+    result = CliRunner().invoke(main, ["--encoders", str(tmp_path / "bad.pt"), "--train",
+                                       data["train"][0], "--test", data["test"][0], "--task",
+                                       "material", "--out", str(tmp_path / "o"), "--no-cache"])
+    assert result.exit_code == 1
+    assert "features.0.weight" in result.output and "features.9.weight" in result.output
+    assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1
+
+
+def test_user_mistakes_are_one_line_errors(data, tmp_path):
+    base = ["--train", data["train"][0], "--test", data["test"][0], "--out", tmp_path / "o",
+            "--no-cache", "--image-size", 32, "--workers", 0, "--arch", "tiny"]
+    grasp_on_tag = CliRunner().invoke(main, [str(a) for a in ["--encoders", "random", "--task",
+                                                              "grasp", *base]])
+    assert grasp_on_tag.exit_code == 1 and "tactile_left.jpg" in grasp_on_tag.output
+    no_shards = CliRunner().invoke(main, [str(a) for a in ["--encoders", "random", "--task",
+                                                           "material", *base[:2], "--test",
+                                                           tmp_path / "none-*.tar", *base[4:]]])
+    assert no_shards.exit_code == 1 and "--test" in no_shards.output
+    calandra_enc = save_random_encoders(tmp_path / "six.pt", tactile_channels=6)
+    wrong_channels = CliRunner().invoke(main, [str(a) for a in ["--encoders", calandra_enc,
+                                                                "--task", "material", *base]])
+    assert wrong_channels.exit_code == 1 and "6 channels" in wrong_channels.output
+    for r in (grasp_on_tag, no_shards, wrong_channels):
+        assert "Traceback" not in r.output
+
+
+def test_batchnorm_backbones_are_unchanged_and_the_check_would_catch_drift(data):
+    r = probe(ProbeConfig(encoders=str(data["resnet"]), train=data["train"][:2],
+                          test=data["test"][:1], task="material", cache_dir="", **FAST))
+    assert r["encoders_unchanged"] and r["feature_dim"] == 512
+    assert r["num_classes"] == 20 and len(r["per_class_accuracy"]) == 20
+    net = build_backbone("resnet18", 3).eval()
+    before = snapshot(net)
+    net.train()(torch.randn(2, 3, 32, 32))  # what a probe in train mode would do
+    with pytest.raises(RuntimeError, match="running_mean"):
+        assert_unchanged(net, before, "tactile")
+
+
+def test_cached_and_uncached_runs_give_the_same_accuracy(data, tmp_path):
+    kwargs = dict(encoders=str(data["enc"]), train=data["train"], test=data["test"],
+                  task="material", modality="tactile+vision", seeds=[0, 1], **FAST)
+    cold = probe(ProbeConfig(cache_dir=str(tmp_path / "c"), **kwargs))
+    warm = probe(ProbeConfig(cache_dir=str(tmp_path / "c"), **kwargs))
+    off = probe(ProbeConfig(cache_dir="", **kwargs))
+    assert cold["train"]["feature_cache"]["tactile"] == "miss"
+    assert warm["train"]["feature_cache"] == {"tactile": "hit", "vision": "hit"}
+    assert cold["accuracy"] == warm["accuracy"] == off["accuracy"]
+    assert cold["per_class_accuracy"] == warm["per_class_accuracy"] == off["per_class_accuracy"]
+    assert cold["accuracy"]["mean"] > 0.6 > 0.25 == cold["chance"]["rate"]  # well above chance
+
+
+def test_validation_selection_does_not_look_at_the_test_set(data):
+    kwargs = dict(encoders=str(data["enc"]), train=data["train"], task="material",
+                  val_fraction=0.25, seeds=[0, 1], cache_dir="", **FAST)
+    a = probe(ProbeConfig(test=data["test"], **kwargs))
+    b = probe(ProbeConfig(test=data["test_other"], **kwargs))
+    assert a["epoch_selection"].startswith("best validation")
+    assert [s["selected_epoch"] for s in a["per_seed"]] == [s["selected_epoch"] for s in b["per_seed"]]
+    assert [s["history"] for s in a["per_seed"]] == [s["history"] for s in b["per_seed"]]
+    val = set(a["validation"]["episode_ids"])
+    assert val and a["train"]["episodes"] == 8 - len(val)
+    assert a["train"]["count"] + a["validation"]["count"] == 24
+
+
+def test_grasp_probe_uses_during_and_six_channels(tmp_path):
+    train = calandra_split(tmp_path, "train", ["a", "b", "c"])
+    test = calandra_split(tmp_path, "test", ["d", "e"])
+    r = probe(ProbeConfig(encoders="random", arch="tiny", train=train, test=test, task="grasp",
+                          modality="tactile+vision", cache_dir="", **FAST))
+    assert r["encoders"]["tactile_channels"] == 6 and r["method"] == "random init"
+    assert r["train"]["count"] == 12 and sum(r["train"]["excluded"].values()) == 24
+    assert r["accuracy"]["mean"] == 1.0  # the left finger's colour shows the outcome
+
+
+def test_probe_raises_probe_error_for_code_callers(data):
+    with pytest.raises(ProbeError, match="unknown task"):
+        probe(ProbeConfig(encoders="random", train=data["train"], test=data["test"], task="x"))

@@ -1,0 +1,107 @@
+"""``mvitac report``: results.json files merged into the paper's table shapes."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from mvitac.report import (PAPER, ReportError, build_report, collect_results, render_markdown,
+                           report_command)
+
+TEST_SHARDS = {"material": "m", "hard_soft": "m", "rough_smooth": "r", "grasp": "g"}
+
+
+def result(task, modality, method, accs, chance=0.5, test_sha=None):
+    mean = sum(accs) / len(accs)
+    std = (sum((a - mean) ** 2 for a in accs) / (len(accs) - 1)) ** 0.5 if len(accs) > 1 else 0.0
+    return {"task": task, "modality": modality, "method": method,
+            "accuracy": {"mean": mean, "std": std, "n": len(accs), "per_seed": accs},
+            "chance": {"rate": chance, "majority_class": 0},
+            "test": {"count": 10, "shards": [{"url": "t.tar", "sha256": test_sha or TEST_SHARDS[task]}]}}
+
+
+def write_runs(root, results):
+    for i, r in enumerate(results):
+        run = root / f"run{i}" / r["task"]
+        run.mkdir(parents=True)
+        (run / "results.json").write_text(json.dumps(r))
+    return root
+
+
+def sample_runs():
+    runs = []
+    for modality in ("tactile", "tactile+vision"):
+        for method, base in (("MViTac", 0.8), ("random init", 0.4)):
+            for task in ("material", "hard_soft", "rough_smooth"):
+                runs.append(result(task, modality, method, [base, base + 0.02, base + 0.04],
+                                   chance={"material": 0.186, "hard_soft": 0.661,
+                                           "rough_smooth": 0.563}[task]))
+    runs.append(result("grasp", "tactile+vision", "MViTac", [0.7]))
+    return runs
+
+
+def test_runs_merge_into_table_one_and_two(tmp_path):
+    report = build_report(collect_results([write_runs(tmp_path, sample_runs())]))
+    t1 = report["tables"]["table1"]
+    assert t1["tasks"] == ["material", "hard_soft", "rough_smooth"]
+    ours = [(r["method"], r["modality"]) for r in t1["rows"] if r["kind"] == "ours"]
+    assert ours == [("random init", "tactile"), ("random init", "tactile+vision"),
+                    ("MViTac", "tactile"), ("MViTac", "tactile+vision")]
+    chance = t1["rows"][0]
+    assert chance["kind"] == "chance" and chance["cells"]["hard_soft"]["mean"] == pytest.approx(66.1)
+    mvitac = next(r for r in t1["rows"] if r["method"] == "MViTac" and r["modality"] == "tactile")
+    cell = mvitac["cells"]["material"]
+    assert cell["mean"] == pytest.approx(82.0) and cell["std"] == pytest.approx(2.0) and cell["n"] == 3
+    assert mvitac["paper"] == {"material": 57.6, "hard_soft": 86.2, "rough_smooth": 82.1}
+    random_row = next(r for r in t1["rows"] if r["method"] == "random init")
+    assert random_row["paper"] == {}  # the paper has no random-init row
+    paper_only = {(r["method"], r["modality"]) for r in t1["rows"] if r["kind"] == "paper only"}
+    assert ("TAG (CMC)", "tactile+vision") in paper_only and ("MViTac", "tactile") not in paper_only
+    t2 = report["tables"]["table2"]
+    assert t2["tasks"] == ["grasp"]
+    grasp = next(r for r in t2["rows"] if r["kind"] == "ours")
+    assert grasp["cells"]["grasp"]["mean"] == pytest.approx(70.0) and grasp["paper"] == {"grasp": 60.3}
+
+
+def test_markdown_has_the_tables_and_a_labelled_paper_column(tmp_path):
+    md = render_markdown(build_report(collect_results([write_runs(tmp_path, sample_runs())])))
+    assert "Table I" in md and "Table II" in md
+    header = next(line for line in md.splitlines() if line.startswith("| Method"))
+    assert header == ("| Method | Modality | Category | Hard/Soft | Rough/Smooth | paper: Category "
+                      "| paper: Hard/Soft | paper: Rough/Smooth |")
+    assert "| MViTac | tactile+vision | 82.0 ± 2.0 (n=3) | 82.0 ± 2.0 (n=3) | 82.0 ± 2.0 (n=3) " \
+           "| 74.9 | 91.8 | 84.1 |" in md
+    assert "| chance (majority class of the test set) | - | 18.6 | 66.1 | 56.3 | 18.6 | 66.1 | 56.3 |" in md
+    assert "TAG (CMC) (paper only)" in md
+    plain = render_markdown(build_report(collect_results([tmp_path]), paper=False))
+    assert "paper" not in plain.split("\n\n")[1]
+
+
+def test_published_numbers_are_the_papers():
+    table1 = {(m, mod): v for m, mod, v in PAPER["table1"]}
+    assert table1[("SSVTP (InfoNCE)", "tactile")] == {"material": 46.1, "hard_soft": 79.7,
+                                                      "rough_smooth": 75.8}
+    assert table1[("ResNet18 supervised", "tactile")]["hard_soft"] == 89.1
+    assert [v["grasp"] for _, _, v in PAPER["table2"]] == [56.3, 60.3, 73.1]
+
+
+def test_conflicts_are_errors(tmp_path):
+    twice = [result("material", "tactile", "MViTac", [0.5]), result("material", "tactile", "MViTac", [0.6])]
+    with pytest.raises(ReportError, match="two results for MViTac"):
+        build_report(collect_results([write_runs(tmp_path / "a", twice)]))
+    mixed = [result("material", "tactile", "MViTac", [0.5]),
+             result("material", "tactile", "random init", [0.4], test_sha="other")]
+    with pytest.raises(ReportError, match="different test"):
+        build_report(collect_results([write_runs(tmp_path / "b", mixed)]))
+
+
+def test_command_prints_and_writes(tmp_path):
+    write_runs(tmp_path / "runs", sample_runs())
+    out = tmp_path / "report"
+    res = CliRunner().invoke(report_command, [str(tmp_path / "runs"), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "Table I" in res.output
+    assert json.loads((out / "report.json").read_text())["tables"]["table1"]["rows"]
+    assert (out / "report.md").read_text().startswith("## Table I")
+    missing = CliRunner().invoke(report_command, [str(tmp_path / "nothing")])
+    assert missing.exit_code == 1 and "Traceback" not in missing.output
