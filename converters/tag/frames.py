@@ -36,16 +36,6 @@ def _header_count(capture: cv2.VideoCapture) -> int | None:
     return n if n > 0 else None
 
 
-def stream_lengths(video_dir: Path) -> tuple[int | None, int | None]:
-    """Header frame counts of (video.mp4, gelsight.mp4); None for a stream that does not open."""
-    counts = []
-    for name in (VISION_VIDEO, TACTILE_VIDEO):
-        capture = cv2.VideoCapture(str(video_dir / name))
-        counts.append(_header_count(capture) if capture.isOpened() else None)
-        capture.release()
-    return counts[0], counts[1]
-
-
 def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick,
                      facts: dict) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """Yield ``(frame, vision BGR, tactile BGR)`` for the ``wanted`` frames (sorted, distinct).

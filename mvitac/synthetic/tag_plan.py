@@ -90,8 +90,9 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
     # Every class needs two touches or more to appear in both material lists: small sets use
     # fewer classes.
     materials = tuple(materials[:max(2, min(len(materials), slots // 2))])
+    rounds = -(-slots // len(materials))  # enough shuffled decks of materials for every slot
     deal = [materials[i] for i in
-            np.concatenate([rng.permutation(len(materials)) for _ in range(-(-slots // len(materials)))])]
+            np.concatenate([rng.permutation(len(materials)) for _ in range(rounds)])]
     test_slots = _test_touches(deal[:slots], material_test_fraction, rng)
     rough_videos = list(range(0, videos, 2)) if videos >= 4 else list(range(videos))
     n_test = min(len(rough_videos) - 1, max(1, round(rough_test_fraction * len(rough_videos))))

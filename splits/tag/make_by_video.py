@@ -15,8 +15,8 @@ import json
 import sys
 from pathlib import Path
 
-from converters.tag.by_video import SEED, TEST_FRACTION, assign_videos, profile_videos, \
-    split_document
+from converters.tag.by_video import (RULE, SEED, TEST_FRACTION, assign_videos, profile_videos,
+                                     split_document)
 from converters.tag.labels import OFFICIAL_FILES, parse_categories, read_lines
 
 HERE = Path(__file__).resolve().parent
@@ -59,15 +59,15 @@ def readme(doc: dict) -> str:
         *doc["rule_text"].splitlines(),
         "",
         f"Result: train {t['train']['videos']} videos / {t['train']['frames']:,} frames, "
-        f"test {t['test']['videos']} videos / {t['test']['frames']:,} frames (distinct frames named "
-        "by any official list). Material frames per class:",
+        f"test {t['test']['videos']} videos / {t['test']['frames']:,} frames (distinct frames "
+        "named by any official list). Material frames per class:",
         "",
         "| class | name | train videos | test videos | train frames | test frames |",
         "|---:|---|---:|---:|---:|---:|",
         *rows,
         "",
-        "Regenerate: `python splits/tag/make_by_video.py /path/to/official/lists` (identical output "
-        "on the same lists). For videos not in this file (synthetic data, new captures) "
+        "Regenerate: `python splits/tag/make_by_video.py /path/to/official/lists` (identical "
+        "output on the same lists). For videos not in this file (synthetic data, new captures) "
         "`mvitac-convert tag` applies the same rule to the split files it is given and records "
         "that in the manifest.",
         "",
@@ -77,7 +77,6 @@ def readme(doc: dict) -> str:
 def main(argv: list[str]) -> None:
     reference = Path(argv[1]) if len(argv) > 1 else DEFAULT_REFERENCE
     doc = make(reference)
-    from converters.tag.by_video import RULE
     (HERE / "by_video.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     (HERE / "README.md").write_text(readme({**doc, "rule_text": RULE}))
     t = doc["totals"]
