@@ -40,6 +40,14 @@ def converted(raw, tmp_path_factory):
     return out, result.output
 
 
+@pytest.fixture
+def raw_copy(raw, tmp_path):
+    """A private copy of the raw files, to edit or move."""
+    copy = tmp_path / "raw"
+    shutil.copytree(raw, copy)
+    return copy
+
+
 def expected_keys(raw, split_name: str, phases=PHASES) -> dict[str, set[str]]:
     """Keys each split should hold, from the raw attributes and the split json alone."""
     split_of = {o: s for s, names in split_file(split_name)["splits"].items() for o in names}
@@ -146,21 +154,27 @@ def test_deterministic_across_runs_and_workers(raw, converted, tmp_path):
     assert shard_hashes(tmp_path / "calandra") == shard_hashes(out / "calandra")
 
 
-def test_resume_reuses_staging_and_finished_output(raw, tmp_path):
+def test_resume_reuses_staging_and_finished_output(raw_copy, tmp_path):
     args = ("--split", "mvitac-40", "--phases", "during", "--keep-staging")
-    run(raw, tmp_path, *args)
-    first = shard_hashes(tmp_path / "calandra")
-    shard = tmp_path / "calandra" / "mvitac-40" / "train_during-000000.tar"
-    shard.unlink()
-    again = run(raw, tmp_path, *args)
+    late = raw_copy / "calandra_corl2017_002.h5"
+    held_back = late.rename(tmp_path / late.name)
+    run(raw_copy, tmp_path / "out", *args)
+    held_back.rename(late)  # the rest of the download arrives: not "already complete"
+    again = run(raw_copy, tmp_path / "out", *args)
+    assert "2 of 3 units already staged" in again.output
+    assert {s: set(k) for s, k in shard_samples(tmp_path / "out" / "calandra" / "mvitac-40").items()} \
+        == expected_keys(raw_copy, "mvitac-40", ("during",))
+    first = shard_hashes(tmp_path / "out" / "calandra")
+    (tmp_path / "out" / "calandra" / "mvitac-40" / "train_during-000000.tar").unlink()
+    again = run(raw_copy, tmp_path / "out", *args)
     assert "3 of 3 units already staged" in again.output
-    assert shard_hashes(tmp_path / "calandra") == first
-    assert "already complete" in run(raw, tmp_path, *args).output
+    assert shard_hashes(tmp_path / "out" / "calandra") == first
+    assert "already complete" in run(raw_copy, tmp_path / "out", *args).output
     # another phase set restages (fragments depend on it) and drops the old phase's shards
-    run(raw, tmp_path, "--split", "mvitac-40", "--phases", "before")
-    names = {p.name.rsplit("-", 1)[0] for p in (tmp_path / "calandra" / "mvitac-40").glob("*.tar")}
-    assert names == {"train_before", "test_before"}
-    assert validate_dataset(tmp_path / "calandra", progress=False) == []
+    run(raw_copy, tmp_path / "out", "--split", "mvitac-40", "--phases", "before")
+    folder = tmp_path / "out" / "calandra" / "mvitac-40"
+    assert {p.name.rsplit("-", 1)[0] for p in folder.glob("*.tar")} == {"train_before", "test_before"}
+    assert validate_dataset(tmp_path / "out" / "calandra", progress=False) == []
 
 
 def test_parts_merge_to_the_whole(raw, converted, tmp_path):
@@ -184,13 +198,6 @@ def test_resize_and_quality(raw, tmp_path):
 
 
 # --- bad input -------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def raw_copy(raw, tmp_path):
-    copy = tmp_path / "raw"
-    shutil.copytree(raw, copy)
-    return copy
 
 
 def corrupt_first_chunk(path, dataset: str) -> None:

@@ -54,7 +54,8 @@ def convert_file(job: FileJob, skips: SkipLog, tick) -> Iterator[Sample]:
     facts = skips.extra
     facts.update(file=path.name, readable=False, objects={}, excluded={}, samples=[])
     try:
-        h5 = h5py.File(path, "r")
+        # no HDF5 file locking: reading only, and locking fails on many cluster file systems
+        h5 = h5py.File(path, "r", locking=False)
     except OSError as e:
         skips.add("unreadable HDF5 file (truncated or corrupt)", f"{path.name}: {e}")
         return
@@ -125,16 +126,19 @@ def find_files(raw_dir: Path) -> list[Path]:
     return files
 
 
-def unit_name(path: Path, fingerprint: str) -> str:
-    """A file's staging unit; the fingerprint of the options that shape its samples makes a
-    rerun with other options restage instead of reusing fragments made differently."""
-    return f"{path.stem}-{fingerprint}"
+def unit_name(path: Path, shaping: dict) -> str:
+    """A file's staging unit: its stem and a fingerprint of the options that shape its samples
+    and of the file's size and mtime, so a rerun with other options or a re-downloaded file
+    restages instead of reusing a fragment made differently."""
+    stat = path.stat()
+    facts = {**shaping, "bytes": stat.st_size, "mtime_ns": stat.st_mtime_ns}
+    return f"{path.stem}-{hashlib.sha256(json.dumps(facts, sort_keys=True).encode()).hexdigest()[:8]}"
 
 
 def count_grasps(path: Path) -> int:
     """Grasp groups in a file (cheap: names only), for the progress bar's total."""
     try:
-        with h5py.File(path, "r") as h5:
+        with h5py.File(path, "r", locking=False) as h5:
             return len(h5read.grasp_groups(h5)[0])
     except (OSError, RuntimeError, h5read.BadGrasp):
         return 0
@@ -194,16 +198,18 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     options_json = {**opts.output_options(), "split": split, "phases": list(phases)}
     part_label = f"{opts.part} of {opts.num_parts}" if opts.num_parts > 1 else None
     check_output(dataset_dir, split, opts)
+    part_stems = set(select_part([p.stem for p in files], opts.num_parts, opts.part))
+    mine = [p for p in files if p.stem in part_stems]
+    sources = [{"file": p.name, "bytes": p.stat().st_size} for p in mine]
     done = already_complete(dataset_dir, options_json, opts)
-    if done is not None:
-        click.echo(f"{dataset_dir} is already complete with these options; nothing to do")
+    if done is not None and done.get("sources") == sources:
+        click.echo(f"{dataset_dir} is already complete with these options and files; nothing to do")
         _echo_report(done, published, part_label)
         return done
 
     shaping = {k: options_json[k] for k in ("split", "phases", "resize", "quality")}
-    fingerprint = hashlib.sha256(json.dumps(shaping, sort_keys=True).encode()).hexdigest()[:8]
-    by_unit = {unit_name(p, fingerprint): p for p in files}
-    units = select_part(list(by_unit), opts.num_parts, opts.part)
+    by_unit = {unit_name(p, shaping): p for p in mine}
+    units = list(by_unit)
     jobs = [(u, FileJob(str(by_unit[u]), split, chosen.split_of, frozenset(published), phases,
                         opts.resize, opts.quality)) for u in units]
     store = stage(dataset_dir, jobs, convert_file, opts=opts, desc="calandra", unit="grasps",
@@ -212,7 +218,7 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
 
     manifest = new_manifest(
         DATASET, options=options_json, fields=FIELDS,
-        sources=[{"file": by_unit[u].name, "bytes": by_unit[u].stat().st_size} for u in units],
+        sources=sources,
         labels={"success": list(schema.GRASP_NAMES), "phase": list(phases)})
     manifest["skipped"] = skips.to_json()
     manifest["excluded"] = excluded_summary(split, extras)
