@@ -79,7 +79,7 @@ def test_torchrun_two_processes_trains_end_to_end(tmp_path):
     shards = write_shards(tmp_path / "shards", "tag", samples=16, shards=4)
     run = tmp_path / "run"
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
-               "--nproc_per_node", "2", "-m", "mvitac.train.cli", str(tmp_path / "shards"),
+               "--nproc_per_node", "2", "-m", "mvitac.train", str(tmp_path / "shards"),
                "--out", str(run), "--steps", "3", "--backbone", "tiny", "--init", "random",
                "--image-size", "32", "--batch-size", "4", "--workers", "0",
                "--shuffle-buffer", "8", "--log-every", "1", "--no-progress", "--device", "cpu"]

@@ -52,6 +52,18 @@ def test_lr_schedule_warmup_then_cosine():
 REAL_TRAIN_STEP = loop.train_step
 
 
+def test_epochs_become_steps_over_the_global_batch():
+    config = tiny_config("unused", [], steps=None, batch_size=4)
+    config.run.epochs = 1.5
+    assert loop.total_steps(config, dataset_samples=20, world_size=2) == 4  # ceil(30 / 8)
+    config.run.epochs = None
+    with pytest.raises(loop.ConfigError, match="--steps or --epochs"):
+        loop.total_steps(config, 20, 1)
+    config.run.epochs = 1
+    with pytest.raises(loop.ConfigError, match="URLs"):
+        loop.total_steps(config, None, 1)
+
+
 class Interrupt(Exception):
     pass
 

@@ -4,9 +4,17 @@
 - ``main(argv)``: the command line, callable in-process.
 """
 
-from .cli import main
 from .config import DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
 from .loop import ConfigError, NonFiniteLossError, RunResult, train
+
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``mvitac-train`` command line, in-process; returns the exit code."""
+    from .cli import main as cli_main  # imported late: ``python -m mvitac.train.cli`` stays clean
+
+    return cli_main(argv)
+
 
 __all__ = ["train", "main", "RunResult", "TrainConfig", "DataConfig", "ModelConfig",
            "ObjectiveConfig", "OptimConfig", "RunConfig", "ConfigError", "NonFiniteLossError"]

@@ -85,7 +85,7 @@ def _check_init(value: str) -> str:
               help="Continue the run in this folder with its own settings.")
 @click.option("--steps", type=int, help="Total optimiser steps (or give --epochs).")
 @click.option("--epochs", type=float, help="Passes over the shards' samples (local shards only).")
-@click.option("--batch-size", default=128, help="Samples per step and rank.")
+@click.option("--batch-size", default=256, help="Samples per step and rank.")
 @click.option("--image-size", default=224, help="Crop size; the resize before it scales as 256/224.")
 @click.option("--workers", default=4, help="DataLoader workers per rank.")
 @click.option("--shuffle-buffer", default=1000, help="Samples in the shuffle buffer.")

@@ -15,7 +15,7 @@ from ..momentum import MOMENTUM
 class DataConfig:
     shards: list[str] = field(default_factory=list)  # paths, dirs, globs, brace patterns, URLs
     image_size: int = 224
-    batch_size: int = 128  # per rank
+    batch_size: int = 256  # per rank (the paper: 256 on one GPU)
     shuffle_buffer: int = 1000
     workers: int = 4
     grayscale_p: float | None = None  # None: the paper's 0.2, off for 6-channel (grasp) data

@@ -91,6 +91,8 @@ def _check(config: TrainConfig) -> None:
         raise ConfigError("--temperature must be positive")
     if not config.data.shards:
         raise ConfigError("no shards given")
+    if config.model.sync_bn and (config.run.device == "cpu" or not torch.cuda.is_available()):
+        raise ConfigError("--sync-bn needs CUDA (torch's SyncBatchNorm does not run on the CPU)")
     if config.run.device == "cuda" and not torch.cuda.is_available():
         raise ConfigError("--device cuda was asked for but CUDA is not available")
 

@@ -1,0 +1,7 @@
+"""``python -m mvitac.train`` (and ``torchrun … -m mvitac.train``) = ``mvitac-train``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
