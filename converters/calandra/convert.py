@@ -186,6 +186,25 @@ def excluded_summary(split: str, extras: dict[str, dict]) -> dict:
             "objects": dict(sorted(by_object.items()))}
 
 
+def calandra_manifest(chosen: CalandraSplit, phases: Sequence[str], options_json: dict,
+                      sources: list, skips: SkipLog, extras: dict[str, dict],
+                      published: dict[str, dict]) -> dict:
+    """The manifest before packing: options, sources, skips, exclusions, completeness, notes."""
+    manifest = new_manifest(DATASET, options=options_json, fields=FIELDS, sources=sources,
+                            labels={"success": list(schema.GRASP_NAMES), "phase": list(phases)})
+    manifest["skipped"] = skips.to_json()
+    manifest["excluded"] = excluded_summary(chosen.name, extras)
+    manifest["completeness"] = completeness(extras, published, published_totals())
+    manifest["notes"] = [
+        f"split set {chosen.name!r}: object-wise {' / '.join(chosen.splits)}; one split per phase "
+        f"({', '.join(phases)}), e.g. test_during. 'after' shows the outcome: never a probe input "
+        "for outcome prediction.",
+        "tactile_left.jpg = gelsightA, tactile_right.jpg = gelsightB, vision.jpg = kinectA_rgb; "
+        "6-channel tactile input = [A.R, A.G, A.B, B.R, B.G, B.B].",
+    ]
+    return manifest
+
+
 def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[str],
                      opts: ConvertOptions) -> dict:
     """Convert every ``*.h5`` in ``raw_dir`` (this part's share of them) into
@@ -216,20 +235,7 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
                   total=sum(count_grasps(by_unit[u]) for u in units))
     skips, extras = unit_reports(store, units)
 
-    manifest = new_manifest(
-        DATASET, options=options_json, fields=FIELDS,
-        sources=sources,
-        labels={"success": list(schema.GRASP_NAMES), "phase": list(phases)})
-    manifest["skipped"] = skips.to_json()
-    manifest["excluded"] = excluded_summary(split, extras)
-    manifest["completeness"] = completeness(extras, published, published_totals())
-    manifest["notes"] = [
-        f"split set {split!r}: object-wise {' / '.join(chosen.splits)}; one split per phase "
-        f"({', '.join(phases)}), e.g. test_during. 'after' shows the outcome: never a probe input "
-        "for outcome prediction.",
-        "tactile_left.jpg = gelsightA, tactile_right.jpg = gelsightB, vision.jpg = kinectA_rgb; "
-        "6-channel tactile input = [A.R, A.G, A.B, B.R, B.G, B.B].",
-    ]
+    manifest = calandra_manifest(chosen, phases, options_json, sources, skips, extras, published)
     splits = phase_splits(chosen, phases, extras)
     remove_dropped_splits(schema.shard_set_dir(out, DATASET, split), set(splits),
                           opts.part if opts.num_parts > 1 else None)
