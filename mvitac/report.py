@@ -185,10 +185,17 @@ def render_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(report: dict, out: Path) -> tuple[Path, Path]:
+def build_tables(runs: list) -> dict:
+    """The report of ``runs`` (results.json files or folders holding them), for code callers
+    such as the demo."""
+    return build_report(collect_results([Path(r) for r in runs]))
+
+
+def write_tables(report: dict, out: Path, name: str = "results") -> tuple[Path, Path]:
+    """``out/<name>.md`` and ``out/<name>.json``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    md, js = out / "report.md", out / "report.json"
+    md, js = out / f"{name}.md", out / f"{name}.json"
     write_bytes_atomic(md, render_markdown(report).encode())
     write_bytes_atomic(js, (json.dumps(report, indent=2) + "\n").encode())
     return md, js
@@ -208,5 +215,5 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
         raise click.ClickException(str(exc)) from None
     click.echo(render_markdown(report), nl=False)
     if out is not None:
-        md, js = write_report(report, out)
+        md, js = write_tables(report, out, name="report")
         click.echo(f"\nwritten: {md}, {js}")
