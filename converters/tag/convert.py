@@ -137,6 +137,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/)."""
     if source not in SOURCES:
         raise click.BadParameter(f"--source must be one of {', '.join(SOURCES)}")
+    if split_set not in SPLIT_SETS:
+        raise click.BadParameter(f"--split-set must be one of {', '.join(SPLIT_SETS)}")
     dataset_dir = schema.dataset_dir(out, DATASET)
     line_skips = engine.skip_log(opts.strict)
     inputs = read_inputs(raw_root, split_dir, line_skips)
