@@ -143,3 +143,12 @@ def test_grasp_probe_uses_during_and_six_channels(tmp_path):
 def test_probe_raises_probe_error_for_code_callers(data):
     with pytest.raises(ProbeError, match="unknown task"):
         probe(ProbeConfig(encoders="random", train=data["train"], test=data["test"], task="x"))
+
+
+def test_imagenet_without_cached_weights_is_a_one_line_error(data, tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "empty-torch-home"))
+    result = CliRunner().invoke(main, ["--encoders", "imagenet", "--train", data["train"][0],
+                                       "--test", data["test"][0], "--task", "material",
+                                       "--out", str(tmp_path / "o"), "--no-cache"])
+    assert result.exit_code == 1 and "ImageNet weights not found" in result.output
+    assert "--encoders random" in result.output and "Traceback" not in result.output

@@ -133,3 +133,28 @@ def test_fingerprints_are_shard_hashes(tag):
     from mvitac.shards import sha256_file
 
     assert [f["sha256"] for f in shard_fingerprints(tag)] == [sha256_file(p) for p in tag]
+
+
+def test_worker_processes_give_the_same_features_and_one_line_errors(tmp_path, tag):
+    net = build_backbone("tiny", 3)
+    task = get_task("material")
+    serial = extract_features({"tactile": net}, tag, task, SIZE, workers=0, progress=False)
+    parallel = extract_features({"tactile": net}, tag, task, SIZE, workers=2, progress=False)
+    assert serial.keys == parallel.keys
+    assert np.array_equal(serial.features["tactile"], parallel.features["tactile"])
+    from mvitac.probe import ProbeError
+
+    with pytest.raises(ProbeError) as info:  # grasp on TAG shards, raised inside a worker
+        extract_features({"tactile": build_backbone("tiny", 6)}, tag, get_task("grasp"), SIZE,
+                         workers=1, progress=False)
+    assert "has no 'phase'" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_corrupt_cache_entry_is_extracted_again(tmp_path, tag):
+    enc = save_random_encoders(tmp_path / "enc.pt")
+    first = probe_features(enc, tag, tmp_path / "cache")
+    for npy in (tmp_path / "cache").glob("*.npy"):
+        npy.write_bytes(b"not numpy")
+    again = probe_features(enc, tag, tmp_path / "cache")
+    assert again.cache == {"tactile": "miss", "vision": "miss"}
+    assert np.array_equal(first.features["tactile"], again.features["tactile"])

@@ -105,3 +105,31 @@ def test_command_prints_and_writes(tmp_path):
     assert (out / "report.md").read_text().startswith("## Table I")
     missing = CliRunner().invoke(report_command, [str(tmp_path / "nothing")])
     assert missing.exit_code == 1 and "Traceback" not in missing.output
+
+
+def test_real_probe_results_fill_the_table(tmp_path):
+    from mvitac.probe import ProbeConfig, probe
+    from mvitac.report import build_tables, write_tables
+
+    from probe_helpers import tag_split
+
+    train = tag_split(tmp_path, "train", 0, 4, frames=2)
+    test = tag_split(tmp_path, "test", 4, 4, frames=2)
+    runs = []
+    for modality in ("tactile", "tactile+vision"):
+        for task in ("material", "hard_soft"):
+            out = tmp_path / "probes" / f"{task}-{modality}"
+            r = probe(ProbeConfig(encoders="random", arch="tiny", train=train, test=test, task=task,
+                                  modality=modality, out=str(out), epochs=2, image_size=32,
+                                  workers=0, progress=False, cache_dir=str(tmp_path / "cache")))
+            runs.append((out, r))
+    tables = build_tables([out for out, _ in runs])
+    rows = {(row["method"], row["modality"]): row for row in tables["tables"]["table1"]["rows"]}
+    for out, r in runs:
+        cell = rows[("random init", r["modality"])]["cells"][r["task"]]
+        assert cell["mean"] == pytest.approx(100 * r["accuracy"]["mean"])
+        assert cell["source"] == str(out / "results.json")
+    assert rows[("random init", "tactile")]["cells"]["rough_smooth"] is None
+    assert "table2" not in tables["tables"]  # no grasp run
+    md, js = write_tables(tables, tmp_path / "demo")
+    assert md.name == "results.md" and json.loads(js.read_text()) == tables

@@ -44,8 +44,8 @@ def resolve_encoders(spec: str, tactile_channels: int, arch: str = "resnet18",
                 torch.manual_seed(seed)
                 vision = initial_backbone(spec, arch, 3, "vision")
                 tactile = initial_backbone(spec, arch, tactile_channels, "tactile")
-        except (InitError, ValueError) as exc:
-            raise ProbeError(str(exc)) from None
+        except (InitError, ValueError) as exc:  # the message names the trainer's flag
+            raise ProbeError(str(exc).replace("--init random", "--encoders random")) from None
         source = {"kind": spec, "arch": arch, "tactile_channels": tactile_channels}
         if spec == "random":
             source["seed"] = seed

@@ -202,8 +202,11 @@ def _load_entry(cache_dir: Path, key: str):
     npy, meta = cache_dir / f"{key}.npy", cache_dir / f"{key}.json"
     if not (npy.is_file() and meta.is_file()):
         return None
-    record = json.loads(meta.read_text())
-    features = np.load(npy, allow_pickle=False)
+    try:
+        record = json.loads(meta.read_text())
+        features = np.load(npy, allow_pickle=False)
+    except (OSError, ValueError):  # a truncated or foreign file: extract again
+        return None
     if record.get("format") != CACHE_FORMAT or len(features) != len(record["keys"]):
         return None
     return features, record
