@@ -231,6 +231,17 @@ def test_staged_videos_of_other_options_are_not_reused(tree, tmp_path, monkeypat
     assert manifest["split_sets"] == fresh_manifest["split_sets"]
 
 
+def test_rerun_after_a_video_changed_is_not_complete(tree, lists, tmp_path):
+    raw, split_dir = copy_tree(*tree, tmp_path)
+    first, _ = convert(raw, split_dir, tmp_path / "out", "--source", "video")
+    assert first.exit_code == 0, first.output
+    video = sorted(p.name for p in (raw / "dataset").iterdir())[0]
+    (raw / "dataset" / video / "gelsight.mp4").unlink()
+    again, manifest = convert(raw, split_dir, tmp_path / "out", "--source", "video")
+    assert again.exit_code == 0 and "already complete" not in again.output
+    assert manifest["skipped"]["counts"] == {"missing_video": len(_distinct_frames(lists, video))}
+
+
 def _distinct_frames(lists, video):
     return {f for lines in lists.values() for v, f, _ in lines if v == video}
 

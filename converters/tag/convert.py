@@ -22,7 +22,7 @@ from .. import engine
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
 from .by_video import RULE, assign_videos, profile_videos
 from .frames import has_frame_folders, read_frame_files, read_video_pairs
-from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs
+from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
 
 DATASET = "tag"
@@ -31,7 +31,7 @@ SPLIT_SETS = {"official": ("official",), "by-video": ("by_video",), "all": ("off
 OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
 BY_VIDEO_FILE = "tag/by_video.json"
 STAGING_MARKER = "tag-options.json"
-STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256")  # what a fragment depends on
+STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256", "videos_fingerprint")  # what a fragment depends on
 
 
 # --- one video (runs in worker processes) ------------------------------------------------------
@@ -145,7 +145,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     all_videos = sorted(inputs.frames_by_video())
     videos = engine.select_part(all_videos, opts.num_parts, opts.part)
     options = {**opts.output_options(), "source": source, "split_set": split_set,
-               "inputs_sha256": {s["file"]: s["sha256"] for s in inputs.sources if "file" in s}}
+               "inputs_sha256": {s["file"]: s["sha256"] for s in inputs.sources if "file" in s},
+               "videos_fingerprint": videos_fingerprint(inputs.raw_root, all_videos)}
     done = engine.already_complete(dataset_dir, options, opts)
     if done is not None:
         click.echo(f"{dataset_dir} is already complete with these options and inputs")

@@ -54,6 +54,19 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def videos_fingerprint(raw_root: Path, videos: list[str]) -> str:
+    """A digest of the size and modification time of every video file and frame folder, so that a
+    rerun notices a replaced, added or removed video (hashing gigabytes of video would not do)."""
+    sha = hashlib.sha256()
+    for video in videos:
+        folder = Path(raw_root) / DATASET_DIR / video
+        for name in ("video.mp4", "gelsight.mp4", "video_frame", "gelsight_frame"):
+            path = folder / name
+            st = path.stat() if path.exists() else None
+            sha.update(f"{video}/{name}:{st and st.st_size}:{st and st.st_mtime_ns}\n".encode())
+    return sha.hexdigest()
+
+
 def check_layout(raw_root: Path, split_dir: Path) -> dict[str, Path]:
     """One-line errors for user mistakes; returns the split files found."""
     raw_root, split_dir = Path(raw_root), Path(split_dir)
