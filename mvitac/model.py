@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 import os
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -125,10 +125,10 @@ class Tower(nn.Module):
         return (self.intra(features) if intra else None), (self.inter(features) if inter else None)
 
 
-@dataclass
-class Embeddings:
+class Embeddings(NamedTuple):
     """L2-normalised projections of one batch: ``*_q`` online (query view), ``*_k`` momentum (key
-    view, no gradient). Heads the objective does not use are None."""
+    view, no gradient). Heads the objective does not use are None. (A NamedTuple: DDP and
+    torch.compile handle its outputs natively.)"""
 
     vision_intra_q: torch.Tensor | None
     vision_inter_q: torch.Tensor | None
