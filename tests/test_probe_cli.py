@@ -152,3 +152,11 @@ def test_imagenet_without_cached_weights_is_a_one_line_error(data, tmp_path, mon
                                        "--out", str(tmp_path / "o"), "--no-cache"])
     assert result.exit_code == 1 and "ImageNet weights not found" in result.output
     assert "--encoders random" in result.output and "Traceback" not in result.output
+
+
+def test_the_same_shard_in_train_and_test_is_refused(data, tmp_path):
+    result = CliRunner().invoke(main, ["--encoders", str(data["enc"]), "--train", data["train"][0],
+                                       "--train", data["test"][0], "--test", data["test"][0],
+                                       "--task", "material", "--out", str(tmp_path / "o"),
+                                       "--no-cache"])
+    assert result.exit_code == 1 and "both --train and --test" in result.output

@@ -40,3 +40,24 @@ def test_supervised_run_trains_end_to_end(tmp_path):
     # the encoders file is only the initialisation: it is not modified
     assert torch.equal(torch.load(enc, weights_only=True)["tactile"]["features.0.weight"], before)
     assert (tmp_path / "out" / "results.json").is_file()
+
+
+def test_training_changes_a_copy_of_the_backbones_not_the_initialisation(tmp_path):
+    from mvitac.probe.supervised import train_supervised
+
+    train = tag_split(tmp_path, "train", 0, 4, frames=2)
+    test = tag_split(tmp_path, "test", 4, 4, frames=2)
+    task = get_task("hard_soft")
+    labels, _, _ = scan_labels(train, task, "")
+    test_labels, _, _ = scan_labels(test, task, "")
+    initial = resolve_encoders("random", 3, arch="tiny")
+    before = {k: v.clone() for k, v in initial.tactile.state_dict().items()}
+    config = ProbeConfig(encoders="random", train=train, test=test, task="hard_soft",
+                         modality="tactile", epochs=2, lr=1e-2, batch_size=4, image_size=32,
+                         workers=0, progress=False)
+    result, model = train_supervised(config, task, initial, labels, {}, test_labels, train, test,
+                                     seed=0, device=torch.device("cpu"))
+    trained = model.tactile.state_dict()
+    assert any(not torch.equal(before[k], trained[k]) for k in before)  # end to end: it learned
+    assert all(torch.equal(before[k], v) for k, v in initial.tactile.state_dict().items())
+    assert model.vision is None and result["selected_epoch"] == 2

@@ -153,7 +153,7 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
 
     bar = tqdm(total=count_samples(urls), desc="features", unit="sample", disable=not progress,
                leave=False)
-    for item in _reraise_one_line(loader):
+    for item in reraise_one_line(loader):
         bar.update(1)
         if item["images"] is None:
             reason = f"phase is {item['meta'].get('phase')!r}, task {task.name} uses {task.phase!r}"
@@ -179,7 +179,7 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
                       dict(sorted(excluded.items())))
 
 
-def _reraise_one_line(loader):
+def reraise_one_line(loader):
     """A ProbeError raised in a DataLoader worker arrives wrapped with the worker's traceback;
     keep the message only."""
     try:

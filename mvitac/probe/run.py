@@ -67,19 +67,25 @@ def probe(config: ProbeConfig) -> dict:
         raise ProbeError("--seeds: give at least one seed")
     train_urls, test_urls = expand(config.train, "train"), expand(config.test, "test")
     device = resolve_device(config.device)
+    prints = {"train": shard_fingerprints(train_urls), "test": shard_fingerprints(test_urls)}
+    shared = {f["sha256"] for f in prints["train"]} & {f["sha256"] for f in prints["test"]} - {None}
+    if shared:
+        name = next(f["url"] for f in prints["test"] if f["sha256"] in shared)
+        raise ProbeError(f"{len(shared)} shard(s) are in both --train and --test (e.g. {name}); "
+                         "pass each split's shards (a glob per split, not the split-set folder)")
     if config.supervised:
         from .supervised import probe_supervised
 
-        return finish(config, probe_supervised(config, task, train_urls, test_urls, device))
+        return finish(config, probe_supervised(config, task, train_urls, test_urls, device, prints))
     encoders = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                 config.encoder_seed)
     before = {m: snapshot(encoders.backbone(m)) for m in ("vision", "tactile")}
     streams = ["tactile"] + (["vision"] if "vision" in config.modality else [])
     backbones = {s: encoders.backbone(s).to(device) for s in streams}
     identities = {s: encoders.identity(s) for s in streams}
-    sets, summaries = {}, {}
+    sets, summaries, keys = {}, {}, {}
     for name, urls in (("train", train_urls), ("test", test_urls)):
-        fingerprints = shard_fingerprints(urls)
+        fingerprints = prints[name]
         fs = load_features(backbones, identities, urls, task, config.image_size,
                            config.resolved_cache_dir(), fingerprints=fingerprints,
                            batch_size=config.extract_batch_size, device=device,
@@ -93,6 +99,7 @@ def probe(config: ProbeConfig) -> dict:
         x = np.concatenate([fs.features[s][idx] for s in streams], axis=1)
         episodes = [fs.metas[i]["episode"] for i in idx]
         sets[name] = (x, np.asarray(labels, np.int64), episodes)
+        keys[name] = {fs.keys[i] for i in idx}
         summaries[name] = split_summary(fingerprints, labels, {**fs.excluded, **null}, episodes,
                                         task.num_classes)
         summaries[name]["feature_cache"] = fs.cache
@@ -127,6 +134,7 @@ def probe(config: ProbeConfig) -> dict:
         "encoders_unchanged": True,
         **summaries,
         "episodes_shared_by_train_and_test": len(set(ep_train) & set(ep_test)),
+        "samples_shared_by_train_and_test": len(keys["train"] & keys["test"]),
         "chance": evaluate.chance_rate(y_test, task.num_classes),
         "per_seed": per_seed,
     }

@@ -28,7 +28,7 @@ from ..shards.reader import decode_sample, tactile_image
 from . import evaluate
 from .backbones import resolve_encoders
 from .config import ProbeConfig, ProbeError
-from .features import check_phase, shard_fingerprints
+from .features import check_phase, reraise_one_line
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier
 from .tasks import Task, task_labels
 from .validation import carve_validation
@@ -75,15 +75,19 @@ def scan_labels(urls: Sequence[str], task: Task, where: str) -> tuple[dict[str, 
 class _Prepare:
     """Raw sample → (tactile, vision or empty, label), or None for samples outside ``labels``."""
 
-    def __init__(self, labels: dict[str, int], transform, with_vision: bool):
-        self.labels, self.transform, self.with_vision = labels, transform, with_vision
+    def __init__(self, labels: dict[str, int], transform, fields: Sequence[str]):
+        self.labels, self.transform, self.fields = labels, transform, list(fields)
+        self.with_vision = schema.VISION in self.fields
 
     def __call__(self, raw: dict):
         label = self.labels.get(raw["__key__"])
         if label is None:
             return None
-        fields = [f for f in raw if f.endswith(("jpg", "jpeg", "png"))]
-        decoded = decode_sample(raw, fields)
+        missing = [f for f in self.fields if f not in raw]
+        if missing:
+            raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')} lacks "
+                             f"{', '.join(missing)}")
+        decoded = decode_sample(raw, self.fields)
         vision = self.transform(decoded[schema.VISION]) if self.with_vision else torch.zeros(0)
         return self.transform(tactile_image(decoded)), vision, label
 
@@ -93,14 +97,14 @@ def _collate(items):
     return torch.stack(tactile), torch.stack(vision), torch.tensor(labels)
 
 
-def _loader(urls, labels, transform, with_vision, batch_size, workers, shuffle_seed=None):
+def _loader(urls, labels, transform, fields, batch_size, workers, shuffle_seed=None):
     stages = [wds.SimpleShardList(list(urls))]
     if shuffle_seed is not None:
         stages.append(wds.shuffle(len(urls), initial=len(urls), seed=shuffle_seed))
     stages += [wds.split_by_worker, wds.tarfile_to_samples()]
     if shuffle_seed is not None:
         stages.append(wds.shuffle(1000, initial=100, seed=shuffle_seed))
-    stages += [wds.map(_Prepare(labels, transform, with_vision)),
+    stages += [wds.map(_Prepare(labels, transform, fields)),
                wds.batched(batch_size, collation_fn=_collate, partial=True)]
     return DataLoader(wds.DataPipeline(*stages), batch_size=None, num_workers=workers)
 
@@ -109,7 +113,7 @@ def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:
     model.eval()
     predicted, labels = [], []
     with torch.no_grad():
-        for tactile, vision, y in loader:
+        for tactile, vision, y in reraise_one_line(loader):
             logits = model(tactile.to(device), vision.to(device) if model.vision is not None else None)
             predicted.append(logits.argmax(1).cpu().numpy())
             labels.append(y.numpy())
@@ -117,8 +121,10 @@ def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:
 
 
 def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val_labels,
-                     test_labels, train_urls, test_urls, seed: int, device) -> dict:
+                     test_labels, train_urls, test_urls, seed: int, device) -> tuple[dict, nn.Module]:
+    """One seed: train from a copy of ``initial``; returns (per-seed results, trained model)."""
     with_vision = "vision" in config.modality
+    fields = task.fields(config.modality)
     grayscale = 0.0 if task.tactile_channels == 6 else GRAYSCALE_P
     evaluation = test_transform(config.image_size)
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
@@ -135,9 +141,9 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
             model.train()
             total, count = 0.0, 0
             loader = _loader(train_urls, train_labels, train_transform(config.image_size, grayscale),
-                             with_vision, config.batch_size, config.workers,
+                             fields, config.batch_size, config.workers,
                              shuffle_seed=seed * 100_003 + epoch)
-            for tactile, vision, y in loader:
+            for tactile, vision, y in reraise_one_line(loader):
                 logits = model(tactile.to(device), vision.to(device) if with_vision else None)
                 loss = loss_fn(logits, y.to(device))
                 optimizer.zero_grad(set_to_none=True)
@@ -146,7 +152,7 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
                 total, count = total + loss.item() * len(y), count + len(y)
             record = {"epoch": epoch, "train_loss": total / max(count, 1)}
             if val_labels:
-                pred, y = _evaluate(model, _loader(train_urls, val_labels, evaluation, with_vision,
+                pred, y = _evaluate(model, _loader(train_urls, val_labels, evaluation, fields,
                                                    config.batch_size, config.workers), device)
                 record["val_accuracy"] = evaluate.top1(pred, y)
                 if record["val_accuracy"] > best_acc:
@@ -155,15 +161,16 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
             history.append(record)
         if best_state is not None:
             model.load_state_dict(best_state)
-        predicted, y_test = _evaluate(model, _loader(test_urls, test_labels, evaluation, with_vision,
+        predicted, y_test = _evaluate(model, _loader(test_urls, test_labels, evaluation, fields,
                                                      config.batch_size, config.workers), device)
     return {"seed": seed, "accuracy": evaluate.top1(predicted, y_test),
             "per_class_accuracy": evaluate.per_class_accuracy(predicted, y_test, task.num_classes),
             "confusion_matrix": evaluate.confusion_matrix(predicted, y_test, task.num_classes),
-            "selected_epoch": selected, "history": history}
+            "selected_epoch": selected, "history": history}, model
 
 
-def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, device) -> dict:
+def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, device,
+                     fingerprints: dict[str, list]) -> dict:
     """The supervised baseline's results (same fields as the linear probe's)."""
     initial = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                config.encoder_seed)
@@ -184,19 +191,20 @@ def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, dev
     for name, urls, labels, episodes, excluded in (
             ("train", train_urls, train_labels, train_episodes, train_excluded),
             ("test", test_urls, test_labels, test_episodes, test_excluded)):
-        summaries[name] = {"shards": shard_fingerprints(urls), "count": len(labels),
+        summaries[name] = {"shards": fingerprints[name], "count": len(labels),
                            "excluded": excluded,
                            "class_counts": evaluate.class_counts(np.array(list(labels.values())),
                                                                  task.num_classes),
                            "episodes": len({episodes[k] for k in labels})}
     per_seed = [train_supervised(config, task, initial, train_labels, val_labels, test_labels,
-                                 train_urls, test_urls, seed, device) for seed in config.seeds]
+                                 train_urls, test_urls, seed, device)[0] for seed in config.seeds]
     return {
         "encoders": {"spec": config.encoders, "role": "initialisation, trained end to end",
                      **initial.source},
         "epoch_selection": BEST_VALIDATION if val_labels else FINAL_EPOCH,
         **summaries,
         "episodes_shared_by_train_and_test": len(set(train_episodes.values()) & set(test_episodes.values())),
+        "samples_shared_by_train_and_test": len(set(train_episodes) & set(test_episodes)),
         "chance": evaluate.chance_rate(np.array(list(test_labels.values())), task.num_classes),
         "per_seed": per_seed,
     }
