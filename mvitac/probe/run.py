@@ -56,6 +56,22 @@ def split_summary(fingerprints, labels, excluded, episodes, num_classes) -> dict
             "episodes": len(set(episodes))}
 
 
+def labelled_features(fs, streams: list[str], task, name: str, fingerprints: list[dict]):
+    """(features, labels, episodes, keys) of the samples with a label, and the split's summary."""
+    try:
+        idx, labels, null = task_labels(fs.metas, task, f" in --{name}")
+    except ValueError as exc:
+        raise ProbeError(str(exc)) from None
+    if not idx:
+        raise ProbeError(f"--{name}: no sample has a {task.label} label")
+    x = np.concatenate([fs.features[s][idx] for s in streams], axis=1)
+    episodes = [fs.metas[i]["episode"] for i in idx]
+    summary = split_summary(fingerprints, labels, {**fs.excluded, **null}, episodes,
+                            task.num_classes)
+    summary["feature_cache"] = fs.cache
+    return (x, np.asarray(labels, np.int64), episodes, [fs.keys[i] for i in idx]), summary
+
+
 def probe(config: ProbeConfig) -> dict:
     """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
     try:
@@ -83,27 +99,15 @@ def probe(config: ProbeConfig) -> dict:
     streams = ["tactile"] + (["vision"] if "vision" in config.modality else [])
     backbones = {s: encoders.backbone(s).to(device) for s in streams}
     identities = {s: encoders.identity(s) for s in streams}
-    sets, summaries, keys = {}, {}, {}
+    cache_dir = config.resolved_cache_dir()
+    sets, summaries = {}, {}
     for name, urls in (("train", train_urls), ("test", test_urls)):
-        fingerprints = prints[name]
-        fs = load_features(backbones, identities, urls, task, config.image_size,
-                           config.resolved_cache_dir(), fingerprints=fingerprints,
-                           batch_size=config.extract_batch_size, device=device,
-                           workers=config.workers, progress=config.progress)
-        try:
-            idx, labels, null = task_labels(fs.metas, task, f" in --{name}")
-        except ValueError as exc:
-            raise ProbeError(str(exc)) from None
-        if not idx:
-            raise ProbeError(f"--{name}: no sample has a {task.label} label")
-        x = np.concatenate([fs.features[s][idx] for s in streams], axis=1)
-        episodes = [fs.metas[i]["episode"] for i in idx]
-        sets[name] = (x, np.asarray(labels, np.int64), episodes)
-        keys[name] = {fs.keys[i] for i in idx}
-        summaries[name] = split_summary(fingerprints, labels, {**fs.excluded, **null}, episodes,
-                                        task.num_classes)
-        summaries[name]["feature_cache"] = fs.cache
-    (x_train, y_train, ep_train), (x_test, y_test, ep_test) = sets["train"], sets["test"]
+        fs = load_features(backbones, identities, urls, task, config.image_size, cache_dir,
+                           fingerprints=prints[name], batch_size=config.extract_batch_size,
+                           device=device, workers=config.workers, progress=config.progress)
+        sets[name], summaries[name] = labelled_features(fs, streams, task, name, prints[name])
+    (x_train, y_train, ep_train, keys_train), (x_test, y_test, ep_test, keys_test) = (
+        sets["train"], sets["test"])
     validation = None
     if config.val_fraction:
         val_mask = carve_validation(ep_train, config.val_fraction)
@@ -134,7 +138,7 @@ def probe(config: ProbeConfig) -> dict:
         "encoders_unchanged": True,
         **summaries,
         "episodes_shared_by_train_and_test": len(set(ep_train) & set(ep_test)),
-        "samples_shared_by_train_and_test": len(keys["train"] & keys["test"]),
+        "samples_shared_by_train_and_test": len(set(keys_train) & set(keys_test)),
         "chance": evaluate.chance_rate(y_test, task.num_classes),
         "per_seed": per_seed,
     }
