@@ -9,6 +9,8 @@ from ..shards.tario import atomic_path, write_bytes_atomic
 
 METRICS = "metrics.jsonl"
 LOSS_CURVE = "loss_curve.png"
+TERM_LABELS = {"loss": "total", "loss_vv": "vv (vision-vision)", "loss_tt": "tt (tactile-tactile)",
+               "loss_vt": "vt (vision-tactile)", "loss_tv": "tv (tactile-vision)"}
 
 
 class MetricsLog:
@@ -42,20 +44,21 @@ def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
     from matplotlib import pyplot as plt
 
     records = read_metrics(metrics_path)
-    names = ["loss"] + sorted({k for r in records for k in r if k.startswith("loss_")})
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
-    for name in names:
-        points = [(r["step"], r[name]) for r in records if name in r]
-        if points:
-            steps, values = zip(*points)
-            ax.plot(steps, values, label="total" if name == "loss" else name[len("loss_"):],
-                    linewidth=2 if name == "loss" else 1)
-    ax.set_xlabel("step")
-    ax.set_ylabel("InfoNCE loss")
-    ax.set_title("mvitac-train")
-    ax.grid(alpha=0.3)
-    if records:
-        ax.legend()
+    terms = sorted({k for r in records for k in r if k.startswith("loss_")})
+    fig, (total_ax, terms_ax) = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
+    for ax, names, title in ((total_ax, ["loss"], "total loss"), (terms_ax, terms, "terms")):
+        for name in names:
+            points = [(r["step"], r[name]) for r in records if name in r]
+            if points:
+                steps, values = zip(*points)
+                ax.plot(steps, values, label=TERM_LABELS.get(name, name))
+        ax.set_xlabel("step")
+        ax.set_ylabel("InfoNCE loss")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        if names and records:
+            ax.legend()
+    fig.suptitle("mvitac-train")
     fig.tight_layout()
     png_path = Path(png_path)
     with atomic_path(png_path) as tmp:
