@@ -145,3 +145,12 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path):
     train(config)
     with pytest.raises(loop.ConfigError, match="--resume"):
         train(config)
+
+
+def test_same_shards_and_seed_give_byte_identical_encoders(tmp_path):
+    shards = write_shards(tmp_path / "shards", "calandra", samples=12, shards=2)
+    first = train(tiny_config(tmp_path / "a", shards, steps=2))
+    second = train(tiny_config(tmp_path / "b", shards, steps=2))
+    other = train(tiny_config(tmp_path / "c", shards, steps=2, seed=1))
+    assert first.encoders.read_bytes() == second.encoders.read_bytes()
+    assert first.encoders.read_bytes() != other.encoders.read_bytes()

@@ -205,7 +205,8 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     if resume:
         if not checkpoint_path.exists():
             raise ConfigError(f"nothing to resume: no {ckpt.CHECKPOINT} in {run_dir}")
-        state = ckpt.load_checkpoint(checkpoint_path, map_location=device)
+        # on the CPU: RNG states must stay CPU tensors; load_state_dict copies weights to the device
+        state = ckpt.load_checkpoint(checkpoint_path, map_location="cpu")
         model.load_state_dict(ckpt.model_state(state), strict=True)
         optimizer.load_state_dict(state["optimizer"])
         ckpt.restore_rng_states(state["rng"])
