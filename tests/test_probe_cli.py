@@ -160,3 +160,12 @@ def test_the_same_shard_in_train_and_test_is_refused(data, tmp_path):
                                        "--task", "material", "--out", str(tmp_path / "o"),
                                        "--no-cache"])
     assert result.exit_code == 1 and "both --train and --test" in result.output
+
+
+def test_a_run_folder_stands_for_its_encoders_file(data, tmp_path):
+    run = tmp_path / "run"
+    save_random_encoders(run / "encoders.pt", objective="inter")
+    r = probe(ProbeConfig(encoders=str(run), train=data["train"][:1], test=data["test"][:1],
+                          task="hard_soft", seeds=[0], cache_dir="", **FAST))
+    assert r["encoders"]["path"] == str((run / "encoders.pt").resolve())
+    assert r["method"] == "inter-modal only (SSVTP-style)"

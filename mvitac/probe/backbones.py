@@ -19,6 +19,7 @@ from ..shards.tario import sha256_file
 from .config import ProbeError
 
 BASELINES = ("random", "imagenet")
+ENCODERS_FILE = "encoders.pt"  # what mvitac-train writes into its run folder
 
 
 @dataclass
@@ -52,8 +53,12 @@ def resolve_encoders(spec: str, tactile_channels: int, arch: str = "resnet18",
         else:
             source["sha256"] = sha256_file(imagenet_weights_path())
     else:
+        path = Path(spec)
+        if path.is_dir() and (path / ENCODERS_FILE).is_file():  # a run folder
+            path = path / ENCODERS_FILE
+        spec = str(path)
         try:
-            vision, tactile, meta = load_encoders(Path(spec))
+            vision, tactile, meta = load_encoders(path)
         except EncoderLoadError as exc:
             raise ProbeError(str(exc)) from None
         if meta["tactile_channels"] != tactile_channels:

@@ -20,7 +20,8 @@ def parse_seeds(ctx, param, value: str) -> list[int]:
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--encoders", required=True,
-              help="RUN_DIR/encoders.pt from mvitac-train, or 'random' / 'imagenet' (no pre-training).")
+              help="RUN_DIR/encoders.pt from mvitac-train (or RUN_DIR), or 'random' / 'imagenet' "
+                   "(no pre-training).")
 @click.option("--train", "train", multiple=True, required=True,
               help="Training shards (paths, folders, globs, brace patterns); repeatable.")
 @click.option("--test", "test", multiple=True, required=True, help="Test shards; repeatable.")
@@ -28,7 +29,7 @@ def parse_seeds(ctx, param, value: str) -> list[int]:
 @click.option("--modality", type=click.Choice(MODALITIES), default="tactile", show_default=True)
 @click.option("--out", type=click.Path(file_okay=False), required=True,
               help="Folder for results.json.")
-@click.option("--seeds", default="0", show_default=True, callback=parse_seeds,
+@click.option("--seeds", default="0,1,2", show_default=True, callback=parse_seeds,
               help="Comma-separated classifier seeds; the table reports mean ± std.")
 @click.option("--epochs", type=click.IntRange(1), default=60, show_default=True)
 @click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-4, show_default=True)

@@ -22,13 +22,13 @@ def default_cache_dir() -> Path:
 
 @dataclass
 class ProbeConfig:
-    encoders: str  # path of an encoders.pt, "random" or "imagenet"
+    encoders: str  # an encoders.pt (or the run folder holding it), "random" or "imagenet"
     train: list[str]  # shard specs (paths, dirs, globs, braces)
     test: list[str]
     task: str  # material | hard_soft | rough_smooth | grasp
     modality: str = "tactile"  # tactile | tactile+vision
     out: str | None = None  # results.json goes here
-    seeds: list[int] = field(default_factory=lambda: [0])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # classifier seeds
     epochs: int = 60  # paper
     lr: float = 1e-4  # paper
     batch_size: int = 256
