@@ -6,8 +6,12 @@ from pathlib import Path
 
 import click
 
-from .engine import merge_parts, print_summary
 from mvitac.shards import SkipLog
+
+from .calandra.cli import calandra_command
+from .calandra.convert import merge_extras as calandra_merge_extras
+from .engine import merge_parts, print_summary
+from .tag.cli import tag_command
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -20,6 +24,10 @@ def main() -> None:
     """
 
 
+main.add_command(tag_command)
+main.add_command(calandra_command)
+
+
 @main.command("merge")
 @click.argument("dataset_dir", type=click.Path(file_okay=False, path_type=Path))
 def merge_command(dataset_dir: Path) -> None:
@@ -28,6 +36,6 @@ def merge_command(dataset_dir: Path) -> None:
     DATASET_DIR is OUT/<dataset>, where every part wrote manifest.part-III-of-NNN.json."""
     if not dataset_dir.is_dir():
         raise click.ClickException(f"{dataset_dir} is not a folder")
-    merged = merge_parts(dataset_dir)
+    merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras})
     click.echo(f"merged {merged['parts']['num_parts']} parts into {dataset_dir / 'manifest.json'}")
     print_summary(merged, SkipLog.from_json(merged["skipped"]))

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
 from mvitac.shards.manifest import write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
+from mvitac.shards.writer import STAGING
 
 from .options import ConvertOptions
 
@@ -61,10 +62,20 @@ def select_part(units: Sequence[str], num_parts: int, part: int) -> list[str]:
 # --- staging ---------------------------------------------------------------------------------
 
 
-def _stage_unit(dataset_dir: Path, name: str, payload, convert: Convert, strict: bool,
-                tick: Callable[[int], None]) -> int:
+def staging_name(opts: ConvertOptions) -> str:
+    """Each job-array part stages in its own folder, so parts that share OUT never touch each
+    other's fragments (a finished part removes only its own)."""
+    return STAGING if opts.num_parts == 1 else f"{STAGING}-part-{opts.part:03d}"
+
+
+def staging_store(dataset_dir: Path, opts: ConvertOptions) -> FragmentStore:
+    return FragmentStore(dataset_dir, staging_name(opts))
+
+
+def _stage_unit(dataset_dir: Path, staging: str, name: str, payload, convert: Convert,
+                strict: bool, tick: Callable[[int], None]) -> int:
     log = UnitLog(strict)
-    store = FragmentStore(dataset_dir)
+    store = FragmentStore(dataset_dir, staging)
     index = store.write(name, convert(payload, log, tick),
                         lambda: {"skipped": log.to_json(), "extra": log.extra})
     store.close()
@@ -79,7 +90,7 @@ def _init_worker(progress_queue) -> None:
     _progress_queue = progress_queue
 
 
-def _worker(dataset_dir, name, payload, convert, strict) -> int:
+def _worker(dataset_dir, staging, name, payload, convert, strict) -> int:
     pending, last = 0, time.monotonic()
 
     def tick(n: int) -> None:
@@ -89,7 +100,7 @@ def _worker(dataset_dir, name, payload, convert, strict) -> int:
             _progress_queue.put(pending)
             pending, last = 0, time.monotonic()
 
-    count = _stage_unit(dataset_dir, name, payload, convert, strict, tick)
+    count = _stage_unit(dataset_dir, staging, name, payload, convert, strict, tick)
     _progress_queue.put(pending)
     return count
 
@@ -102,7 +113,7 @@ def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Conver
     when ``opts.workers`` > 1) that yields the unit's samples, records bad inputs in ``skips`` and
     calls ``tick(n)`` after processing ``n`` frames or grasps (the progress bar's rate)."""
     dataset_dir = Path(dataset_dir)
-    store = FragmentStore(dataset_dir)
+    store = staging_store(dataset_dir, opts)
     _remove_temporaries(store.root)
     todo = [(name, payload) for name, payload in jobs if not store.done(name)]
     if len(todo) < len(jobs):
@@ -110,7 +121,8 @@ def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Conver
     with tqdm(total=total, desc=desc, unit=unit, unit_scale=True, dynamic_ncols=True) as bar:
         if opts.workers == 1 or len(todo) <= 1:
             for name, payload in todo:
-                _stage_unit(dataset_dir, name, payload, convert, opts.strict, bar.update)
+                _stage_unit(dataset_dir, staging_name(opts), name, payload, convert, opts.strict,
+                            bar.update)
         else:
             _stage_parallel(dataset_dir, todo, convert, opts, bar)
     return store
@@ -121,8 +133,8 @@ def _stage_parallel(dataset_dir, todo, convert, opts, bar) -> None:
     progress = ctx.Manager().Queue()
     with ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(progress,)) as pool:
-        futures = {pool.submit(_worker, dataset_dir, name, payload, convert, opts.strict)
-                   for name, payload in todo}
+        futures = {pool.submit(_worker, dataset_dir, staging_name(opts), name, payload, convert,
+                               opts.strict) for name, payload in todo}
         try:
             while futures:
                 done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
@@ -256,8 +268,15 @@ def print_summary(manifest: dict, skips: SkipLog) -> None:
 # --- merging job-array parts ------------------------------------------------------------------
 
 
-def merge_parts(dataset_dir: Path) -> dict:
-    """Merge ``manifest.part-III-of-NNN.json`` files into ``manifest.json`` (and the card)."""
+MergeExtras = Callable[[list[dict]], dict]
+
+
+def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None = None) -> dict:
+    """Merge ``manifest.part-III-of-NNN.json`` files into ``manifest.json`` (and the card).
+
+    Top-level keys that a converter adds to its manifest (reports, exclusions) are merged by
+    ``merge_extras[dataset](parts) -> {key: merged value}`` where the converter knows how; any other
+    such key is kept as is when every part agrees, else as ``{"parts": [value of each part]}``."""
     dataset_dir = Path(dataset_dir)
     found = {}
     for p in dataset_dir.glob("manifest.part-*-of-*.json"):
@@ -276,13 +295,17 @@ def merge_parts(dataset_dir: Path) -> dict:
     if missing:
         raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
     parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
-    merged = _merge_manifests(parts)
+    merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
     write_manifest(dataset_dir, merged)
     write_card(dataset_dir, merged)
     return merged
 
 
-def _merge_manifests(parts: list[dict]) -> dict:
+ENGINE_KEYS = {"format_version", "tool", "tool_version", "dataset", "options", "sources", "fields",
+               "labels", "split_sets", "skipped", "notes", "parts"}
+
+
+def _merge_manifests(parts: list[dict], merge_extras: MergeExtras | None = None) -> dict:
     def same(manifest: dict) -> dict:  # what every part must share; options differ by 'part'
         options = {k: v for k, v in manifest["options"].items() if k != "part"}
         return {"options": options, **{f: manifest[f] for f in
@@ -294,9 +317,14 @@ def _merge_manifests(parts: list[dict]) -> dict:
             if value != same(first)[field]:
                 raise click.ClickException(f"part manifests differ in {field!r}; convert all "
                                            "parts with the same options")
-    merged = {k: v for k, v in first.items() if k not in ("split_sets", "skipped", "sources",
-                                                          "notes", "parts")}
+    merged = {k: first[k] for k in ("format_version", "tool", "tool_version", "dataset", "fields",
+                                    "labels") if k in first}
     merged["options"] = same(first)["options"]
+    for key in sorted({k for p in parts for k in p} - ENGINE_KEYS):
+        values = [p.get(key) for p in parts]
+        merged[key] = values[0] if all(v == values[0] for v in values) else {"parts": values}
+    if merge_extras is not None:
+        merged.update(merge_extras(parts))
     merged["split_sets"], skips, sources, notes = {}, SkipLog(), [], []
     for part in parts:
         skips.merge(part["skipped"])

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from .demo import demo_command
+from .report import report_command
 from .shards import schema
 from .shards.manifest import read_manifest
 from .synthetic.calandra import calandra_command
@@ -98,6 +100,10 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
     except ValueError as e:
         raise click.ClickException(str(e))
     click.echo(f"\ncontact sheet ({split_set}/{split}, {samples} samples): {out}")
+
+
+main.add_command(demo_command)
+main.add_command(report_command)
 
 
 if __name__ == "__main__":

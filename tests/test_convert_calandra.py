@@ -182,10 +182,15 @@ def test_parts_merge_to_the_whole(raw, converted, tmp_path):
     for part in (0, 1):
         run(raw, tmp_path, "--split", "mvitac-40", "--shard-max-count", "10", "--num-parts", "2",
             "--part", str(part))
-    merged = merge_parts(tmp_path / "calandra")
+    from converters.calandra.convert import merge_extras
+
+    merged = merge_parts(tmp_path / "calandra", {"calandra": merge_extras})
     whole = json.loads((out / "calandra" / "manifest.json").read_text())
     for split, info in whole["split_sets"]["mvitac-40"]["splits"].items():
         assert merged["split_sets"]["mvitac-40"]["splits"][split]["count"] == info["count"]
+    # the parts' exclusions and completeness add up to the whole run's, not part 0's
+    assert merged["excluded"] == whole["excluded"]
+    assert merged["completeness"] == whole["completeness"]
     assert validate_dataset(tmp_path / "calandra", progress=False) == []
 
 

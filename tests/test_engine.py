@@ -105,3 +105,18 @@ def test_options_are_checked():
         ConvertOptions(num_parts=2, part=2)
     with pytest.raises(click.BadParameter):
         ConvertOptions(workers=0)
+
+
+def test_parts_sharing_out_keep_each_others_staging(tmp_path):
+    # part 1 is interrupted after staging (its fragments stay); part 0 then finishes in the same
+    # OUT and must not remove part 1's staged work
+    opts1 = ConvertOptions(num_parts=2, part=1)
+    units1 = select_part([n for n, _ in JOBS], 2, 1)
+    stage(tmp_path / "tag", [j for j in JOBS if j[0] in units1], convert_video, opts=opts1,
+          desc="part 1", unit="frames")
+    convert(tmp_path, ConvertOptions(num_parts=2, part=0))
+    from converters.engine import staging_store
+
+    store1 = staging_store(tmp_path / "tag", opts1)
+    assert all(store1.done(u) for u in units1)
+    assert not staging_store(tmp_path / "tag", ConvertOptions(num_parts=2, part=0)).root.exists()

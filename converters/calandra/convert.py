@@ -24,7 +24,7 @@ from ..engine import (already_complete, manifest_name, print_summary, select_par
                       unit_reports, write_dataset)
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
 from . import h5read
-from .report import completeness, report_lines
+from .report import completeness, merge_completeness, report_lines
 from .splits import CalandraSplit, load_calandra_split, published_objects, published_totals
 
 DATASET = "calandra"
@@ -184,6 +184,18 @@ def excluded_summary(split: str, extras: dict[str, dict]) -> dict:
         by_object.update(facts.get("excluded", {}))
     return {"reason": f"object not in split {split}", "grasps": sum(by_object.values()),
             "objects": dict(sorted(by_object.items()))}
+
+
+def merge_extras(parts: list[dict]) -> dict:
+    """``excluded`` and ``completeness`` of job-array parts (disjoint sets of files), merged."""
+    by_object = Counter()
+    for part in parts:
+        by_object.update(part["excluded"]["objects"])
+    excluded = {**parts[0]["excluded"], "grasps": sum(by_object.values()),
+                "objects": dict(sorted(by_object.items()))}
+    return {"excluded": excluded,
+            "completeness": merge_completeness([p["completeness"] for p in parts],
+                                               published_objects())}
 
 
 def calandra_manifest(chosen: CalandraSplit, phases: Sequence[str], options_json: dict,

@@ -15,8 +15,7 @@ import cv2
 import numpy as np
 
 from mvitac.published_splits import load_split
-from mvitac.shards import FragmentStore, SkipLog, make_sample, new_manifest, schema
-from mvitac.shards.writer import STAGING
+from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 
 from .. import engine
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
@@ -153,7 +152,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         engine.print_summary(done, SkipLog.from_json(done["skipped"]))
         return done
 
-    _reset_stale_staging(dataset_dir, options)
+    _reset_stale_staging(dataset_dir, options, opts)
     jobs = video_jobs(inputs, videos, source=source, opts=opts)
     total = sum(max(m["frame"] for m in p["metas"]) + 1 for _, p in jobs)
     store = engine.stage(dataset_dir, jobs, convert_video, opts=opts, desc="TAG videos",
@@ -189,15 +188,16 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     return manifest
 
 
-def _reset_stale_staging(dataset_dir: Path, options: dict) -> None:
+def _reset_stale_staging(dataset_dir: Path, options: dict, opts: ConvertOptions) -> None:
     """Fragments left by an interrupted run are reused only if they were made from the same
     inputs with the same pixel options; otherwise they are made again."""
     relevant = {k: options[k] for k in STAGING_OPTIONS}
-    marker = Path(dataset_dir) / STAGING / STAGING_MARKER
+    store = engine.staging_store(dataset_dir, opts)
+    marker = store.root / STAGING_MARKER
     text = json.dumps(relevant, sort_keys=True)
     if marker.is_file() and marker.read_text() != text:
         click.echo("staged videos were made from other inputs or options: staging them again")
-        FragmentStore(dataset_dir).remove()
+        store.remove()
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(text)
 

@@ -54,13 +54,13 @@ class ShardInfo:
 
 
 class FragmentStore:
-    """Staged per-unit tars under ``<dataset_dir>/.staging`` with a json index each.
+    """Staged per-unit tars under ``<dataset_dir>/<name>`` (``.staging``) with a json index each.
 
     A fragment is complete when its index exists: the tar is renamed into place first, the index
     last, both atomically, so an interrupted unit is simply redone."""
 
-    def __init__(self, dataset_dir: Path):
-        self.root = Path(dataset_dir) / STAGING
+    def __init__(self, dataset_dir: Path, name: str = STAGING):
+        self.root = Path(dataset_dir) / name
         self._index_cache: dict[str, dict] = {}
         self._open: dict[str, object] = {}
 
