@@ -1,0 +1,211 @@
+"""The embedded default, end to end: synthetic raw Touch-and-Go and Calandra data → shards →
+validation → MViTac pre-training → linear probes against random init → the paper's tables.
+
+``python -m mvitac.demo OUT`` (what ``make demo`` runs) or ``mvitac demo OUT``. Everything lands in
+OUT: raw data, shards, runs, probe results, ``results.md``/``results.json``, loss curves and contact
+sheets. ``DemoSize`` sets how much data and training; ``quick`` is the reduced version the tests run.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+
+from .shards import schema
+from .shards.manifest import read_manifest, shard_paths
+
+
+@dataclass(frozen=True)
+class DemoSize:
+    tag_videos: int = 12
+    tag_frames: int = 150
+    calandra_files: int = 4
+    calandra_grasps: int = 30
+    image_size: int = 64
+    batch_size: int = 32
+    train_steps: int = 150
+    probe_epochs: int = 60
+
+
+FULL = DemoSize()
+QUICK = DemoSize(tag_videos=8, tag_frames=90, calandra_files=3, calandra_grasps=16, batch_size=16,
+                 train_steps=40, probe_epochs=40)
+
+# (dataset, task, probe train split, probe test split): TAG material and hard/soft on the official
+# material split, rough/smooth on the official rough split (as the paper), grasp on `during` only.
+PROBES = [
+    ("tag", "material", "official/material_train", "official/material_test"),
+    ("tag", "hard_soft", "official/material_train", "official/material_test"),
+    ("tag", "rough_smooth", "official/rough_train", "official/rough_test"),
+    ("calandra", "grasp", "mvitac-40/train_during", "mvitac-40/test_during"),
+]
+PRETRAIN = {"tag": ["official/material_train"], "calandra": ["mvitac-40/train_during"]}
+MODALITIES = ("tactile", "tactile+vision")
+
+
+def _stage(title: str) -> float:
+    click.secho(f"\n== {title}", bold=True)
+    return time.monotonic()
+
+
+def _done(start: float) -> None:
+    click.echo(f"   ({time.monotonic() - start:.1f} s)")
+
+
+def split_urls(shards: Path, dataset: str, spec: str) -> list[str]:
+    """Shard paths of ``split_set/split`` in a converted dataset, from its manifest."""
+    split_set, split = spec.split("/")
+    dataset_dir = schema.dataset_dir(shards, dataset)
+    manifest = read_manifest(dataset_dir)
+    return [str(p) for p in shard_paths(dataset_dir, manifest, split_set, split)]
+
+
+def make_raw(raw: Path, size: DemoSize) -> tuple[Path, Path, Path]:
+    from .synthetic.calandra import generate_calandra
+    from .synthetic.tag import generate_tag
+
+    tag_root, tag_splits = generate_tag(raw / "tag", videos=size.tag_videos,
+                                        frames=size.tag_frames, seed=0)
+    calandra_dir = raw / "calandra"
+    generate_calandra(calandra_dir, files=size.calandra_files,
+                      grasps_per_file=size.calandra_grasps, seed=0)
+    return tag_root, tag_splits, calandra_dir
+
+
+def convert(tag_root: Path, tag_splits: Path, calandra_dir: Path, shards: Path) -> None:
+    from converters.cli import main as convert_main
+
+    convert_main.main(["tag", str(tag_root), str(shards), "--splits", str(tag_splits)],
+                      standalone_mode=False)
+    convert_main.main(["calandra", str(calandra_dir), str(shards), "--split", "mvitac-40",
+                       "--phases", "during"], standalone_mode=False)
+
+
+def check(shards: Path, out: Path) -> None:
+    from .contact_sheet import contact_sheet
+    from .shards.summary import format_summary
+    from .shards.validate import validate_dataset
+
+    for dataset in ("tag", "calandra"):
+        dataset_dir = schema.dataset_dir(shards, dataset)
+        problems = validate_dataset(dataset_dir, progress=False)
+        if problems:
+            raise click.ClickException(f"{dataset_dir} failed validation: {problems[0]} "
+                                       f"(+{len(problems) - 1} more)")
+        manifest = read_manifest(dataset_dir)
+        click.echo(f"{dataset}: valid")
+        click.echo(format_summary(dataset_dir, manifest))
+        split_set, split = PROBES[0][2].split("/") if dataset == "tag" else PROBES[3][2].split("/")
+        sheet = contact_sheet(dataset_dir, manifest, split_set, split, 12,
+                              out / f"contact_sheet_{dataset}.png")
+        click.echo(f"contact sheet: {sheet}")
+
+
+def pretrain(shards: Path, runs: Path, size: DemoSize) -> dict[str, Path]:
+    from .train import DataConfig, ModelConfig, RunConfig, TrainConfig, train
+
+    encoders = {}
+    for dataset, specs in PRETRAIN.items():
+        urls = [u for spec in specs for u in split_urls(shards, dataset, spec)]
+        config = TrainConfig(
+            data=DataConfig(shards=urls, image_size=size.image_size, batch_size=size.batch_size,
+                            shuffle_buffer=500, workers=1),
+            model=ModelConfig(init="random"),
+            run=RunConfig(out=str(runs / f"{dataset}_mvitac"), steps=size.train_steps,
+                          checkpoint_every=size.train_steps, log_every=10, seed=0),
+        )
+        result = train(config)
+        click.echo(f"{dataset}: {result.steps} steps, final loss {result.final_loss:.3f}, "
+                   f"encoders {result.encoders}")
+        encoders[dataset] = result.encoders
+    return encoders
+
+
+def probe_all(shards: Path, encoders: dict[str, Path], probes: Path, size: DemoSize,
+              cache: Path) -> list[Path]:
+    from .probe import ProbeConfig, probe
+
+    results = []
+    for dataset, task, train_spec, test_spec in PROBES:
+        for modality in MODALITIES:
+            for method, spec in (("MViTac", str(encoders[dataset])), ("random init", "random")):
+                name = f"{task}-{modality.replace('+', '_')}-{method.split()[0].lower()}"
+                config = ProbeConfig(
+                    encoders=spec, train=split_urls(shards, dataset, train_spec),
+                    test=split_urls(shards, dataset, test_spec), task=task, modality=modality,
+                    out=str(probes / name), epochs=size.probe_epochs,
+                    image_size=size.image_size, method=method, cache_dir=str(cache), workers=1,
+                    progress=False)
+                result = probe(config)
+                acc = result["accuracy"]["mean"]
+                click.echo(f"  {task:<13} {modality:<15} {method:<12} top-1 {100 * acc:5.1f} %  "
+                           f"(chance {100 * result['chance']['rate']:.1f} %)")
+                results.append(probes / name)
+    return results
+
+
+MARKER = ".mvitac-demo"
+
+
+def _fresh_folder(out: Path) -> None:
+    """Empty ``out`` for a new run, but only if it is missing, empty or an earlier demo's output:
+    never delete a folder the demo did not make."""
+    if out.exists() and any(out.iterdir()):
+        if not (out / MARKER).is_file():
+            raise click.ClickException(f"{out} exists and is not a demo output folder; choose "
+                                       "another OUT or remove it")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("written by mvitac demo; the next demo run may delete this folder\n")
+
+
+def run_demo(out: Path, size: DemoSize = FULL) -> dict:
+    """Run every stage into ``out``; returns the merged tables (as ``mvitac report`` writes them)."""
+    from .report import build_tables, write_tables
+
+    out = Path(out)
+    begin = time.monotonic()
+    _fresh_folder(out)
+    t = _stage("1/5 synthetic raw data (Touch-and-Go videos, Calandra HDF5)")
+    tag_root, tag_splits, calandra_dir = make_raw(out / "raw", size)
+    _done(t)
+    t = _stage("2/5 convert to shards (mvitac-convert tag / calandra)")
+    convert(tag_root, tag_splits, calandra_dir, out / "shards")
+    _done(t)
+    t = _stage("3/5 validate and inspect")
+    check(out / "shards", out)
+    _done(t)
+    t = _stage(f"4/5 pre-train MViTac ({size.train_steps} steps per dataset, "
+               f"{size.image_size} px, random init)")
+    encoders = pretrain(out / "shards", out / "runs", size)
+    for dataset in encoders:
+        shutil.copy(out / "runs" / f"{dataset}_mvitac" / "loss_curve.png",
+                    out / f"loss_curve_{dataset}.png")
+    _done(t)
+    t = _stage("5/5 linear probes: MViTac vs random init, tactile and tactile+vision")
+    runs = probe_all(out / "shards", encoders, out / "probes", size, out / "feature_cache")
+    tables = build_tables(runs)
+    write_tables(tables, out)
+    _done(t)
+    click.echo("\n" + (out / "results.md").read_text())
+    click.echo(f"demo finished in {time.monotonic() - begin:.0f} s; everything is in {out}")
+    return tables
+
+
+@click.command("demo")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
+@click.option("--quick", is_flag=True, help="The reduced version the tests run (about a minute).")
+def demo_command(out: Path, quick: bool) -> None:
+    """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
+    replaced):
+    synthetic raw data → shards → validation → MViTac pre-training → linear probes against
+    random init → results.md with the paper's table layout, loss curves and contact sheets."""
+    run_demo(out, QUICK if quick else FULL)
+
+
+if __name__ == "__main__":
+    demo_command()
