@@ -9,6 +9,9 @@ from mvitac import model as model_mod
 from mvitac.encoders import EncoderLoadError, load_encoders, save_encoders
 from mvitac.model import (InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone,
                           build_mvitac)
+from train_helpers import single_thread  # noqa: F401  (fixture)
+
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 @pytest.mark.parametrize("channels", [3, 6])

@@ -8,6 +8,9 @@ import torch
 from mvitac.loss import mvitac_loss
 from mvitac.model import MViTac, TinyCNN
 from mvitac.momentum import momentum_at, update_momentum
+from train_helpers import single_thread  # noqa: F401  (fixture)
+
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def tiny_model(objective="mvitac"):

@@ -7,6 +7,9 @@ import torch
 from mvitac import augment
 from mvitac.train.config import DataConfig, grayscale_probability
 from mvitac.train.data import TwoViews
+from train_helpers import single_thread  # noqa: F401  (fixture)
+
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 MEAN, STD = np.array(augment.IMAGENET_MEAN), np.array(augment.IMAGENET_STD)
 

@@ -3,7 +3,6 @@
 import json
 
 import cv2
-import numpy as np
 import pytest
 import torch
 
@@ -11,7 +10,9 @@ from mvitac.encoders import load_encoders
 from mvitac.shards import TarWriter, make_sample, schema
 from mvitac.train import main
 from mvitac.train.checkpoint import load_checkpoint
-from train_helpers import write_shards
+from train_helpers import single_thread, write_shards  # noqa: F401 (fixture)
+
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 FAST = ["--image-size", "32", "--batch-size", "4", "--workers", "0", "--shuffle-buffer", "8",
         "--init", "random", "--no-progress", "--log-every", "1"]

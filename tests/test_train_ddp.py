@@ -6,6 +6,7 @@ import socket
 import subprocess
 import sys
 
+import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -15,7 +16,9 @@ from mvitac.model import MViTac, TinyCNN
 from mvitac.momentum import update_momentum
 from mvitac.train.config import TrainConfig
 from mvitac.train.loop import train_step
-from train_helpers import write_shards
+from train_helpers import single_thread, write_shards  # noqa: F401 (fixture)
+
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 BATCH = 8
 
@@ -49,6 +52,7 @@ def one_step(engine, model, views):
 def rank_main(rank, world, port, out):
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
                       WORLD_SIZE=str(world))
+    torch.set_num_threads(1)
     dist.init_process_group("gloo", rank=rank, world_size=world)
     model = seeded_model()
     share = BATCH // world

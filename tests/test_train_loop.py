@@ -13,7 +13,9 @@ from mvitac.momentum import update_momentum
 from mvitac.train import NonFiniteLossError, loop, train
 from mvitac.train.checkpoint import load_checkpoint, model_state
 from mvitac.train.loop import lr_at
-from train_helpers import tiny_config, write_shards
+from train_helpers import single_thread, tiny_config, write_shards  # noqa: F401 (fixture)
+
+pytestmark = pytest.mark.usefixtures("single_thread")
 
 
 def test_steps_on_a_fixed_batch_lower_the_loss_and_aligned_beats_shuffled():

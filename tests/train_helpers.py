@@ -7,6 +7,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
+import torch
 
 from mvitac.shards import TarWriter, make_sample, schema
 from mvitac.train import DataConfig, ModelConfig, RunConfig, TrainConfig
@@ -58,3 +60,13 @@ def tiny_config(out: Path, shards, *, steps: int = 3, batch_size: int = 4, **run
         run=RunConfig(out=str(out), steps=steps, checkpoint_every=run.pop("checkpoint_every", 100),
                       log_every=1, progress=False, device="cpu", **run),
     )
+
+
+@pytest.fixture
+def single_thread():
+    """One intra-op thread for the test: these models are tiny, and on a loaded 2-core machine
+    OpenMP threads spinning against each other make a 15 ms step take half a second."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
