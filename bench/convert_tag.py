@@ -1,0 +1,353 @@
+"""TAG conversion: frames/s of ``mvitac-convert tag`` vs (a) the two-step baseline of the authors'
+pipeline and (b) the floor, with 1 and 2 workers, on synthetic 640×480 videos whose split files
+have the real split-line density.
+
+- converter: ``mvitac-convert tag RAW OUT --splits S --split-set official --workers W`` (run
+  through its click entry point in a fresh interpreter): one decoding pass per video up to its
+  last listed frame, JPEG-encoding only the listed frames, staging, packing the four official
+  splits into shards, manifest.
+- baseline: step 1 extracts every frame of both videos to JPEG files with OpenCV
+  (``VideoCapture.read`` + ``imwrite``, as the authors' extraction script does), one process per
+  stream when W > 1; step 2 reads the frame files each official split file lists and packs them,
+  with their labels, into one WebDataset tar per split (``webdataset.TarWriter``).
+- floor: decode both videos once (``grab`` every frame up to the last listed one, ``retrieve``
+  only the listed ones) and JPEG-encode each listed frame once; nothing is written. Per video in
+  W processes.
+
+All three encode with OpenCV at quality 95 (the converter's default, OpenCV's imwrite default).
+Synthetic data: ``mvitac synth tag --size 640x480`` (two generators in parallel, merged), whose
+split files are then thinned to the real density (``thin_split_files``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import multiprocessing as mp
+import shutil
+import subprocess
+import sys
+import tarfile
+import time
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from mvitac import __version__
+
+from .common import (REPO, Scratch, Section, Target, bench_argv, cached, fmt, interleaved, median,
+                     print_section, run_child)
+
+SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
+REFERENCE = Path("/work/shared/reference/tag")
+# Measured on the real split files (see real_density): listed frames / frames up to each video's
+# last listed frame, and the mean length of a run of consecutive listed frames. Used when the
+# reference files are not on this machine.
+REAL_DENSITY, REAL_RUN = 0.1025, 26
+BASELINE_TARGET, FLOOR_TARGET = 3.0, 0.8
+PRELOAD = {"converter": ("converters.cli",), "baseline": ("cv2",), "floor": ("cv2",)}
+QUALITY = 95
+
+
+@dataclass
+class TagSize:
+    generators: int = 2  # parallel `mvitac synth tag` runs, merged (2 videos each)
+    frames: int = 450  # per video
+    width: int = 640
+    height: int = 480
+    workers: tuple[int, ...] = (1, 2)
+    repeats: int = 3
+
+
+FULL = TagSize()
+SMOKE = TagSize(generators=1, frames=60, width=64, height=48, workers=(1,), repeats=1)
+
+
+# --- the real density ----------------------------------------------------------------------------
+
+
+def listed_frames(split_dir: Path) -> dict[str, set[int]]:
+    """Frames any split file lists, per video."""
+    frames: dict[str, set[int]] = defaultdict(set)
+    for name in SPLIT_FILES:
+        path = Path(split_dir) / name
+        if not path.is_file():
+            continue
+        for line in path.read_text().split("\n"):
+            if line.strip():
+                video, frame = line.split(",")[0].split("/")
+                frames[video].add(int(frame.split(".")[0]))
+    return frames
+
+
+def real_density(reference: Path = REFERENCE) -> tuple[float, float, str]:
+    """(density, mean run length, where from) of the real split files, or the recorded values."""
+    frames = listed_frames(reference) if reference.is_dir() else {}
+    if not frames:
+        return REAL_DENSITY, REAL_RUN, "recorded (reference split files not on this machine)"
+    listed = sum(len(f) for f in frames.values())
+    span = sum(max(f) + 1 for f in frames.values())
+    runs = sum(1 + sum(1 for a, b in zip(s, s[1:]) if b != a + 1)
+               for s in (sorted(f) for f in frames.values()))
+    return (listed / span, listed / runs,
+            f"measured on {reference}: {listed:,} listed frames of {len(frames)} videos over "
+            f"{span:,} frames up to each video's last listed frame, {runs:,} runs")
+
+
+# --- synthetic raw data at that density ----------------------------------------------------------
+
+
+def generate(root: Path, size: TagSize) -> tuple[Path, Path]:
+    """Run ``mvitac synth tag`` ``size.generators`` times in parallel (seeds 0, 1, ...) and merge
+    the trees into ``root/touch_and_go`` and ``root/tag_splits``."""
+    procs = []
+    for seed in range(size.generators):
+        cmd = [sys.executable, "-m", "mvitac.cli", "synth", "tag", str(root / f"gen{seed}"),
+               "--videos", "2", "--frames", str(size.frames),
+               "--size", f"{size.width}x{size.height}", "--seed", str(seed)]
+        procs.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.PIPE, text=True))
+    for p in procs:
+        _, err = p.communicate()
+        if p.returncode:
+            raise RuntimeError(f"mvitac synth tag failed:\n{err[-2000:]}")
+    raw, splits = root / "touch_and_go", root / "tag_splits"
+    (raw / "dataset").mkdir(parents=True)
+    splits.mkdir()
+    texts: dict[str, list[str]] = defaultdict(list)
+    for seed in range(size.generators):
+        gen = root / f"gen{seed}"
+        for video in sorted((gen / "touch_and_go" / "dataset").iterdir()):
+            target = raw / "dataset" / video.name
+            if target.exists():
+                raise RuntimeError(f"two generators made video {video.name}")
+            video.rename(target)
+        for name in SPLIT_FILES:
+            texts[name].append((gen / "tag_splits" / name).read_text())
+        texts["label.txt"].append((gen / "touch_and_go" / "label.txt").read_text())
+        shutil.copy(gen / "touch_and_go" / "category_reference.txt", raw)
+        shutil.rmtree(gen)
+    join = lambda parts: "\n".join(p for p in parts if p)  # noqa: E731  (no trailing newline)
+    (raw / "label.txt").write_text(join(texts.pop("label.txt")))
+    for name, parts in texts.items():
+        (splits / name).write_text(join(parts))
+    return raw, splits
+
+
+def thin_split_files(split_dir: Path, total_frames: int, density: float, run: int) -> dict:
+    """Keep only split lines of frames ``f`` with ``f % period < run`` (runs of consecutive
+    frames, like real touches), the period chosen so that the distinct listed frames are
+    ``density`` of ``total_frames``. Line order and the no-trailing-newline format are kept."""
+    frames = listed_frames(split_dir)
+
+    def kept(period: int) -> int:
+        return sum(1 for fs in frames.values() for f in fs if f % period < run)
+
+    period = min(range(run, 20 * run), key=lambda p: abs(kept(p) / total_frames - density))
+    for name in SPLIT_FILES:
+        path = split_dir / name
+        lines = [ln for ln in path.read_text().split("\n") if ln.strip()]
+        keep = [ln for ln in lines
+                if int(ln.split(",")[0].split("/")[1].split(".")[0]) % period < run]
+        path.write_text("\n".join(keep))
+    return {"period": period, "listed": kept(period), "density": kept(period) / total_frames}
+
+
+def video_frame_counts(raw: Path) -> dict[str, tuple[int, int]]:
+    import cv2
+
+    counts = {}
+    for video in sorted((raw / "dataset").iterdir()):
+        n = []
+        for name in ("video.mp4", "gelsight.mp4"):
+            cap = cv2.VideoCapture(str(video / name))
+            n.append(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+            cap.release()
+        counts[video.name] = (n[0], n[1])
+    return counts
+
+
+# --- the three ways (each runs in a fresh child process) -----------------------------------------
+
+
+def run_converter(raw: str, splits: str, out: str, workers: int) -> dict:
+    from converters.cli import main
+
+    shutil.rmtree(out, ignore_errors=True)
+    main(["tag", raw, out, "--splits", splits, "--split-set", "official", "--workers",
+          str(workers)], standalone_mode=False)
+    manifest = json.loads((Path(out) / "tag" / "manifest.json").read_text())
+    splits_info = manifest["split_sets"]["official"]["splits"]
+    return {"samples": sum(s["count"] for s in splits_info.values())}
+
+
+def _extract_stream(video: str, out_dir: str) -> int:
+    """The authors' extraction: every frame of one stream to a 10-digit JPEG file."""
+    import cv2
+
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    cap = cv2.VideoCapture(video)
+    count = 0
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        cv2.imwrite(str(Path(out_dir) / f"{count:010d}.jpg"), bgr,
+                    [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+        count += 1
+    cap.release()
+    return count
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
+
+
+def _add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+    info = tarfile.TarInfo(name)
+    info.size = len(data)
+    tar.addfile(info, io.BytesIO(data))
+
+
+def run_baseline(raw: str, splits: str, out: str, workers: int) -> dict:
+    shutil.rmtree(out, ignore_errors=True)
+    out_path = Path(out)
+    tasks = [(str(video / f"{stream}.mp4"), str(out_path / video.name / folder))
+             for video in sorted((Path(raw) / "dataset").iterdir())
+             for stream, folder in (("video", "video_frame"), ("gelsight", "gelsight_frame"))]
+    if workers == 1:
+        extracted = sum(_extract_stream(*t) for t in tasks)
+    else:
+        with _pool(workers) as pool:
+            extracted = sum(pool.map(_extract_stream, *zip(*tasks)))
+    samples = 0
+    for name in SPLIT_FILES:
+        label = "rough_smooth" if "rough" in name else "material"
+        with tarfile.open(out_path / f"{name.removesuffix('.txt')}.tar", "w") as tar:
+            for line in (Path(splits) / name).read_text().split("\n"):
+                if not line.strip():
+                    continue
+                ref, value = line.split(",")
+                video, frame_file = ref.split("/")
+                files = [out_path / video / folder / frame_file
+                         for folder in ("video_frame", "gelsight_frame")]
+                if not all(f.is_file() for f in files):
+                    continue  # past the end of the shorter stream
+                key = f"{video}-{frame_file.split('.')[0]}"
+                _add(tar, f"{key}.vision.jpg", files[0].read_bytes())
+                _add(tar, f"{key}.tactile.jpg", files[1].read_bytes())
+                _add(tar, f"{key}.json", json.dumps({"episode": video, label: int(value)}).encode())
+                samples += 1
+    return {"samples": samples, "extracted": extracted}
+
+
+def _floor_video(video_dir: str, wanted: list[int]) -> int:
+    import cv2
+
+    caps = [cv2.VideoCapture(str(Path(video_dir) / n)) for n in ("video.mp4", "gelsight.mp4")]
+    wanted_set, encoded, last = set(wanted), 0, max(wanted)
+    for frame in range(last + 1):
+        if not all(c.grab() for c in caps):
+            break
+        if frame in wanted_set:
+            for c in caps:
+                ok, data = cv2.imencode(".jpg", c.retrieve()[1], [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+                encoded += 1
+    for c in caps:
+        c.release()
+    return encoded
+
+
+def run_floor(raw: str, splits: str, out: str, workers: int) -> dict:
+    frames = listed_frames(Path(splits))
+    jobs = [(str(Path(raw) / "dataset" / v), sorted(fs)) for v, fs in sorted(frames.items())]
+    if workers == 1:
+        encoded = sum(_floor_video(*j) for j in jobs)
+    else:
+        with _pool(workers) as pool:
+            encoded = sum(pool.map(_floor_video, *zip(*jobs)))
+    return {"encoded": encoded}
+
+
+# --- the benchmark -------------------------------------------------------------------------------
+
+
+def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = None) -> Section:
+    size = SMOKE if smoke else FULL
+    repeats = repeats or size.repeats
+    started = time.perf_counter()
+    density, run_length, density_source = real_density()
+    with Scratch(workdir) as root:
+        root = Path(root) / "tag"
+        shutil.rmtree(root, ignore_errors=True)
+        root.mkdir(parents=True)
+        gen_start = time.perf_counter()
+        generated, reused = cached(f"tag-{size.generators * 2}v-{size.frames}f-{size.width}x"
+                                   f"{size.height}-{__version__}", lambda d: generate(d, size), root)
+        made = ("reused from the cache" if reused else
+                f"made by `mvitac synth tag` in {time.perf_counter() - gen_start:.0f} s")
+        raw, splits = generated / "touch_and_go", root / "tag_splits"
+        shutil.copytree(generated / "tag_splits", splits)  # thinned here, the cache stays intact
+        counts = video_frame_counts(raw)
+        pairs = sum(max(c) for c in counts.values())
+        thinned = thin_split_files(splits, pairs, density, round(run_length))
+        kinds = {"converter": run_converter, "baseline": run_baseline, "floor": run_floor}
+        variants, values = {}, {}
+        for w in size.workers:
+            for kind, fn in kinds.items():
+                def once(r, kind=kind, w=w, fn=fn):
+                    result = run_child(f"bench.convert_tag:{fn.__name__}",
+                                       {"raw": str(raw), "splits": str(splits),
+                                        "out": str(root / f"out-{kind}"), "workers": w},
+                                       preload=PRELOAD[kind])
+                    values[(kind, w)] = result.value
+                    return result
+                variants[(kind, w)] = once
+        runs = interleaved(variants, repeats)
+    seconds = {k: median([r.seconds for r in v]) for k, v in runs.items()}
+    rss = {k: max(r.peak_rss for r in v) for k, v in runs.items()}
+    samples = values[("converter", size.workers[0])]["samples"]
+    rows, targets = [], []
+    for w in size.workers:
+        conv = seconds[("converter", w)]
+        for kind, label in (("converter", "mvitac-convert tag"),
+                            ("baseline", "two-step baseline (extract all, pack)"),
+                            ("floor", "floor (decode once, encode listed)")):
+            t = seconds[(kind, w)]
+            rows.append([label, str(w), fmt(t), fmt(pairs / t), fmt(samples / t),
+                         fmt(t / conv), f"{rss[(kind, w)] / 2**20:,.0f}"])
+        targets.append(Target(f"converter vs baseline, {w} worker(s)",
+                              seconds[("baseline", w)] / conv, BASELINE_TARGET))
+        targets.append(Target(f"converter vs floor, {w} worker(s)",
+                              seconds[("floor", w)] / conv, FLOOR_TARGET))
+    baseline_samples = values[("baseline", size.workers[0])]["samples"]
+    section = Section(
+        "convert_tag", "TAG conversion",
+        f"{len(counts)} synthetic videos ({size.width}×{size.height}, {pairs:,} frame pairs in "
+        f"all, {made}), split files thinned to the "
+        f"real split-line density {100 * density:.2f} % (runs of {round(run_length)} frames; "
+        f"here {thinned['listed']} listed frames = {100 * thinned['density']:.2f} %), "
+        f"{samples} samples in the four official splits. Median of {repeats} interleaved "
+        "repeats, each in a fresh interpreter; times exclude interpreter start-up.",
+        ["variant", "workers", "seconds", "frame pairs/s", "samples/s",
+         "time / converter's", "peak RSS MiB"], rows, targets=targets)
+    section.notes.append(f"real density: {density_source}; real videos run past their last "
+                         "listed frame, so the real density is at most this and the baseline's "
+                         "extra work (every frame) at least what is measured here.")
+    if baseline_samples != samples:
+        section.notes.append(f"sample counts differ: converter {samples}, baseline "
+                             f"{baseline_samples}")
+    section.notes.append("frame pairs/s counts every frame pair of the videos (the work a "
+                         "conversion stands for); samples/s counts the samples written.")
+    section.seconds = time.perf_counter() - started
+    return section
+
+
+def main() -> None:
+    args = bench_argv(__doc__.splitlines()[0]).parse_args()
+    print_section(run(args.smoke, args.repeats, args.workdir))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,107 @@
+"""The benchmarks at tiny sizes (so they do not rot) and their helpers against hand-made
+expectations. No timing assertions: only that every script runs and reports what it measured."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ is not installed
+from bench import common, convert_calandra, convert_tag, run_all  # noqa: E402
+
+
+def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
+    monkeypatch.setenv("MVITAC_BENCH_CACHE", "off")
+    out = tmp_path / "performance.md"
+    code = run_all.main(["--smoke", "--workdir", str(tmp_path / "work"), "--out", str(out)])
+    doc = out.read_text()
+    assert code == 0, doc
+    for title in ("TAG conversion", "Calandra conversion", "Loader: augmented samples/s",
+                  "Training step (CPU)", "Probe: cached features", "## GPU"):
+        assert title in doc
+    assert "FAILED" not in doc
+    assert "python -m bench.run_all --smoke" in doc
+    # every target of issue 7 is in the summary; the GPU one is not measured on a CPU machine
+    summary = doc.split("## Targets", 1)[1].split("\n## ", 1)[0]
+    assert summary.count("converter vs baseline") == 1 and summary.count("converter vs floor") == 2
+    assert "peak RSS, 250-grasp file" in summary and "accuracy difference" in summary
+    gpu_row = next(line for line in summary.splitlines() if "end-to-end vs model-only" in line)
+    if not torch.cuda.is_available():
+        assert "not measured" in gpu_row
+
+
+def test_thinning_keeps_runs_at_the_asked_density(tmp_path):
+    lines = {"train.txt": [f"20220101_000000/{f:010d}.jpg,3" for f in range(0, 1000)],
+             "test.txt": [f"20220101_000000/{f:010d}.jpg,5" for f in range(1000, 1200)],
+             "train_rough.txt": [f"20220101_000000/{f:010d}.jpg,1" for f in range(0, 600)],
+             "test_rough.txt": []}
+    for name, ls in lines.items():
+        (tmp_path / name).write_text("\n".join(ls))
+    info = convert_tag.thin_split_files(tmp_path, total_frames=1200, density=0.1, run=20)
+    kept = convert_tag.listed_frames(tmp_path)["20220101_000000"]
+    assert abs(len(kept) / 1200 - 0.1) < 0.01
+    assert info["listed"] == len(kept)
+    assert all(f % info["period"] < 20 for f in kept)
+    text = (tmp_path / "train.txt").read_text()
+    assert not text.endswith("\n") and text.split("\n")[0] == "20220101_000000/0000000000.jpg,3"
+    # rough lines are thinned with the same rule, so a frame keeps all of its labels
+    rough = {int(ln.split("/")[1][:10]) for ln in (tmp_path / "train_rough.txt").read_text().split("\n")}
+    assert rough == {f for f in kept if f < 600}
+
+
+def test_real_density_of_the_reference_split_files():
+    if not convert_tag.REFERENCE.is_dir():
+        pytest.skip("reference split files not on this machine")
+    density, run, source = convert_tag.real_density()
+    assert abs(density - convert_tag.REAL_DENSITY) < 0.001  # the recorded fallback is current
+    assert round(run) == convert_tag.REAL_RUN
+    assert "126 videos" in source
+
+
+def test_extrapolation_is_linear_in_grasps():
+    assert convert_calandra.extrapolate((4, 100), (8, 140), 250) == pytest.approx(140 + 10 * 242)
+    assert convert_calandra.extrapolate((4, 100), (8, 100), 250) == 100
+
+
+def test_interleaving_rotates_the_order():
+    calls = []
+    out = common.interleaved({n: (lambda r, n=n: calls.append((r, n)) or r) for n in "abc"}, 3)
+    assert [n for _, n in calls] == list("abc" "bca" "cab")
+    assert out == {"a": [0, 1, 2], "b": [0, 1, 2], "c": [0, 1, 2]}
+
+
+def test_targets_and_formatting():
+    assert common.Target("x", 2.4, 3.0).verdict() == "MISSED by 20 %"
+    assert common.Target("x", 3.0, 3.0).met
+    assert common.Target("x", 0.5, 1.0, unit="GiB", higher_is_better=False).verdict() == "met"
+    assert common.Target("x", None, 1.0).verdict() == "not measured"
+    assert common.fmt(1234.4) == "1,234"
+    assert common.fmt(0.012345) == "0.0123" and common.fmt(12.345) == "12.3"
+    text = common.table(["a", "bb"], [["1", "2"]])
+    assert text.splitlines() == ["| a | bb |", "|---|----|", "| 1 | 2  |"]
+
+
+def test_child_process_reports_its_own_peak_memory():
+    # 200 MiB allocated in the child: its high-water mark must show it, and not the parent's size
+    run = common.run_child("bench.common:_allocate", {"mib": 200})
+    assert run.value == 200
+    assert 200 * common.MIB <= run.peak_rss < 200 * common.MIB + 300 * common.MIB
+    assert run.seconds > 0
+
+
+def test_child_failure_is_reported(tmp_path):
+    with pytest.raises(RuntimeError, match="failed"):
+        common.run_child("bench.common:_allocate", {"mib": -1})
+
+
+def test_cache_off_generates_into_scratch(tmp_path, monkeypatch):
+    monkeypatch.setenv("MVITAC_BENCH_CACHE", "off")
+    made = []
+    folder, reused = common.cached("x", lambda d: made.append((d / "f").write_text("1")), tmp_path)
+    assert not reused and (folder / "f").read_text() == "1" and folder.parent.parent == tmp_path
+    folder2, reused2 = common.cached("x", lambda d: made.append(1), tmp_path)
+    assert reused2 and folder2 == folder and len(made) == 1
+    assert Path(folder / ".complete").exists()
