@@ -13,14 +13,19 @@ mean/std per sensor.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
+from torchvision.ops import roi_align
 from torchvision.transforms import v2
 from torchvision.transforms.v2 import functional as F
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 CROP_SCALE = (0.2, 1.0)
+CROP_RATIO = (3 / 4, 4 / 3)  # RandomResizedCrop's default aspect-ratio range
+LUMA = (0.2989, 0.587, 0.114)  # the weights of torchvision's rgb_to_grayscale
 GRAYSCALE_P = 0.2
 
 
@@ -90,3 +95,69 @@ def test_transform(image_size: int = 224) -> v2.Compose:
 
 
 test_transform.__test__ = False  # a transform, not a test: keeps pytest from collecting it on import
+
+
+# --- the same views, batched on the accelerator -------------------------------------------------
+#
+# With ``--augment-on device`` the DataLoader workers only decode and resize (deterministic), and
+# the random part runs here on whole batches: crop boxes drawn like RandomResizedCrop's, cropped
+# and resized in one ``roi_align`` call (bilinear, with adaptive area sampling when shrinking),
+# then flip, per-sensor grayscale and normalisation as tensor ops.
+
+
+def resize_transform(image_size: int) -> v2.Compose:
+    """The deterministic first step of the training view, run in the workers: H×W×C uint8 →
+    C×S×S uint8 with S = ``resize_size(image_size)``."""
+    side = resize_size(image_size)
+    return v2.Compose([v2.ToImage(), v2.Resize((side, side), antialias=True)])
+
+
+def sample_crop_boxes(n: int, side: int, generator: torch.Generator, scale=CROP_SCALE,
+                      ratio=CROP_RATIO, tries: int = 10) -> torch.Tensor:
+    """``n`` boxes (x0, y0, x1, y1) in pixels of a ``side``×``side`` image, drawn as
+    RandomResizedCrop draws them: area fraction uniform in ``scale``, log aspect ratio uniform in
+    ``ratio``, first of ``tries`` draws that fits, else the whole image."""
+    device = generator.device
+    area = side * side * torch.empty(n, tries, device=device).uniform_(*scale, generator=generator)
+    log_ratio = torch.empty(n, tries, device=device).uniform_(
+        math.log(ratio[0]), math.log(ratio[1]), generator=generator)
+    aspect = torch.exp(log_ratio)
+    w = torch.sqrt(area * aspect).round()
+    h = torch.sqrt(area / aspect).round()
+    fits = (w > 0) & (w <= side) & (h > 0) & (h <= side)
+    first = torch.argmax(fits.int(), dim=1)  # index of the first fitting draw (0 if none)
+    rows = torch.arange(n, device=device)
+    w, h, found = w[rows, first], h[rows, first], fits[rows, first]
+    w = torch.where(found, w, torch.full_like(w, side))
+    h = torch.where(found, h, torch.full_like(h, side))
+    x0 = torch.floor(torch.rand(n, device=device, generator=generator) * (side - w + 1))
+    y0 = torch.floor(torch.rand(n, device=device, generator=generator) * (side - h + 1))
+    return torch.stack([x0, y0, x0 + w, y0 + h], dim=1)
+
+
+class BatchViews:
+    """Random training views of a batch of resized uint8 images (B×C×S×S, C = 3·sensors), on
+    their device: crop + resize to ``image_size``, flip p=0.5, per-sensor grayscale p=
+    ``grayscale_p``, ImageNet normalisation. All randomness comes from ``generator``."""
+
+    def __init__(self, image_size: int, grayscale_p: float = GRAYSCALE_P, scale=CROP_SCALE):
+        self.image_size, self.grayscale_p, self.scale = image_size, grayscale_p, scale
+
+    def __call__(self, images: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        n, channels, side, _ = images.shape
+        _check_channels(channels)
+        x = images.float().div_(255)
+        boxes = sample_crop_boxes(n, side, generator, scale=self.scale)
+        indexed = torch.cat([torch.arange(n, device=x.device, dtype=x.dtype)[:, None], boxes], 1)
+        x = roi_align(x, indexed, output_size=self.image_size, aligned=True, sampling_ratio=-1)
+        flip = torch.rand(n, device=x.device, generator=generator) < 0.5
+        x = torch.where(flip[:, None, None, None], x.flip(-1), x)
+        gray = torch.rand(n, device=x.device, generator=generator) < self.grayscale_p
+        if self.grayscale_p > 0:
+            sensors = x.view(n, channels // 3, 3, self.image_size, self.image_size)
+            luma = (sensors * x.new_tensor(LUMA).view(1, 1, 3, 1, 1)).sum(2, keepdim=True)
+            x = torch.where(gray[:, None, None, None], luma.expand_as(sensors).reshape_as(x), x)
+        repeat = channels // 3
+        mean = x.new_tensor(IMAGENET_MEAN * repeat).view(1, channels, 1, 1)
+        std = x.new_tensor(IMAGENET_STD * repeat).view(1, channels, 1, 1)
+        return (x - mean) / std

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from torchvision.transforms import v2
 
 from mvitac import augment
 from mvitac.train.config import DataConfig, grayscale_probability
@@ -98,3 +99,65 @@ def test_both_sensors_get_the_same_crop_and_flip():
     for _ in range(5):
         torch.testing.assert_close(out[:3], out[3:])
         out = augment.train_transform(32, grayscale_p=0.5)(np.concatenate([rgb, rgb], axis=-1))
+
+
+# --- batched views on the device (--augment-on device) ------------------------------------------
+
+
+def test_crop_boxes_follow_random_resized_crop():
+    boxes = augment.sample_crop_boxes(4000, 73, torch.Generator().manual_seed(0))
+    w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    assert boxes.min() >= 0 and boxes[:, 2:].max() <= 73
+    area = w * h / 73 ** 2
+    # rounding to whole pixels moves the bounds by a pixel at most
+    assert area.min() > 0.19 and area.max() <= 1.0
+    assert (w / h).min() > 0.7 and (w / h).max() < 1.4
+    # the same distribution as torchvision's own sampler (which rejects crops that do not fit)
+    torch.manual_seed(0)
+    reference = torch.tensor([v2.RandomResizedCrop.get_params(torch.zeros(1, 73, 73),
+                                                              [0.2, 1.0], [3 / 4, 4 / 3])[2:]
+                              for _ in range(4000)], dtype=torch.float)
+    ref_area = reference[:, 0] * reference[:, 1] / 73 ** 2
+    assert area.mean() == pytest.approx(ref_area.mean().item(), abs=0.015)
+    assert area.std() == pytest.approx(ref_area.std().item(), abs=0.015)
+    assert len({tuple(b.tolist()) for b in boxes[:100]}) > 90  # positions and sizes vary
+
+
+def test_batch_views_constant_image_and_determinism():
+    rgb = torch.tensor([200, 100, 30], dtype=torch.uint8)
+    images = torch.cat([rgb, rgb.flip(0)]).view(1, 6, 1, 1).expand(5, 6, 37, 37).contiguous()
+    views = augment.BatchViews(32, grayscale_p=0.0)
+    out = views(images, torch.Generator().manual_seed(1))
+    assert out.shape == (5, 6, 32, 32) and out.dtype == torch.float32
+    rgb = rgb.double().numpy() / 255
+    expected = np.concatenate([(rgb - MEAN) / STD, (rgb[::-1] - MEAN) / STD])
+    np.testing.assert_allclose(out.mean(dim=(0, 2, 3)).numpy(), expected, atol=1e-5)
+    noise = torch.randint(0, 256, (5, 3, 37, 37), dtype=torch.uint8)
+    a = views(noise, torch.Generator().manual_seed(2))
+    assert torch.equal(a, views(noise, torch.Generator().manual_seed(2)))
+    assert not torch.equal(a, views(noise, torch.Generator().manual_seed(3)))
+
+
+def test_batch_views_flip_half_the_images_and_gray_each_sensor():
+    images = torch.zeros(200, 3, 32, 32, dtype=torch.uint8)
+    images[:, 0, :, :16] = 255  # left half red, right half blue
+    images[:, 2, :, 16:] = 255
+    out = augment.BatchViews(32, grayscale_p=0.0, scale=(1.0, 1.0))(
+        images, torch.Generator().manual_seed(4))
+    red = (1 - MEAN[0]) / STD[0]
+    left_red = torch.isclose(out[:, 0, 16, 0], torch.tensor(red, dtype=out.dtype), atol=1e-4)
+    right_red = torch.isclose(out[:, 0, 16, -1], torch.tensor(red, dtype=out.dtype), atol=1e-4)
+    assert torch.all(left_red ^ right_red)  # every image is either as is or mirrored
+    assert 0.35 < left_red.float().mean() < 0.65
+    two = torch.randint(0, 256, (3, 6, 32, 32), dtype=torch.uint8)
+    gray = augment.BatchViews(32, grayscale_p=1.0, scale=(1.0, 1.0))(
+        two, torch.Generator().manual_seed(5))
+    x = two.double() / 255
+    for sensor in range(2):
+        luma = (x[:, 3 * sensor:3 * sensor + 3] * torch.tensor(augment.LUMA, dtype=torch.double)
+                .view(1, 3, 1, 1)).sum(1)
+        for c in range(3):
+            restored = gray[:, 3 * sensor + c].double() * STD[c] + MEAN[c]
+            unflipped = torch.where(torch.isclose(restored, luma, atol=1e-4).all(-1).all(-1)
+                                    [:, None, None], restored, restored.flip(-1))
+            torch.testing.assert_close(unflipped, luma, atol=1e-4, rtol=0)

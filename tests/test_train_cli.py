@@ -55,13 +55,14 @@ def test_cli_on_calandra_shards_gives_six_channel_tactile_and_resumes(tmp_path, 
     write_shards(tmp_path / "cal", "calandra", samples=12, shards=2)
     run = tmp_path / "run"
     args = [str(tmp_path / "cal"), "--out", str(run), "--backbone", "tiny", "--objective", "inter",
-            *FAST]
+            "--augment-on", "device", *FAST]
     assert main([*args, "--steps", "2"]) == 0
     _, tactile, meta = load_encoders(run / "encoders.pt")
     assert meta["tactile_channels"] == 6 and meta["objective"] == "inter"
     assert tactile.features[0].in_channels == 6
     first = json.loads((run / "config.json").read_text())
     assert first["data"]["grayscale_p"] is None  # auto: off for 6-channel data
+    assert first["data"]["augment_on"] == "device"
 
     assert main(["--resume", str(run), "--steps", "4", "--no-progress"]) == 0
     assert load_checkpoint(run / "checkpoint.pt")["step"] == 4

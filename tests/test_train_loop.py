@@ -83,17 +83,21 @@ def record_batches(monkeypatch, seen, stop_after=None):
     monkeypatch.setattr(loop, "train_step", step)
 
 
-def test_resume_after_interruption_equals_the_uninterrupted_run(tmp_path, monkeypatch):
+@pytest.mark.parametrize("augment_on", ["workers", "device"])
+def test_resume_after_interruption_equals_the_uninterrupted_run(tmp_path, monkeypatch, augment_on):
     shards = write_shards(tmp_path / "shards", "tag", samples=20, shards=3)
     settings = dict(steps=6, checkpoint_every=3)
 
     straight = []
     record_batches(monkeypatch, straight)
-    full = train(tiny_config(tmp_path / "full", shards, **settings))
+    config = tiny_config(tmp_path / "full", shards, **settings)
+    config.data.augment_on = augment_on
+    full = train(config)
 
     interrupted = []
     record_batches(monkeypatch, interrupted, stop_after=4)  # dies in the second segment
     config = tiny_config(tmp_path / "split", shards, **settings)
+    config.data.augment_on = augment_on
     with pytest.raises(Interrupt):
         train(config)
     assert load_checkpoint(tmp_path / "split" / "checkpoint.pt")["step"] == 3

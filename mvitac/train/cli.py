@@ -28,7 +28,8 @@ def _config_from_options(o: dict) -> TrainConfig:
     return TrainConfig(
         data=DataConfig(shards=list(o["shards"]), image_size=o["image_size"],
                         batch_size=o["batch_size"], shuffle_buffer=o["shuffle_buffer"],
-                        workers=o["workers"], grayscale_p=o["grayscale_p"]),
+                        workers=o["workers"], grayscale_p=o["grayscale_p"],
+                        augment_on=o["augment_on"]),
         model=ModelConfig(backbone=o["backbone"], init=o["init"], sync_bn=o["sync_bn"]),
         objective=ObjectiveConfig(objective=o["objective"], lambda_inter=o["lambda_inter"],
                                   temperature=o["temperature"]),
@@ -91,6 +92,9 @@ def _check_init(value: str) -> str:
 @click.option("--shuffle-buffer", default=1000, help="Samples in the shuffle buffer.")
 @click.option("--grayscale-p", type=float, default=None,
               help="Grayscale probability [default: 0.2, 0 for 6-channel grasp data].")
+@click.option("--augment-on", type=click.Choice(["auto", "workers", "device"]), default="auto",
+              help="Make the random views per sample in the DataLoader workers (torchvision), or "
+                   "batched on the device; auto: device on CUDA, workers on CPU.")
 @click.option("--objective", type=click.Choice(OBJECTIVES), default="mvitac",
               help="mvitac: L_vv + L_tt + λ(L_vt + L_tv); inter: L_vt + L_tv; intra: L_vv + L_tt.")
 @click.option("--lambda-inter", default=1.0, help="Weight of the inter-modal terms.")

@@ -19,6 +19,7 @@ class DataConfig:
     shuffle_buffer: int = 1000
     workers: int = 4
     grayscale_p: float | None = None  # None: the paper's 0.2, off for 6-channel (grasp) data
+    augment_on: str = "auto"  # workers (torchvision, per sample) | device (batched) | auto
 
 
 @dataclass
@@ -99,3 +100,16 @@ def grayscale_probability(config: DataConfig, tactile_channels: int) -> float:
     if config.grayscale_p is not None:
         return config.grayscale_p
     return 0.0 if tactile_channels == 6 else GRAYSCALE_P
+
+
+AUGMENT_ON = ("auto", "workers", "device")
+
+
+def views_in_workers(config: DataConfig, device_type: str) -> bool:
+    """Where the random views are made: "auto" batches them on the GPU and uses the DataLoader
+    workers (per-sample torchvision transforms) on the CPU."""
+    if config.augment_on not in AUGMENT_ON:
+        raise ValueError(f"unknown augment_on {config.augment_on!r} ({', '.join(AUGMENT_ON)})")
+    if config.augment_on == "auto":
+        return device_type != "cuda"
+    return config.augment_on == "workers"

@@ -16,7 +16,7 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, get_worker_info
 
-from ..augment import train_transform
+from ..augment import resize_transform, train_transform
 from ..shards import schema, shard_pipeline, tactile_image
 
 IMAGE_FIELDS = (schema.VISION, schema.TACTILE, schema.TACTILE_LEFT, schema.TACTILE_RIGHT)
@@ -69,6 +69,33 @@ def count_samples(urls: Sequence[str]) -> int | None:
     return total
 
 
+def vision_and_tactile(sample: dict, tactile_channels: int):
+    """The vision image and the (3- or 6-channel) tactile image of a decoded sample, checked."""
+    if schema.VISION not in sample:
+        raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has no "
+                        f"{schema.VISION}")
+    channels = tactile_channels_of(sample)
+    if channels != tactile_channels:
+        raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has "
+                        f"{channels}-channel tactile input, the run has {tactile_channels}"
+                        " (mixing TAG and Calandra shards in one run is not supported)")
+    return sample[schema.VISION], tactile_image(sample)
+
+
+class Resized:
+    """Decoded sample → (vision, tactile) resized to the square pre-crop size, uint8: the
+    deterministic part of the views, for ``--augment-on device`` (``BatchViews`` does the rest)."""
+
+    def __init__(self, image_size: int, tactile_channels: int):
+        self.resize = resize_transform(image_size)
+        self.tactile_channels = tactile_channels
+
+    def __call__(self, sample: dict):
+        vision, tactile = vision_and_tactile(sample, self.tactile_channels)
+        return (self.resize(vision).as_subclass(torch.Tensor),
+                self.resize(tactile).as_subclass(torch.Tensor))
+
+
 class TwoViews:
     """Decoded sample → (vision view 1, vision view 2, tactile view 1, tactile view 2).
 
@@ -89,15 +116,7 @@ class TwoViews:
         return generator.get_state()
 
     def __call__(self, sample: dict):
-        if schema.VISION not in sample:
-            raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has no "
-                            f"{schema.VISION}")
-        channels = tactile_channels_of(sample)
-        if channels != self.tactile_channels:
-            raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has "
-                            f"{channels}-channel tactile input, the run has {self.tactile_channels}"
-                            " (mixing TAG and Calandra shards in one run is not supported)")
-        vision, tactile = sample[schema.VISION], tactile_image(sample)
+        vision, tactile = vision_and_tactile(sample, self.tactile_channels)
         if self._state is None:
             self._state = self._initial_state()
         outside = torch.get_rng_state()
@@ -117,12 +136,16 @@ def collate_views(samples: list[tuple]) -> tuple[torch.Tensor, ...]:
 
 def train_loader(urls: Sequence[str], *, image_size: int, batch_size: int, shuffle_buffer: int,
                  workers: int, grayscale_p: float, tactile_channels: int, seed: int,
-                 rank: int = 0, pin_memory: bool = False) -> DataLoader:
-    """An endless loader of batches (vision_q, vision_k, tactile_q, tactile_k), each B×C×S×S.
+                 rank: int = 0, pin_memory: bool = False, views_in_workers: bool = True
+                 ) -> DataLoader:
+    """An endless loader of batches (vision_q, vision_k, tactile_q, tactile_k), each B×C×S×S
+    float; or, without ``views_in_workers``, (vision, tactile) resized uint8 for ``BatchViews``.
     Shards are drawn with replacement, per rank and worker, so every rank can take the same
     number of steps."""
+    map_fn = (TwoViews(image_size, grayscale_p, tactile_channels, seed, rank) if views_in_workers
+              else Resized(image_size, tactile_channels))
     pipeline = shard_pipeline(
-        list(urls), map_fn=TwoViews(image_size, grayscale_p, tactile_channels, seed, rank),
+        list(urls), map_fn=map_fn,
         fields=IMAGE_FIELDS, resampled=True, shuffle_buffer=shuffle_buffer, seed=seed,
         batch_size=batch_size, collate_fn=collate_views)
     return DataLoader(pipeline, batch_size=None, num_workers=workers, pin_memory=pin_memory,

@@ -29,7 +29,8 @@ from ..model import MViTac, build_mvitac
 from ..momentum import momentum_at, update_momentum
 from ..shards import expand_urls
 from . import checkpoint as ckpt
-from .config import TrainConfig, grayscale_probability
+from ..augment import BatchViews
+from .config import TrainConfig, grayscale_probability, views_in_workers
 from .data import DataError, count_samples, detect_tactile_channels, segment_seed, train_loader
 from .metrics import LOSS_CURVE, METRICS, MetricsLog, plot_loss_curve
 
@@ -230,6 +231,9 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
                                  model_state=model.state_dict(),
                                  optimizer_state=optimizer.state_dict())
 
+    in_workers = views_in_workers(config.data, device.type)
+    grayscale_p = grayscale_probability(config.data, tactile_channels)
+    batch_views = None if in_workers else BatchViews(config.data.image_size, grayscale_p)
     global_batch = config.data.batch_size * dist_info.world_size
     bar = tqdm(total=steps, initial=start, desc="mvitac-train", unit="step",
                disable=not (dist_info.is_main and config.run.progress), dynamic_ncols=True)
@@ -243,9 +247,11 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
             batches = iter(train_loader(
                 urls, image_size=config.data.image_size, batch_size=config.data.batch_size,
                 shuffle_buffer=config.data.shuffle_buffer, workers=config.data.workers,
-                grayscale_p=grayscale_probability(config.data, tactile_channels),
-                tactile_channels=tactile_channels, seed=segment_seed(config.run.seed, step),
-                rank=dist_info.rank, pin_memory=device.type == "cuda"))
+                grayscale_p=grayscale_p, tactile_channels=tactile_channels,
+                seed=segment_seed(config.run.seed, step), rank=dist_info.rank,
+                pin_memory=device.type == "cuda", views_in_workers=in_workers))
+            generator = None if in_workers else torch.Generator(device).manual_seed(
+                segment_seed(config.run.seed, step) * 1_009 + dist_info.rank)
             for step in range(step, segment_end):
                 lr = lr_at(step, steps, config.optim.lr, config.optim.schedule,
                            config.optim.warmup_steps)
@@ -253,6 +259,10 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
                     group["lr"] = lr
                 m = momentum_at(step, steps, config.optim.momentum, config.optim.momentum_schedule)
                 batch = next_batch(batches)
+                if batch_views is not None:
+                    vision, tactile = (b.to(device, non_blocking=True) for b in batch)
+                    batch = (batch_views(vision, generator), batch_views(vision, generator),
+                             batch_views(tactile, generator), batch_views(tactile, generator))
                 try:
                     terms = train_step(engine, optimizer, batch, config, device)
                 except NonFiniteLossError as exc:
