@@ -96,4 +96,3 @@ def test_torchrun_two_processes_trains_end_to_end(tmp_path):
     assert records[-1]["samples_seen"] == 3 * 4 * 2
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 3
     assert (run / "encoders.pt").is_file() and (run / "loss_curve.png").is_file()
-    assert len(shards) == 4

@@ -13,7 +13,6 @@ import json
 import math
 import re
 import tarfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from . import checkpoint as ckpt
 from ..augment import BatchViews
 from .config import TrainConfig, grayscale_probability, views_in_workers
 from .data import DataError, count_samples, detect_tactile_channels, segment_seed, train_loader
-from .metrics import LOSS_CURVE, METRICS, MetricsLog, plot_loss_curve
+from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
 
 ENCODERS = "encoders.pt"
 CONFIG_JSON = "config.json"
@@ -237,8 +236,7 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     global_batch = config.data.batch_size * dist_info.world_size
     bar = tqdm(total=steps, initial=start, desc="mvitac-train", unit="step",
                disable=not (dist_info.is_main and config.run.progress), dynamic_ncols=True)
-    window: dict[str, list[float]] = {}
-    window_start, final_loss = time.perf_counter(), None
+    window, final_loss = LossWindow(), None
     step = start
     try:
         while step < steps:
@@ -272,25 +270,16 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
                                              f"training stopped, {kept}") from None
                 update_momentum(model.momentum_pairs, m)
                 done = step + 1
-                for name, value in terms.items():
-                    window.setdefault(name, []).append(value)
+                window.add(terms)
                 bar.update(1)
                 if done % config.run.log_every == 0 or done == steps:
-                    elapsed = time.perf_counter() - window_start
-                    count = len(window["loss"])
-                    record = {"step": done, "lr": lr, "momentum": m,
-                              "samples_per_s": count * global_batch / max(elapsed, 1e-9),
-                              "samples_seen": done * global_batch}
-                    if dataset_samples:
-                        record["epoch"] = done * global_batch / dataset_samples
-                    for name, values in window.items():
-                        record["loss" if name == "loss" else f"loss_{name}"] = sum(values) / count
+                    record = window.record(done, lr=lr, momentum=m, global_batch=global_batch,
+                                           dataset_samples=dataset_samples)
                     final_loss = record["loss"]
                     if log is not None:
                         log.write(record)
                     bar.set_postfix(loss=f"{record['loss']:.4f}",
                                     samples_s=f"{record['samples_per_s']:.1f}")
-                    window, window_start = {}, time.perf_counter()
                 if done % config.run.checkpoint_every == 0 and done < steps:
                     save(done)
             step = segment_end

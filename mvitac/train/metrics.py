@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from ..shards.tario import atomic_path, write_bytes_atomic
@@ -30,6 +31,36 @@ class MetricsLog:
     def write(self, record: dict) -> None:
         with open(self.path, "a") as f:
             f.write(json.dumps(record, sort_keys=True) + "\n")
+
+
+class LossWindow:
+    """Loss terms of the steps since the last record, and the time they took."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self.terms: dict[str, list[float]] = {}
+        self.start = time.perf_counter()
+
+    def add(self, terms: dict[str, float]) -> None:
+        for name, value in terms.items():
+            self.terms.setdefault(name, []).append(value)
+
+    def record(self, step: int, *, lr: float, momentum: float, global_batch: int,
+               dataset_samples: int | None) -> dict:
+        """The metrics.jsonl record for the window ending at ``step`` (then starts a new one)."""
+        count = len(self.terms["loss"])
+        elapsed = max(time.perf_counter() - self.start, 1e-9)
+        record = {"step": step, "lr": lr, "momentum": momentum,
+                  "samples_per_s": count * global_batch / elapsed,
+                  "samples_seen": step * global_batch}
+        if dataset_samples:
+            record["epoch"] = step * global_batch / dataset_samples
+        for name, values in self.terms.items():
+            record["loss" if name == "loss" else f"loss_{name}"] = sum(values) / count
+        self.reset()
+        return record
 
 
 def read_metrics(path: Path) -> list[dict]:
