@@ -64,7 +64,9 @@ def test_cli_on_calandra_shards_gives_six_channel_tactile_and_resumes(tmp_path, 
     assert first["data"]["grayscale_p"] is None  # auto: off for 6-channel data
     assert first["data"]["augment_on"] == "device"
 
-    assert main(["--resume", str(run), "--steps", "4", "--no-progress"]) == 0
+    moved = tmp_path / "moved"
+    (tmp_path / "cal").rename(moved)  # the data moved: give its new place with the resume
+    assert main(["--resume", str(run), str(moved), "--steps", "4", "--no-progress"]) == 0
     assert load_checkpoint(run / "checkpoint.pt")["step"] == 4
     records = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [1, 2, 3, 4]

@@ -16,10 +16,11 @@ from .config import DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunCo
 from .data import DataError
 from .loop import ConfigError, NonFiniteLossError, train
 
-# Options that may differ when a run is resumed: they change neither the data nor the maths
-# (--steps/--epochs extend a finished run; the lr/momentum schedules then stretch to the new end).
-RESUMABLE = {"steps", "epochs", "workers", "device", "compile", "log_every", "checkpoint_every",
-             "progress"}
+# What may be given with --resume: SHARDS (for data that moved: same shards, new place), and
+# options that change neither the data nor the maths (--steps/--epochs extend a finished run; the
+# lr/momentum schedules then stretch to the new end).
+RESUMABLE = {"shards", "steps", "epochs", "workers", "device", "compile", "log_every",
+             "checkpoint_every", "progress"}
 USER_ERRORS = (ConfigError, InitError, EncoderLoadError, DataError, NonFiniteLossError,
                FileNotFoundError)
 
@@ -54,13 +55,15 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
     given = {name for name in o if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
     fixed = sorted(given - RESUMABLE - {"resume"})
     if fixed:
-        flags = ", ".join("SHARDS" if n == "shards" else "--" + n.replace("_", "-") for n in fixed)
-        raise click.UsageError(f"{flags} cannot change when resuming (the run's own settings are "
-                               f"used); only {', '.join('--' + n.replace('_', '-') for n in sorted(RESUMABLE))} may")
+        raise click.UsageError(f"{', '.join(_flag(n) for n in fixed)} cannot change when resuming "
+                               f"(the run's own settings are used); only "
+                               f"{', '.join(_flag(n) for n in sorted(RESUMABLE))} may")
     run = config.run
     for name in given & RESUMABLE:
         if name == "workers":
             config.data.workers = o[name]
+        elif name == "shards":
+            config.data.shards = list(o[name])
         else:
             setattr(run, name, o[name])
     if "steps" in given:
@@ -69,6 +72,10 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
         run.steps = None
     run.out = str(run_dir)
     return config
+
+
+def _flag(name: str) -> str:
+    return "SHARDS" if name == "shards" else "--" + name.replace("_", "-")
 
 
 def _check_init(value: str) -> str:
