@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mvitac.loss import mvitac_loss
-from mvitac.model import MViTac, TinyCNN
+from mvitac.model import MViTac, TinyCNN, build_mvitac
 from mvitac.momentum import update_momentum
 from mvitac.train import NonFiniteLossError, loop, train
 from mvitac.train.checkpoint import load_checkpoint, model_state
@@ -160,3 +160,19 @@ def test_same_shards_and_seed_give_byte_identical_encoders(tmp_path):
     other = train(tiny_config(tmp_path / "c", shards, steps=2, seed=1))
     assert first.encoders.read_bytes() == second.encoders.read_bytes()
     assert first.encoders.read_bytes() != other.encoders.read_bytes()
+
+
+def test_trainer_applies_the_ema_once_per_step_to_every_momentum_parameter(tmp_path):
+    shards = write_shards(tmp_path / "shards", "tag", samples=8, shards=1)
+    config = tiny_config(tmp_path / "run", shards, steps=1)
+    config.optim.momentum = 0.9
+    train(config)
+    saved = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    torch.manual_seed(config.run.seed)  # the trainer's initial weights, rebuilt independently
+    initial = build_mvitac("tiny", "random", 3, "mvitac", projection_dim=16).state_dict()
+    assert len(saved["momentum"]) == len(saved["online"]) > 0
+    for key, value in saved["momentum"].items():
+        online_key = key.replace("_momentum.", ".", 1)
+        assert not torch.equal(saved["online"][online_key], initial[online_key])  # it trained
+        expected = 0.9 * initial[key] + 0.1 * saved["online"][online_key]
+        torch.testing.assert_close(value, expected, rtol=0, atol=1e-7)
