@@ -176,3 +176,12 @@ def test_trainer_applies_the_ema_once_per_step_to_every_momentum_parameter(tmp_p
         assert not torch.equal(saved["online"][online_key], initial[online_key])  # it trained
         expected = 0.9 * initial[key] + 0.1 * saved["online"][online_key]
         torch.testing.assert_close(value, expected, rtol=0, atol=1e-7)
+
+
+def test_config_round_trips_through_a_checkpoint_dict():
+    config = tiny_config("out", ["a.tar"], steps=7)
+    config.optim.betas = (0.8, 0.99)
+    again = loop.TrainConfig.from_dict(config.to_dict())
+    assert again == config
+    with pytest.raises(ValueError, match="unknown optim options"):
+        loop.TrainConfig.from_dict({**config.to_dict(), "optim": {"lr": 1, "nesterov": True}})

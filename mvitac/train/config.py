@@ -76,10 +76,9 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
-        sections = {f.name: f.type for f in dataclasses.fields(cls)}
         kinds = {"data": DataConfig, "model": ModelConfig, "objective": ObjectiveConfig,
                  "optim": OptimConfig, "run": RunConfig}
-        unknown = set(data) - set(sections)
+        unknown = set(data) - set(kinds)
         if unknown:
             raise ValueError(f"unknown config sections {sorted(unknown)}")
         built = {}
