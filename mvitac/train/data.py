@@ -3,7 +3,8 @@
 Reproducible by construction, so that a resumed run sees the data an uninterrupted one would:
 the stream for the steps starting at ``step`` is built from ``segment_seed(seed, step)`` (shard
 draws, shuffle buffer) and every augmentation draws from its own seeded RNG, never from torch's
-global one, so neither the model nor the number of DataLoader workers changes what is drawn.
+global one (in the workers: ``TwoViews``; on the device: the loop's generator for ``BatchViews``),
+so neither the model nor the number of DataLoader workers changes what is drawn.
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ def detect_tactile_channels(urls: Sequence[str]) -> int:
     except StopIteration:
         raise DataError(f"shard {urls[0]} holds no samples") from None
     except (OSError, tarfile.TarError, ValueError) as exc:
-        raise DataError(f"cannot read shard {urls[0]}: {exc}") from None
+        # webdataset's errors carry (message, stream, url) as args: keep the message
+        raise DataError(f"cannot read shard {urls[0]}: {exc.args[0] if exc.args else exc}") from None
     if schema.VISION not in sample:
         raise DataError(f"sample {sample.get('__key__')!r} in {urls[0]} has no {schema.VISION}")
     return tactile_channels_of(sample)
