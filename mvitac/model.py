@@ -201,7 +201,7 @@ def initial_backbone(init: str, arch: str, in_channels: int, modality: str) -> n
     if meta["arch"] != arch or channels != in_channels:
         raise InitError(f"{init}: its {modality} backbone is {meta['arch']} with {channels} "
                         f"channels, this run needs {arch} with {in_channels}")
-    return backbone
+    return backbone.train()  # load_encoders hands out eval-mode backbones (for probing)
 
 
 def build_mvitac(arch: str, init: str, tactile_channels: int, objective: str,

@@ -125,6 +125,7 @@ def test_init_from_encoders_file_loads_both_backbones(tmp_path):
     path = save_encoders(tmp_path / "e.pt", vision, tactile,
                          {"arch": "tiny", "vision_channels": 3, "tactile_channels": 6})
     model = build_mvitac("tiny", str(path), 6, "mvitac")
+    assert model.tactile.backbone.training and model.vision_momentum.backbone.training
     for a, b in zip(model.tactile.backbone.parameters(), tactile.parameters()):
         assert torch.equal(a, b)
     for a, b in zip(model.vision_momentum.backbone.parameters(), vision.parameters()):

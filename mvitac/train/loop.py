@@ -147,7 +147,7 @@ def _make_model(config: TrainConfig, tactile_channels: int, dist_info: DistInfo,
                          config.objective.objective, config.model.projection_dim)
     if config.model.sync_bn and dist_info.distributed:
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
-    model = model.to(dist_info.device)
+    model = model.to(dist_info.device).train()  # BatchNorm on batch statistics, both branches
     if dist_info.device.type == "cuda":
         model = model.to(memory_format=torch.channels_last)
     return model
