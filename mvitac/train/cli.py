@@ -16,9 +16,10 @@ from .config import DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunCo
 from .data import DataError
 from .loop import ConfigError, NonFiniteLossError, train
 
-# What may be given with --resume: SHARDS (for data that moved: same shards, new place), and
-# options that change neither the data nor the maths (--steps/--epochs extend a finished run; the
-# lr/momentum schedules then stretch to the new end).
+# What may be given with --resume: SHARDS (for data that moved: same shards, new place) and options
+# that leave the model and objective alone. --steps/--epochs extend a run (the lr/momentum schedules
+# stretch to the new end); --workers, --checkpoint-every and --device keep the data but change its
+# random order, so an exact continuation keeps them (docs/training.md).
 RESUMABLE = {"shards", "steps", "epochs", "workers", "device", "compile", "log_every",
              "checkpoint_every", "progress"}
 USER_ERRORS = (ConfigError, InitError, EncoderLoadError, DataError, NonFiniteLossError,

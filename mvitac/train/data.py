@@ -4,7 +4,8 @@ Reproducible by construction, so that a resumed run sees the data an uninterrupt
 the stream for the steps starting at ``step`` is built from ``segment_seed(seed, step)`` (shard
 draws, shuffle buffer) and every augmentation draws from its own seeded RNG, never from torch's
 global one (in the workers: ``TwoViews``; on the device: the loop's generator for ``BatchViews``),
-so neither the model nor the number of DataLoader workers changes what is drawn.
+so the model never changes what is drawn. (The number of workers does: each worker draws its own
+shards, so a resume reproduces the stream exactly with the same ``workers``.)
 """
 
 from __future__ import annotations
