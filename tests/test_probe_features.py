@@ -158,3 +158,20 @@ def test_a_corrupt_cache_entry_is_extracted_again(tmp_path, tag):
     again = probe_features(enc, tag, tmp_path / "cache")
     assert again.cache == {"tactile": "miss", "vision": "miss"}
     assert np.array_equal(first.features["tactile"], again.features["tactile"])
+
+
+def test_an_image_that_does_not_decode_is_named(tmp_path, tag):
+    from mvitac.probe import ProbeError
+    from mvitac.shards import Sample, TarWriter
+
+    samples = list(iter_tar_samples(tag[0]))
+    broken = tmp_path / "broken.tar"
+    with TarWriter(broken) as tw:
+        for s in samples:
+            fields = dict(s.fields)
+            if s.key == samples[1].key:
+                fields[schema.TACTILE] = b"not a jpeg"
+            tw.write(Sample(s.key, fields))
+    with pytest.raises(ProbeError, match=samples[1].key):
+        extract_features({"tactile": build_backbone("tiny", 3)}, [broken], get_task("material"),
+                         SIZE, progress=False)

@@ -102,9 +102,17 @@ def check_phase(meta: dict, task: Task, where) -> None:
                          f"needs {task.dataset} shards ({', '.join(task.tactile_fields)})")
 
 
+def decode_images(raw: dict, fields: Sequence[str]) -> dict:
+    """Decode ``fields`` of a raw sample; an image that does not decode stops the probe, named."""
+    try:
+        return decode_sample(raw, fields)
+    except ValueError as exc:
+        raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')}: {exc}") from None
+
+
 class _Prepare:
     """Raw sample → {key, meta, images | None}; runs in DataLoader workers. Samples of another
-    phase are passed on without their images (decoded lazily) so the main process counts them."""
+    phase are passed on without decoding their images, so that the main process counts them."""
 
     def __init__(self, task: Task, streams: Sequence[str], image_size: int):
         self.task, self.streams = task, tuple(streams)
@@ -123,7 +131,7 @@ class _Prepare:
         if missing:
             raise ProbeError(f"sample {key!r} in {raw.get('__url__')} lacks {', '.join(missing)} "
                              f"(task {self.task.name} reads {self.task.dataset} shards)")
-        decoded = decode_sample(raw, sorted(needed))
+        decoded = decode_images(raw, sorted(needed))
         images = {}
         for stream in self.streams:
             image = decoded[schema.VISION] if stream == "vision" else tactile_image(decoded)

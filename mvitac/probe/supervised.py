@@ -24,11 +24,11 @@ from tqdm import tqdm
 
 from ..augment import GRAYSCALE_P, test_transform, train_transform
 from ..shards import schema
-from ..shards.reader import decode_sample, tactile_image
+from ..shards.reader import tactile_image
 from . import evaluate
 from .backbones import resolve_encoders
 from .config import ProbeConfig, ProbeError
-from .features import check_phase, reraise_one_line
+from .features import check_phase, decode_images, reraise_one_line
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier
 from .tasks import Task, task_labels
 from .validation import carve_validation
@@ -87,7 +87,7 @@ class _Prepare:
         if missing:
             raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')} lacks "
                              f"{', '.join(missing)}")
-        decoded = decode_sample(raw, self.fields)
+        decoded = decode_images(raw, self.fields)
         vision = self.transform(decoded[schema.VISION]) if self.with_vision else torch.zeros(0)
         return self.transform(tactile_image(decoded)), vision, label
 
