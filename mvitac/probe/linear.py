@@ -9,6 +9,7 @@ never seen here: callers evaluate it once, on the returned model.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from dataclasses import dataclass, field
 
@@ -17,6 +18,17 @@ import torch
 from torch import nn
 
 PAPER_ADAM = {"betas": (0.9, 0.999), "eps": 1e-7}  # the paper's Adam parameters
+
+
+@contextlib.contextmanager
+def seeded(seed: int, device: torch.device):
+    """Seed torch's RNG (CPU, and the CUDA device in use) for the block, then restore it, so a
+    probe is reproducible without changing the caller's random state."""
+    cuda = [device.index if device.index is not None else torch.cuda.current_device()] \
+        if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=cuda):
+        torch.manual_seed(seed)
+        yield
 
 
 class LinearClassifier(nn.Module):
@@ -71,8 +83,7 @@ def train_linear(features: np.ndarray, labels: np.ndarray, num_classes: int, opt
         raise ValueError(f"labels outside 0..{num_classes - 1}")
     x = torch.from_numpy(np.ascontiguousarray(features, np.float32)).to(device)
     y = torch.from_numpy(np.asarray(labels, np.int64)).to(device)
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-        torch.manual_seed(seed)  # classifier init, dropout masks and batch order
+    with seeded(seed, device):  # classifier init, dropout masks
         model = LinearClassifier(x.shape[1], num_classes, options.dropout).to(device)
         optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, **PAPER_ADAM)
         loss_fn = nn.CrossEntropyLoss()

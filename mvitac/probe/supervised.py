@@ -29,7 +29,7 @@ from . import evaluate
 from .backbones import resolve_encoders
 from .config import ProbeConfig, ProbeError
 from .features import check_phase, decode_images, reraise_one_line
-from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier
+from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, seeded
 from .tasks import Task, task_labels
 from .validation import carve_validation
 
@@ -127,8 +127,7 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
     fields = task.fields(config.modality)
     grayscale = 0.0 if task.tactile_channels == 6 else GRAYSCALE_P
     evaluation = test_transform(config.image_size)
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-        torch.manual_seed(seed)
+    with seeded(seed, device):
         model = SupervisedNet(copy.deepcopy(initial.tactile).requires_grad_(True),
                               copy.deepcopy(initial.vision).requires_grad_(True) if with_vision else None,
                               task.num_classes, config.dropout).to(device)
