@@ -169,3 +169,16 @@ def test_a_run_folder_stands_for_its_encoders_file(data, tmp_path):
                           task="hard_soft", seeds=[0], cache_dir="", **FAST))
     assert r["encoders"]["path"] == str((run / "encoders.pt").resolve())
     assert r["method"] == "inter-modal only (SSVTP-style)"
+
+
+def test_probes_the_encoders_the_trainer_exports(data, tmp_path):
+    from mvitac.train import main as train_main
+
+    train_main([*data["train"][:2], "--out", str(tmp_path / "run"), "--steps", "2",
+                "--batch-size", "4", "--image-size", "32", "--workers", "0", "--backbone", "tiny",
+                "--init", "random", "--no-progress", "--shuffle-buffer", "4",
+                "--objective", "intra"])
+    r = probe(ProbeConfig(encoders=str(tmp_path / "run"), train=data["train"], test=data["test"],
+                          task="hard_soft", seeds=[0], cache_dir="", **FAST))
+    assert r["method"] == "intra-modal only" and r["encoders"]["meta"]["step"] == 2
+    assert r["encoders_unchanged"]
