@@ -41,7 +41,10 @@ def _tile(sample: dict, labels: dict) -> np.ndarray:
     row = np.concatenate([_fit(im, TILE_HEIGHT) for im in images], axis=1)
     band = np.full((TEXT_BAND, row.shape[1], 3), 255, np.uint8)
     text = f"{sample['__key__']}: {label_text(sample[schema.META], labels)}"
-    cv2.putText(band, text, (4, TEXT_BAND - 7), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+    scale = 0.4
+    width = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0]
+    scale *= min(1.0, (row.shape[1] - 8) / width)  # shrink long labels to fit the tile
+    cv2.putText(band, text, (4, TEXT_BAND - 7), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1,
                 cv2.LINE_AA)
     return np.concatenate([band, row], axis=0)
 

@@ -198,3 +198,9 @@ def test_validate_finds_inconsistent_fields(tmp_path):
     write_manifest(tmp_path / "tag", manifest)
     problems = validate_dataset(tmp_path / "tag", progress=False)
     assert problems and all("fields" in p.what for p in problems if ":" in p.where)
+
+
+def test_corrupt_image_error_names_sample_and_shard(tmp_path):
+    path = _tar_with(tmp_path, {"abc.json": b'{"key": "abc"}', "abc.vision.jpg": b"not a jpeg"})
+    with pytest.raises(ValueError, match=r"'abc'.*evil-000000.tar.*vision.jpg"):
+        list(shard_pipeline(str(path), split_by_node=False))

@@ -63,7 +63,13 @@ def decode_sample(sample: dict, fields: Sequence[str] | None = None) -> dict:
         if name.startswith("__"):
             out[name] = value
         elif fields is None or name in fields:
-            out[name] = decode_field(name, value)
+            try:
+                out[name] = decode_field(name, value)
+            except UnsafeFieldError:
+                raise
+            except ValueError as e:  # name the sample: a corrupt field must be traceable
+                raise ValueError(f"sample {sample.get('__key__')!r} "
+                                 f"({sample.get('__url__', 'unknown shard')}): {name}: {e}") from e
         else:
             # still refuse unsafe members even when they are not asked for
             if name.rsplit(".", 1)[-1].lower() not in schema.SAFE_EXTENSIONS:
