@@ -23,3 +23,11 @@ def test_wheel_contains_packages_and_split_files(tmp_path):
         assert module in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     assert "mvitac = mvitac.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+
+
+def test_splits_readme_repeats_the_generated_readmes():
+    index = (ROOT / "splits" / "README.md").read_text()
+    for folder in ("tag", "calandra"):
+        generated = (ROOT / "splits" / folder / "README.md").read_text().rstrip()
+        shifted = "\n".join(("#" + l) if l.startswith("#") else l for l in generated.splitlines())
+        assert shifted in index, f"splits/README.md is out of date with splits/{folder}/README.md"
