@@ -75,8 +75,9 @@ def run_converter(raw: str, out: str) -> dict:
     shutil.rmtree(out, ignore_errors=True)
     main(["calandra", raw, out, "--split", "objects"], standalone_mode=False)
     manifest = json.loads((Path(out) / "calandra" / "manifest.json").read_text())
-    counts = [s["count"] for e in manifest["split_sets"].values() for s in e["splits"].values()]
-    return {"samples": sum(counts)}
+    splits = [s for e in manifest["split_sets"].values() for s in e["splits"].values()]
+    return {"samples": sum(s["count"] for s in splits),
+            "bytes": sum(sh["bytes"] for s in splits for sh in s["shards"])}
 
 
 def _files(raw: str) -> list[Path]:
@@ -191,6 +192,15 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f"peak RSS at {REAL_GRASPS} grasps is extrapolated linearly from the {size.small_grasps}- "
         f"and {size.grasps}-grasp files (a real-size 250-grasp file is ~4 GB and takes ~10 min "
         "to synthesise here); the baseline's grows with the file, the converter's should not.")
+    shard_mib = runs["converter"][0].value["bytes"] / MIB
+    if seconds["floor"] / conv < FLOOR_TARGET:
+        section.notes.append(
+            f"beyond the floor's work the converter writes its {shard_mib:,.0f} MiB of JPEGs "
+            "twice (a per-file staging fragment, then the shuffled shards, each fsynced and "
+            "hashed) and writes the manifest; the floor writes nothing.")
+    else:
+        section.notes.append(f"the converter writes {shard_mib:,.0f} MiB of shards (twice: "
+                             "staging fragment, then shards); the floor writes nothing.")
     if not size.real_size:
         section.notes.append("smoke run: small images, not the real sizes")
     section.seconds = time.perf_counter() - started

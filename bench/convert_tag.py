@@ -242,32 +242,55 @@ def run_baseline(raw: str, splits: str, out: str, workers: int) -> dict:
     return {"samples": samples, "extracted": extracted}
 
 
-def _floor_video(video_dir: str, wanted: list[int]) -> int:
+def _floor_video(video_dir: str, wanted: list[int]) -> dict:
+    """Decode both streams up to the last wanted frame, encode the wanted ones; the time of the
+    two parts is kept apart (for the analysis of the baseline ratio)."""
     import cv2
 
     caps = [cv2.VideoCapture(str(Path(video_dir) / n)) for n in ("video.mp4", "gelsight.mp4")]
-    wanted_set, encoded, last = set(wanted), 0, max(wanted)
+    wanted_set, last = set(wanted), max(wanted)
+    stats = {"decoded_pairs": 0, "encoded_images": 0, "decode_s": 0.0, "encode_s": 0.0}
     for frame in range(last + 1):
-        if not all(c.grab() for c in caps):
+        t0 = time.perf_counter()
+        ok = all(c.grab() for c in caps)
+        images = [c.retrieve()[1] for c in caps] if ok and frame in wanted_set else []
+        t1 = time.perf_counter()
+        stats["decode_s"] += t1 - t0
+        if not ok:
             break
-        if frame in wanted_set:
-            for c in caps:
-                ok, data = cv2.imencode(".jpg", c.retrieve()[1], [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
-                encoded += 1
+        stats["decoded_pairs"] += 1
+        for image in images:
+            cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+            stats["encoded_images"] += 1
+        stats["encode_s"] += time.perf_counter() - t1
     for c in caps:
         c.release()
-    return encoded
+    return stats
 
 
 def run_floor(raw: str, splits: str, out: str, workers: int) -> dict:
     frames = listed_frames(Path(splits))
     jobs = [(str(Path(raw) / "dataset" / v), sorted(fs)) for v, fs in sorted(frames.items())]
     if workers == 1:
-        encoded = sum(_floor_video(*j) for j in jobs)
+        per_video = [_floor_video(*j) for j in jobs]
     else:
         with _pool(workers) as pool:
-            encoded = sum(pool.map(_floor_video, *zip(*jobs)))
-    return {"encoded": encoded}
+            per_video = list(pool.map(_floor_video, *zip(*jobs)))
+    return {k: sum(v[k] for v in per_video) for k in per_video[0]}
+
+
+def first_frame_only(split_dir: Path, out_dir: Path) -> Path:
+    """Split files that list only frame 0 of each video: a conversion of them is the fixed cost
+    of a run (start-up, worker pool, manifest) plus one frame per video."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in SPLIT_FILES:
+        firsts = {}
+        for line in (split_dir / name).read_text().split("\n"):
+            if line.strip():
+                firsts.setdefault(line.split("/")[0], line)
+        (out_dir / name).write_text("\n".join(
+            f"{video}/{0:010d}.jpg,{line.split(',')[1]}" for video, line in firsts.items()))
+    return out_dir
 
 
 # --- the benchmark -------------------------------------------------------------------------------
@@ -305,6 +328,11 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                     return result
                 variants[(kind, w)] = once
         runs = interleaved(variants, repeats)
+        fixed_splits = first_frame_only(splits, root / "first_frame_splits")
+        fixed = {w: run_child("bench.convert_tag:run_converter",
+                              {"raw": str(raw), "splits": str(fixed_splits),
+                               "out": str(root / "out-fixed"), "workers": w},
+                              preload=PRELOAD["converter"]).seconds for w in size.workers}
     seconds = {k: median([r.seconds for r in v]) for k, v in runs.items()}
     rss = {k: max(r.peak_rss for r in v) for k, v in runs.items()}
     samples = values[("converter", size.workers[0])]["samples"]
@@ -321,6 +349,11 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                               seconds[("baseline", w)] / conv, BASELINE_TARGET))
         targets.append(Target(f"converter vs floor, {w} worker(s)",
                               seconds[("floor", w)] / conv, FLOOR_TARGET))
+    floor = values[("floor", size.workers[0])]
+    decode_ms = 1000 * floor["decode_s"] / floor["decoded_pairs"]
+    encode_ms = 2000 * floor["encode_s"] / floor["encoded_images"]  # per frame pair
+    listed_share = floor["encoded_images"] / 2 / pairs
+    bound = (decode_ms + encode_ms) / (decode_ms + listed_share * encode_ms)
     baseline_samples = values[("baseline", size.workers[0])]["samples"]
     section = Section(
         "convert_tag", "TAG conversion",
@@ -335,6 +368,21 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     section.notes.append(f"real density: {density_source}; real videos run past their last "
                          "listed frame, so the real density is at most this and the baseline's "
                          "extra work (every frame) at least what is measured here.")
+    section.notes.append(
+        f"where the time goes (the 1-worker floor, timed inside): decoding a {size.width}×"
+        f"{size.height} frame pair "
+        f"costs {decode_ms:.2f} ms, JPEG-encoding one {encode_ms:.2f} ms. Extracting every pair "
+        f"costs at least decode + encode; converting costs decode + {100 * listed_share:.1f} % of "
+        f"the encodes, so skipping encodes alone can make the converter at most "
+        f"{bound:.2f}× faster than the baseline; the rest of the baseline's cost is writing and "
+        "re-reading the frame files (and the frames after the last listed one).")
+    section.notes.append(
+        "fixed cost of a converter run (the same command on split files that list only frame 0 "
+        "of each video): " + ", ".join(f"{fixed[w]:.2f} s with {w} worker(s)"
+                                        for w in size.workers)
+        + "; with W > 1 the converter starts W spawned interpreters (which import the converter "
+        "again) and a multiprocessing Manager for the progress bar. Real videos are 10-50k frames, "
+        "so this weighs far less there than on these short synthetic ones.")
     if baseline_samples != samples:
         section.notes.append(f"sample counts differ: converter {samples}, baseline "
                              f"{baseline_samples}")

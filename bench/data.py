@@ -27,6 +27,7 @@ class FrameSet:
     folders: Path  # <folders>/<video>/{video_frame,gelsight_frame}/<10-digit>.jpg
     shards: list[Path]
     items: list[dict]  # per sample: video, frame, vision/tactile paths, labels
+    resized_shards: list[Path] | None = None  # the same frames at a smaller short side
 
     def paths(self) -> list[tuple[str, str]]:
         return [(it["vision"], it["tactile"]) for it in self.items]
@@ -46,14 +47,23 @@ def video_id(index: int) -> str:
 
 def write_frame_set(root: Path, *, samples: int, width: int, height: int, videos: int = 8,
                     shards: int = 4, split: str = "train", seed: int = 0,
-                    progress: bool = False) -> FrameSet:
+                    resized_short_side: int | None = None, progress: bool = False) -> FrameSet:
     """``samples`` labelled pairs spread over ``videos`` videos (one material per video, the
-    episode unit), as folders and as ``shards`` shards (samples dealt round robin)."""
+    episode unit), as folders and as ``shards`` shards (samples dealt round robin). With
+    ``resized_short_side``, also shards of the frames resized as ``mvitac-convert --resize``
+    does (the converter's own resize and JPEG functions)."""
+    from converters.options import encode_jpeg, resize_short_side
+
     root = Path(root)
     rng = np.random.default_rng(seed)
     folders = root / "frames"
     shard_paths = [root / "shards" / schema.shard_name(split, i) for i in range(shards)]
     writers = [TarWriter(p).__enter__() for p in shard_paths]
+    resized_paths = []
+    if resized_short_side:
+        resized_paths = [root / f"shards-{resized_short_side}" / schema.shard_name(split, i)
+                         for i in range(shards)]
+        writers += [TarWriter(p).__enter__() for p in resized_paths]
     items = []
     try:
         for i in tqdm(range(samples), desc=f"bench frames ({split})", disable=not progress,
@@ -76,9 +86,14 @@ def write_frame_set(root: Path, *, samples: int, width: int, height: int, videos
                     "material": material, "hard_soft": int(material in schema.TAG_SOFT_MATERIALS),
                     "rough_smooth": int(rough)}
             writers[i % shards].write(make_sample(schema.tag_key(vid, frame), data, meta))
+            if resized_short_side:
+                small = {f: encode_jpeg(resize_short_side(rgb, resized_short_side), 95)
+                         for f, rgb in ((schema.VISION, vision), (schema.TACTILE, tactile))}
+                writers[shards + i % shards].write(make_sample(schema.tag_key(vid, frame),
+                                                               small, meta))
             items.append({"video": vid, "frame": frame, "vision": paths[schema.VISION],
                           "tactile": paths[schema.TACTILE], **meta})
     finally:
         for w in writers:
             w.__exit__(None, None, None)
-    return FrameSet(folders, shard_paths, items)
+    return FrameSet(folders, shard_paths, items, resized_paths or None)

@@ -26,7 +26,8 @@ from mvitac.probe.features import extract_features
 from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, predict
 from mvitac.probe.tasks import task_labels
 
-from .common import Scratch, Section, Target, bench_argv, fmt, interleaved, median, print_section
+from .common import (Scratch, Section, Target, bench_argv, fmt, interleaved, median, one_thread,
+                     print_section)
 from .data import write_frame_set
 
 SPEEDUP_TARGET = 10.0  # issue 7: ≥ 10× faster
@@ -99,7 +100,11 @@ def reencoding_probe(train_dir: Path, test_dir: Path, size: ProbeSize, seed: int
 
 
 def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = None) -> Section:
-    size = SMOKE if smoke else FULL
+    with one_thread():
+        return _run(SMOKE if smoke else FULL, repeats, workdir)
+
+
+def _run(size: ProbeSize, repeats: int | None, workdir: str | None) -> Section:
     repeats = repeats or size.repeats
     started = time.perf_counter()
     with Scratch(workdir) as root:
@@ -125,7 +130,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                                                                root / f"cache-{r}", size)),
             "reencode": measure("reencode", lambda r: reencoding_probe(train_dir, test_dir, size)),
         }, repeats)
-        warm, warm_acc = _timed(lambda r: cached_probe(train_dir, test_dir, root / "cache-warm", size), 0)
+        warm, warm_acc = _timed(
+            lambda r: cached_probe(train_dir, test_dir, root / "cache-warm", size), 0)
     cached, reencode = median(seconds["cached"]), median(seconds["reencode"])
     gap = 100 * abs(accuracy["cached"] - accuracy["reencode"])
     rows = [
@@ -140,7 +146,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         "probe", "Probe: cached features vs re-encoding every epoch",
         f"task {TASK}, frozen random-init {size.arch} tactile encoder, {size.train} train / "
         f"{size.test} test TAG-like samples ({size.width}×{size.height} JPEG, {size.image} px "
-        f"center crop), {size.epochs} epochs, batch {size.batch}, in-process extraction; "
+        f"center crop), {size.epochs} epochs, batch {size.batch}, in-process extraction on one "
+        f"torch thread; "
         f"median of {repeats} interleaved repeats (the warm-cache row: one run).",
         ["variant", "seconds", "test accuracy %", "speed-up vs baseline"], rows,
         targets=[Target("cached probe speed-up (cold cache)", reencode / cached, SPEEDUP_TARGET),

@@ -21,18 +21,20 @@ from mvitac.momentum import update_momentum
 from mvitac.train.config import DataConfig, ModelConfig, RunConfig, TrainConfig
 from mvitac.train.loop import train_step
 
-from .common import Section, Target, bench_argv, fmt, interleaved, median, print_section
+from .common import (Section, Target, bench_argv, fmt, interleaved, median, one_thread,
+                     print_section)
 
 OVERHEAD_TARGET = 0.15  # issue 7: a step costs at most 15 % more than its backbone passes
+BUDGET_S = 90.0  # repeats beyond the third only while this lasts (a loaded machine is slow)
 
 
 @dataclass
 class StepSize:
     arch: str = "resnet18"
-    batch: int = 16
+    batch: int = 32
     image: int = 96
-    steps: int = 2  # timed steps per repeat
-    repeats: int = 3
+    steps: int = 1  # timed steps per repeat: many short alternating repeats resist load bursts
+    repeats: int = 7
 
 
 FULL = StepSize()
@@ -84,7 +86,11 @@ def _per_call(fn, calls: int) -> float:
 
 def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = None) -> Section:
     """``workdir`` is unused (no files): the same signature as the other benchmarks."""
-    size = SMOKE if smoke else FULL
+    with one_thread():
+        return _run(SMOKE if smoke else FULL, repeats)
+
+
+def _run(size: StepSize, repeats: int | None) -> Section:
     repeats = repeats or size.repeats
     started = time.perf_counter()
     model, optimizer, config = make_model(size)
@@ -95,7 +101,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         "mvitac": lambda r: _per_call(lambda: mvitac_step(model, optimizer, config, batch),
                                       size.steps),
         "bare": lambda r: _per_call(lambda: bare_passes(model, batch), size.steps),
-    }, repeats)
+    }, repeats, budget_s=BUDGET_S)
+    done = len(seconds["bare"])
     step, bare = median(seconds["mvitac"]), median(seconds["bare"])
     # where the difference goes: the optimiser and the EMA, each timed on its own
     adam = median([_per_call(optimizer.step, 1) for _ in range(3)])
@@ -113,7 +120,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     section = Section(
         "train_step", "Training step (CPU)",
         f"{size.arch}, batch {size.batch}, {size.image}×{size.image} px, 3-channel tactile, "
-        f"float32 on CPU, {size.steps} steps per repeat, median of {repeats} interleaved repeats. "
+        f"float32 on CPU (one torch thread), {size.steps} step(s) per repeat, median of {done} "
+        "interleaved repeats. "
         f"{params / 1e6:.1f} M trainable parameters (Adam) and as many momentum parameters (EMA).",
         ["variant", "samples/s", "ms/step", "time ratio (bare/step)"], rows,
         targets=[Target("step overhead over bare backbone passes", 100 * overhead,
