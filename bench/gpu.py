@@ -50,8 +50,13 @@ def _rate(batches, steps: int, step_fn, sync) -> float:
 
 
 def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = None,
-        workers: int | None = None, samples: int = 2048, steps: int = 30) -> Section:
-    torch = require_cuda()
+        workers: int | None = None, samples: int = 2048, steps: int = 30,
+        device: str = "cuda") -> Section:
+    """``device="cpu"`` with ``smoke`` only exercises the code (tests); figures need CUDA."""
+    if device == "cuda":
+        torch = require_cuda()
+    else:
+        import torch
     from mvitac.model import build_mvitac
     from mvitac.momentum import update_momentum
     from mvitac.train.config import DataConfig, ModelConfig, RunConfig, TrainConfig
@@ -60,29 +65,33 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
 
     from .data import write_frame_set
 
+    arch, image, batch_size = ("tiny", 32, 4) if smoke else ("resnet18", IMAGE, BATCH)
     if smoke:
-        samples, steps = 64, 2
-    batch_size = 8 if smoke else BATCH
-    workers = workers or max(1, min(len(os.sched_getaffinity(0)) - 2, 16))
-    device = torch.device("cuda")
-    card = torch.cuda.get_device_name(device)
+        samples, steps = 16, 1
+    if workers is None:
+        workers = max(1, min(len(os.sched_getaffinity(0)) - 2, 16))
+    device = torch.device(device)
+    card = torch.cuda.get_device_name(device) if device.type == "cuda" else "CPU (smoke only)"
     started = time.perf_counter()
     torch.backends.cudnn.benchmark = True
     with Scratch(workdir) as root:
-        frames = write_frame_set(Path(root) / "gpu", samples=samples, width=640, height=480,
-                                 videos=16, shards=max(16, workers))
+        width, height = (64, 48) if smoke else (640, 480)
+        frames = write_frame_set(Path(root) / "gpu", samples=samples, width=width, height=height,
+                                 videos=16, shards=4 if smoke else max(16, workers))
         urls = [str(p) for p in frames.shards]
 
         def loader():
-            return iter(train_loader(urls, image_size=IMAGE, batch_size=batch_size,
+            return iter(train_loader(urls, image_size=image, batch_size=batch_size,
                                      shuffle_buffer=1000, workers=workers, grayscale_p=0.2,
-                                     tactile_channels=3, seed=0, pin_memory=True))
+                                     tactile_channels=3, seed=0,
+                                     pin_memory=device.type == "cuda"))
 
-        config = TrainConfig(data=DataConfig(image_size=IMAGE, batch_size=batch_size),
-                             model=ModelConfig(backbone="resnet18", init="random"),
-                             run=RunConfig(device="cuda", amp="bf16", progress=False))
+        config = TrainConfig(data=DataConfig(image_size=image, batch_size=batch_size),
+                             model=ModelConfig(backbone=arch, init="random"),
+                             run=RunConfig(device=device.type, progress=False,
+                                           amp="bf16" if device.type == "cuda" else "off"))
         torch.manual_seed(0)
-        model = build_mvitac("resnet18", "random", 3, "mvitac").to(device)
+        model = build_mvitac(arch, "random", 3, "mvitac").to(device)
         model = model.to(memory_format=torch.channels_last).train()
         optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad],
                                      lr=config.optim.lr, betas=config.optim.betas,
@@ -92,7 +101,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
             train_step(model, optimizer, batch, config, device)
             update_momentum(model.momentum_pairs, config.optim.momentum)
 
-        sync = torch.cuda.synchronize
+        sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
         loader_only = _rate(loader(), steps, lambda b: None, lambda: None)
         resident = tuple(v.to(device, non_blocking=True) for v in next(loader()))
         model_only = _rate(iter(lambda: resident, None), steps, step, sync)
@@ -103,9 +112,9 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     info = machine()
     section = Section(
         "gpu", f"GPU: {card}",
-        f"{card}; {info['cpu']}, {info['cores']} cores, {workers} loader workers; ResNet-18 "
-        f"MViTac, {IMAGE} px, bf16 autocast, channels-last, batch {batch_size}; {steps} timed "
-        f"batches after 3 warm-up ones; {samples} synthetic 640×480 TAG-like samples in "
+        f"{card}; {info['cpu']}, {info['cores']} cores, {workers} loader workers; {arch} "
+        f"MViTac, {image} px, bf16 autocast, channels-last, batch {batch_size}; {steps} timed "
+        f"batches after 3 warm-up ones; {samples} synthetic {width}×{height} TAG-like samples in "
         f"{len(urls)} shards.",
         ["variant", "samples/s", "ratio to model-only"], rows,
         targets=[Target("end-to-end vs model-only", end_to_end / model_only, END_TO_END_TARGET)])

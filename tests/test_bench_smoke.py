@@ -105,3 +105,22 @@ def test_cache_off_generates_into_scratch(tmp_path, monkeypatch):
     folder2, reused2 = common.cached("x", lambda d: made.append(1), tmp_path)
     assert reused2 and folder2 == folder and len(made) == 1
     assert Path(folder / ".complete").exists()
+
+
+def test_gpu_script_code_path_on_cpu(tmp_path):
+    # figures need CUDA; on CPU the smoke mode only checks that the script's code still runs
+    from bench import gpu
+
+    with common.one_thread():
+        section = gpu.run(smoke=True, workdir=str(tmp_path), workers=0, device="cpu")
+    assert [r[0] for r in section.rows] == ["loader only", "model only (batch resident on the GPU)",
+                                            "end to end (loader → step)"]
+    assert section.targets[0].measured is not None
+
+
+def test_gpu_script_refuses_without_cuda(monkeypatch):
+    from bench import gpu
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(SystemExit, match="needs a CUDA GPU"):
+        gpu.require_cuda()
