@@ -19,8 +19,9 @@ from .synthetic.tag import tag_command
 def main() -> None:
     """mvitac: visuo-tactile self-supervised learning toolkit.
 
-    Dataset conversion is 'mvitac-convert'; this command makes synthetic raw datasets and checks
-    and inspects converted shards."""
+    This command makes synthetic raw datasets, checks and inspects converted shards, merges probe
+    results into the paper's tables and runs the demo. Conversion is 'mvitac-convert', training
+    'mvitac-train', linear probing 'mvitac-probe'."""
 
 
 @main.group("synth")
