@@ -245,7 +245,7 @@ def machine() -> dict[str, str]:
     }
 
 
-# --- results ----------------------------------------------------------------------------------------
+# --- results ----------------------------------------------------------------------------------
 
 
 @dataclass
@@ -316,7 +316,9 @@ def table(headers: list[str], rows: list[list[str]]) -> str:
 
 
 def render_section(section: Section, level: str = "##") -> str:
-    parts = [f"{level} {section.title}", "", section.setup, "", table(section.headers, section.rows)]
+    took = f" (This benchmark took {section.seconds:.0f} s.)" if section.seconds else ""
+    parts = [f"{level} {section.title}", "", section.setup + took, "",
+             table(section.headers, section.rows)]
     if section.targets:
         parts += ["", table(["target", "measured", "goal", "verdict"],
                             [t.row() for t in section.targets])]

@@ -56,7 +56,8 @@ def generate(root: Path, size: CalandraSize) -> dict[int, Path]:
     for grasps in (size.grasps, size.small_grasps):
         dirs[grasps] = root / f"raw-{grasps}"
         cmd = [sys.executable, "-m", "mvitac.cli", "synth", "calandra", str(dirs[grasps]),
-               "--files", "1", "--grasps", str(grasps)] + (["--real-size"] if size.real_size else [])
+               "--files", "1", "--grasps", str(grasps)]
+        cmd += ["--real-size"] if size.real_size else []
         procs.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.PIPE, text=True))
     for p in procs:
@@ -164,7 +165,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     at_250 = {k: extrapolate((size.small_grasps, small[k].peak_rss), (size.grasps, peak[k]),
                              REAL_GRASPS) for k in small}
     conv = seconds["converter"]
-    labels = {"converter": "mvitac-convert calandra", "baseline": "notebook baseline (load all, PNG)",
+    labels = {"converter": "mvitac-convert calandra",
+              "baseline": "notebook baseline (load all, PNG)",
               "floor": "floor (read arrays + JPEG)"}
     rows = []
     for k in kinds:

@@ -46,7 +46,8 @@ REFERENCE = Path("/work/shared/reference/tag")
 # reference files are not on this machine.
 REAL_DENSITY, REAL_RUN = 0.1025, 26
 BASELINE_TARGET, FLOOR_TARGET = 3.0, 0.8
-PRELOAD = {"converter": ("converters.cli",), "baseline": ("cv2",), "floor": ("cv2",)}
+PRELOAD = {"converter": ("converters.cli",), "baseline": ("cv2",), "floor": ("cv2",),
+           "seek": ("cv2",)}
 QUALITY = 95
 
 
@@ -279,17 +280,88 @@ def run_floor(raw: str, splits: str, out: str, workers: int) -> dict:
     return {k: sum(v[k] for v in per_video) for k in per_video[0]}
 
 
+SEEK_GAP = 30  # frames: a longer gap to the next listed frame is skipped by seeking
+
+
+def _seek_video(video_dir: str, wanted: list[int]) -> dict:
+    """What-if (not the converter's method): seek over the gaps between runs of listed frames
+    (``CAP_PROP_POS_FRAMES``: FFmpeg decodes from the keyframe before the target) instead of
+    decoding every frame; encode the listed ones."""
+    import cv2
+
+    caps = [cv2.VideoCapture(str(Path(video_dir) / n)) for n in ("video.mp4", "gelsight.mp4")]
+    position, encoded = 0, 0  # index of the frame the next grab returns
+    for frame in wanted:
+        if frame - position > SEEK_GAP:
+            for c in caps:
+                c.set(cv2.CAP_PROP_POS_FRAMES, frame)
+            position = frame
+        ok = True
+        while ok and position <= frame:
+            ok = all(c.grab() for c in caps)
+            position += 1
+        if not ok:
+            break
+        for c in caps:
+            cv2.imencode(".jpg", c.retrieve()[1], [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+            encoded += 1
+    for c in caps:
+        c.release()
+    return {"encoded_images": encoded}
+
+
+def run_seek(raw: str, splits: str, out: str, workers: int) -> dict:
+    frames = listed_frames(Path(splits))
+    jobs = [(str(Path(raw) / "dataset" / v), sorted(fs)) for v, fs in sorted(frames.items())]
+    if workers == 1:
+        per_video = [_seek_video(*j) for j in jobs]
+    else:
+        with _pool(workers) as pool:
+            per_video = list(pool.map(_seek_video, *zip(*jobs)))
+    return {"encoded_images": sum(v["encoded_images"] for v in per_video)}
+
+
+def seek_is_exact(video: Path, wanted: list[int]) -> tuple[int, int]:
+    """(frames identical, frames compared) between seeking as ``_seek_video`` does and decoding
+    every frame in order, for one stream."""
+    import cv2
+
+    cap, sequential, frame = cv2.VideoCapture(str(video)), {}, 0
+    wanted_set = set(wanted)
+    while frame <= max(wanted):
+        ok, image = cap.read()
+        if not ok:
+            break
+        if frame in wanted_set:
+            sequential[frame] = image
+        frame += 1
+    cap.release()
+    cap, position, same = cv2.VideoCapture(str(video)), 0, 0
+    for frame in wanted:
+        if frame - position > SEEK_GAP:
+            cap.set(cv2.CAP_PROP_POS_FRAMES, frame)
+            position = frame
+        while position <= frame:
+            ok, image = cap.read()
+            position += 1
+        same += frame in sequential and ok and (image == sequential[frame]).all()
+    cap.release()
+    return int(same), len(wanted)
+
+
 def first_frame_only(split_dir: Path, out_dir: Path) -> Path:
-    """Split files that list only frame 0 of each video: a conversion of them is the fixed cost
-    of a run (start-up, worker pool, manifest) plus one frame per video."""
+    """Split files that list only frame 0 of each video (in train.txt, with a material the video
+    has; the other files empty): converting them costs what a run costs besides its frames
+    (start-up, worker pool, manifest) plus one frame per video."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    for name in SPLIT_FILES:
-        firsts = {}
+    firsts: dict[str, str] = {}
+    for name in ("train.txt", "test.txt"):
         for line in (split_dir / name).read_text().split("\n"):
             if line.strip():
-                firsts.setdefault(line.split("/")[0], line)
-        (out_dir / name).write_text("\n".join(
-            f"{video}/{0:010d}.jpg,{line.split(',')[1]}" for video, line in firsts.items()))
+                firsts.setdefault(line.split("/")[0], line.split(",")[1])
+    for name in SPLIT_FILES:
+        lines = [f"{v}/{0:010d}.jpg,{label}" for v, label in sorted(firsts.items())]
+        (out_dir / name).write_text("\n".join(lines) if name == "train.txt" else "")
     return out_dir
 
 
@@ -306,8 +378,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         shutil.rmtree(root, ignore_errors=True)
         root.mkdir(parents=True)
         gen_start = time.perf_counter()
-        generated, reused = cached(f"tag-{size.generators * 2}v-{size.frames}f-{size.width}x"
-                                   f"{size.height}-{__version__}", lambda d: generate(d, size), root)
+        key = f"tag-{size.generators * 2}v-{size.frames}f-{size.width}x{size.height}-{__version__}"
+        generated, reused = cached(key, lambda d: generate(d, size), root)
         made = ("reused from the cache" if reused else
                 f"made by `mvitac synth tag` in {time.perf_counter() - gen_start:.0f} s")
         raw, splits = generated / "touch_and_go", root / "tag_splits"
@@ -315,7 +387,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         counts = video_frame_counts(raw)
         pairs = sum(max(c) for c in counts.values())
         thinned = thin_split_files(splits, pairs, density, round(run_length))
-        kinds = {"converter": run_converter, "baseline": run_baseline, "floor": run_floor}
+        kinds = {"converter": run_converter, "baseline": run_baseline, "floor": run_floor,
+                 "seek": run_seek}
         variants, values = {}, {}
         for w in size.workers:
             for kind, fn in kinds.items():
@@ -333,6 +406,9 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                               {"raw": str(raw), "splits": str(fixed_splits),
                                "out": str(root / "out-fixed"), "workers": w},
                               preload=PRELOAD["converter"]).seconds for w in size.workers}
+        first_video = sorted(listed_frames(splits).items())[0]
+        exact = seek_is_exact(raw / "dataset" / first_video[0] / "video.mp4",
+                              sorted(first_video[1]))
     seconds = {k: median([r.seconds for r in v]) for k, v in runs.items()}
     rss = {k: max(r.peak_rss for r in v) for k, v in runs.items()}
     samples = values[("converter", size.workers[0])]["samples"]
@@ -341,7 +417,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         conv = seconds[("converter", w)]
         for kind, label in (("converter", "mvitac-convert tag"),
                             ("baseline", "two-step baseline (extract all, pack)"),
-                            ("floor", "floor (decode once, encode listed)")):
+                            ("floor", "floor (decode once, encode listed)"),
+                            ("seek", "what-if: seek over gaps, encode listed")):
             t = seconds[(kind, w)]
             rows.append([label, str(w), fmt(t), fmt(pairs / t), fmt(samples / t),
                          fmt(t / conv), f"{rss[(kind, w)] / 2**20:,.0f}"])
@@ -383,6 +460,26 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         + "; with W > 1 the converter starts W spawned interpreters (which import the converter "
         "again) and a multiprocessing Manager for the progress bar. Real videos are 10-50k frames, "
         "so this weighs far less there than on these short synthetic ones.")
+    if len(size.workers) > 1:
+        w1, w2 = size.workers[0], size.workers[-1]
+        section.notes.append(
+            f"scaling from {w1} to {w2} workers: the converter runs "
+            f"{seconds[('converter', w1)] / seconds[('converter', w2)]:.2f}× faster, the baseline "
+            f"{seconds[('baseline', w1)] / seconds[('baseline', w2)]:.2f}×, the floor "
+            f"{seconds[('floor', w1)] / seconds[('floor', w2)]:.2f}× (ideal {w2 / w1:.0f}×). "
+            "Where even the floor does not scale, the cores were busy with other work. The "
+            "converter has one unit of work per video (here "
+            f"{len(counts)}) and packs the shards in one process afterwards; the baseline's "
+            "extraction has one task per stream (twice as many), so it balances better.")
+    seek_ratio = seconds[("baseline", size.workers[0])] / seconds[("seek", size.workers[0])]
+    section.notes.append(
+        f"'what-if: seek over gaps' is not what the converter does: it seeks "
+        f"(CAP_PROP_POS_FRAMES) over every gap of more than {SEEK_GAP} frames between listed "
+        f"frames instead of decoding through it, then encodes the listed frames (nothing "
+        f"written). Seeking returned the same pixels as decoding in order for {exact[0]} of "
+        f"{exact[1]} listed frames of {first_video[0]}/video.mp4. A converter working this way "
+        f"could beat the decode-everything floor; this one would be {seek_ratio:.1f}× the "
+        f"baseline with {size.workers[0]} worker(s) before writing its shards.")
     if baseline_samples != samples:
         section.notes.append(f"sample counts differ: converter {samples}, baseline "
                              f"{baseline_samples}")

@@ -121,8 +121,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     if loader_only < model_only:
         section.notes.append(
             f"the loader makes {fmt(loader_only)} samples/s with {workers} workers, less than the "
-            f"model consumes ({fmt(model_only)}): end to end is bound by JPEG decoding and the four "
-            "augmentations per sample on the CPU cores.")
+            f"model consumes ({fmt(model_only)}): end to end is bound by JPEG decoding and the "
+            "four augmentations per sample on the CPU cores.")
     section.seconds = time.perf_counter() - started
     return section
 

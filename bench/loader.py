@@ -217,9 +217,9 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     section.notes.append(
         "'what-if: resize once': the trainer's pipeline with one change that is not in "
         "mvitac/train/data.py (bench/loader.py ResizeOnce): each decoded image becomes a "
-        "contiguous C×H×W tensor and gets the deterministic square resize once, shared by its two "
-        "views; TwoViews today hands the H×W×C NumPy array to v2.ToImage, so every view resizes "
-        "the full frame from a non-contiguous tensor.")
+        "contiguous C×H×W tensor and gets the deterministic square resize once, shared by its "
+        "two views; TwoViews today hands the H×W×C NumPy array to v2.ToImage, so every view "
+        "resizes the full frame from a non-contiguous tensor.")
     section.seconds = time.perf_counter() - started
     return section
 

@@ -50,8 +50,9 @@ def gpu_section(smoke: bool, repeats: int | None, workdir: str | None) -> Sectio
 
 def failed_section(name: str, error: BaseException) -> Section:
     lines = traceback.format_exception(type(error), error, error.__traceback__)
+    first_line = str(error).splitlines()[0] if str(error) else type(error).__name__
     return Section(name, f"{name}: FAILED", "The benchmark raised an error; no figures.",
-                   ["error"], [[str(error).splitlines()[0] if str(error) else type(error).__name__]],
+                   ["error"], [[first_line]],
                    notes=["".join(lines[-3:]).strip().replace("\n", " ")])
 
 

@@ -48,7 +48,8 @@ def test_thinning_keeps_runs_at_the_asked_density(tmp_path):
     text = (tmp_path / "train.txt").read_text()
     assert not text.endswith("\n") and text.split("\n")[0] == "20220101_000000/0000000000.jpg,3"
     # rough lines are thinned with the same rule, so a frame keeps all of its labels
-    rough = {int(ln.split("/")[1][:10]) for ln in (tmp_path / "train_rough.txt").read_text().split("\n")}
+    rough_lines = (tmp_path / "train_rough.txt").read_text().split("\n")
+    rough = {int(ln.split("/")[1][:10]) for ln in rough_lines}
     assert rough == {f for f in kept if f < 600}
 
 
