@@ -34,6 +34,7 @@ REAL_GRASPS = 250  # grasps in each real file but the last
 RSS_TARGET_GB = 1.0
 FLOOR_TARGET = 0.8
 QUALITY = 95
+BUDGET_S = 60.0
 PRELOAD = {"converter": ("converters.cli",), "baseline": ("cv2", "h5py"),
            "floor": ("cv2", "h5py")}
 
@@ -43,7 +44,7 @@ class CalandraSize:
     grasps: int = 8  # the timed file
     small_grasps: int = 4  # the second file, for the RSS slope
     real_size: bool = True
-    repeats: int = 3
+    repeats: int = 5  # beyond 3 only while BUDGET_S lasts
 
 
 FULL = CalandraSize()
@@ -157,7 +158,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         raw = {g: generated / f"raw-{g}" for g in (size.grasps, size.small_grasps)}
         file_mib = sum(p.stat().st_size for p in _files(str(raw[size.grasps]))) / MIB
         runs = interleaved({k: (lambda r, k=k: _measure(k, raw[size.grasps], root / f"out-{k}"))
-                            for k in kinds}, repeats)
+                            for k in kinds}, repeats, budget_s=BUDGET_S)
         small = {k: _measure(k, raw[size.small_grasps], root / f"out-small-{k}")
                  for k in ("converter", "baseline")}
     seconds = {k: median([r.seconds for r in v]) for k, v in runs.items()}
@@ -181,7 +182,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f" ({'GelSight 960×1280, Kinect 293×807' if size.real_size else 'small images'}; "
         f"{made}): the timed file has {size.grasps} grasps "
         f"({file_mib:,.0f} MiB on disk; {samples} samples = grasps × 3 phases, 9 images per "
-        f"grasp), the second {size.small_grasps} grasps. Median of {repeats} interleaved "
+        f"grasp), the second {size.small_grasps} grasps. Median of {len(runs['floor'])} interleaved "
         "repeats, each in a fresh interpreter; times exclude interpreter start-up.",
         ["variant", "seconds", "grasps/s", "time / converter's",
          f"peak RSS MiB ({size.grasps} grasps)", f"peak RSS MiB ({size.small_grasps} grasps)",

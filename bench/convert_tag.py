@@ -460,6 +460,16 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         + "; with W > 1 the converter starts W spawned interpreters (which import the converter "
         "again) and a multiprocessing Manager for the progress bar. Real videos are 10-50k frames, "
         "so this weighs far less there than on these short synthetic ones.")
+    for w in size.workers:
+        extra = seconds[("converter", w)] - seconds[("floor", w)]
+        if extra > 0 and seconds[("floor", w)] / seconds[("converter", w)] < FLOOR_TARGET:
+            section.notes.append(
+                f"converter vs floor with {w} worker(s): the converter takes {extra:.2f} s more "
+                f"than the floor; {fixed[w]:.2f} s of it is the fixed cost of a run (above), the "
+                "rest is writing every sample twice (staging fragment, then shards; each tar "
+                "fsynced and hashed), two colour conversions per image (BGR→RGB→BGR around "
+                "the JPEG encoder) and the manifest. The fixed part shrinks relative to the work "
+                "on real videos, which are 20-100× longer than these.")
     if len(size.workers) > 1:
         w1, w2 = size.workers[0], size.workers[-1]
         section.notes.append(

@@ -72,7 +72,8 @@ def render_doc(sections: list[Section], command: str, info: dict, seconds: float
         "(the unavoidable work), side by side in one run on the same machine; variants are "
         "interleaved and the median of the repeats is reported.",
         "",
-        f"- command: `{command}` (from the repository root; `make bench` runs it)",
+        f"- command: `{command}` (from the repository root, with the project's environment, "
+        "e.g. `.venv/bin/python -m bench.run_all`; needs the dev extras for `tables`)",
         f"- run: {when}, {seconds / 60:.1f} min in all",
         "- machine: " + ", ".join(f"{k} {v}" for k, v in info.items()),
         "- the machine was shared with other work while this ran; single figures can be off "
@@ -81,6 +82,9 @@ def render_doc(sections: list[Section], command: str, info: dict, seconds: float
         "## Targets",
         "",
         summary(sections),
+        "",
+        "Each section below gives the sizes, the full table and, in its notes, the measured "
+        "breakdown that explains a missed target.",
         "",
     ]
     for s in sections:

@@ -127,6 +127,9 @@ def _run(size: StepSize, repeats: int | None) -> Section:
         targets=[Target("step overhead over bare backbone passes", 100 * overhead,
                         100 * OVERHEAD_TARGET, unit="%", higher_is_better=False)])
     section.notes.append(
+        f"a small CPU size (batch {size.batch}, {size.image} px) so that a step takes seconds; "
+        "the paper trains at batch 256 × 224 px on a GPU (bench/gpu.py).")
+    section.notes.append(
         f"overhead {100 * overhead:.1f} %: of the {fmt(1000 * (step - bare))} ms extra per step, "
         f"Adam takes {fmt(1000 * adam)} ms and the EMA {fmt(1000 * ema)} ms (both independent of "
         "the batch size); the rest is the heads, the loss and zeroing gradients.")
