@@ -174,14 +174,18 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                 lambda n: shard_loader(frames.resized_shards, size, n), size, w)
             variants[f"once/{w}"] = lambda r, w=w: samples_per_second(
                 lambda n: resize_once_loader(frames.shards, size, n), size, w)
+            variants[f"once-resized/{w}"] = lambda r, w=w: samples_per_second(
+                lambda n: resize_once_loader(frames.resized_shards, size, n), size, w)
         rates = interleaved(variants, repeats)
         costs = per_sample_costs(pairs[0][0], size.image)
     rows, targets = [], []
     for w in size.workers:
         shards, files = median(rates[f"shards/{w}"]), median(rates[f"files/{w}"])
         resized, once = median(rates[f"resized/{w}"]), median(rates[f"once/{w}"])
+        both = median(rates[f"once-resized/{w}"])
         rows.append([f"{w}", fmt(files), fmt(shards), fmt(shards / files), fmt(resized),
-                     fmt(resized / files), fmt(once), fmt(once / files)])
+                     fmt(resized / files), fmt(once), fmt(once / files), fmt(both),
+                     fmt(both / files)])
         targets.append(Target(f"loader vs per-file baseline, {w} worker(s), same JPEGs",
                               shards / files, PER_WORKER_TARGET))
         targets.append(Target(f"loader vs per-file baseline, {w} worker(s), shards at "
@@ -196,7 +200,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         "DataLoader.",
         ["workers", "per-file samples/s", "shards samples/s (same JPEGs)", "ratio",
          f"shards at --resize {size.resized} samples/s", "ratio",
-         "what-if: resize once, same JPEGs", "ratio"], rows, targets=targets)
+         "what-if: resize once, same JPEGs", "ratio",
+         f"what-if: resize once, --resize {size.resized}", "ratio"], rows, targets=targets)
     section.notes.append(
         f"'same JPEGs': the shards hold the very bytes of the frame files; 'shards at --resize "
         f"{size.resized}': the same frames as `mvitac-convert --resize {size.resized}` stores "
