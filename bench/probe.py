@@ -50,7 +50,7 @@ class ProbeSize:
 FULL = ProbeSize()
 SMOKE = ProbeSize(arch="tiny", train=8, test=8, width=64, height=48, image=32, epochs=2, batch=4,
                   repeats=1)
-TASK = "hard_soft"
+TASK = "material"  # 8 of the 20 classes in the synthetic frames: harder than hard/soft
 
 
 def cached_probe(train_dir: Path, test_dir: Path, cache: Path, size: ProbeSize) -> float:

@@ -34,7 +34,7 @@ class StepSize:
     batch: int = 32
     image: int = 96
     steps: int = 1  # timed steps per repeat: many short alternating repeats resist load bursts
-    repeats: int = 7
+    repeats: int = 11
 
 
 FULL = StepSize()
