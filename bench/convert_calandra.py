@@ -182,8 +182,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f" ({'GelSight 960×1280, Kinect 293×807' if size.real_size else 'small images'}; "
         f"{made}): the timed file has {size.grasps} grasps "
         f"({file_mib:,.0f} MiB on disk; {samples} samples = grasps × 3 phases, 9 images per "
-        f"grasp), the second {size.small_grasps} grasps. Median of {len(runs['floor'])} interleaved "
-        "repeats, each in a fresh interpreter; times exclude interpreter start-up.",
+        f"grasp), the second {size.small_grasps} grasps. Median of {len(runs['floor'])} "
+        "interleaved repeats, each in a fresh interpreter; times exclude interpreter start-up.",
         ["variant", "seconds", "grasps/s", "time / converter's",
          f"peak RSS MiB ({size.grasps} grasps)", f"peak RSS MiB ({size.small_grasps} grasps)",
          f"peak RSS GiB at {REAL_GRASPS} grasps (extrapolated)"], rows,

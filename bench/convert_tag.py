@@ -16,7 +16,7 @@ have the real split-line density.
 
 All three encode with OpenCV at quality 95 (the converter's default, OpenCV's imwrite default).
 Synthetic data: ``mvitac synth tag --size 640x480`` (two generators in parallel, merged), whose
-split files are then thinned to the real density (``thin_split_files``).
+split files are then thinned to the real density (``bench.tag_data``).
 """
 
 from __future__ import annotations
@@ -25,26 +25,19 @@ import io
 import json
 import multiprocessing as mp
 import shutil
-import subprocess
-import sys
 import tarfile
 import time
-from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from mvitac import __version__
 
-from .common import (REPO, Scratch, Section, Target, bench_argv, cached, fmt, interleaved, median,
+from .common import (Scratch, Section, Target, bench_argv, cached, fmt, interleaved, median,
                      print_section, run_child)
+from .tag_data import (SPLIT_FILES, first_frame_only, generate, listed_frames, real_density,
+                       thin_split_files, video_frame_counts)
 
-SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
-REFERENCE = Path("/work/shared/reference/tag")
-# Measured on the real split files (see real_density): listed frames / frames up to each video's
-# last listed frame, and the mean length of a run of consecutive listed frames. Used when the
-# reference files are not on this machine.
-REAL_DENSITY, REAL_RUN = 0.1025, 26
 BASELINE_TARGET, FLOOR_TARGET = 3.0, 0.8
 PRELOAD = {"converter": ("converters.cli",), "baseline": ("cv2",), "floor": ("cv2",),
            "seek": ("cv2",)}
@@ -64,109 +57,6 @@ class TagSize:
 FULL = TagSize()
 SMOKE = TagSize(generators=1, frames=60, width=64, height=48, workers=(1,), repeats=1)
 
-
-# --- the real density ----------------------------------------------------------------------------
-
-
-def listed_frames(split_dir: Path) -> dict[str, set[int]]:
-    """Frames any split file lists, per video."""
-    frames: dict[str, set[int]] = defaultdict(set)
-    for name in SPLIT_FILES:
-        path = Path(split_dir) / name
-        if not path.is_file():
-            continue
-        for line in path.read_text().split("\n"):
-            if line.strip():
-                video, frame = line.split(",")[0].split("/")
-                frames[video].add(int(frame.split(".")[0]))
-    return frames
-
-
-def real_density(reference: Path = REFERENCE) -> tuple[float, float, str]:
-    """(density, mean run length, where from) of the real split files, or the recorded values."""
-    frames = listed_frames(reference) if reference.is_dir() else {}
-    if not frames:
-        return REAL_DENSITY, REAL_RUN, "recorded (reference split files not on this machine)"
-    listed = sum(len(f) for f in frames.values())
-    span = sum(max(f) + 1 for f in frames.values())
-    runs = sum(1 + sum(1 for a, b in zip(s, s[1:]) if b != a + 1)
-               for s in (sorted(f) for f in frames.values()))
-    return (listed / span, listed / runs,
-            f"measured on {reference}: {listed:,} listed frames of {len(frames)} videos over "
-            f"{span:,} frames up to each video's last listed frame, {runs:,} runs")
-
-
-# --- synthetic raw data at that density ----------------------------------------------------------
-
-
-def generate(root: Path, size: TagSize) -> tuple[Path, Path]:
-    """Run ``mvitac synth tag`` ``size.generators`` times in parallel (seeds 0, 1, ...) and merge
-    the trees into ``root/touch_and_go`` and ``root/tag_splits``."""
-    procs = []
-    for seed in range(size.generators):
-        cmd = [sys.executable, "-m", "mvitac.cli", "synth", "tag", str(root / f"gen{seed}"),
-               "--videos", "2", "--frames", str(size.frames),
-               "--size", f"{size.width}x{size.height}", "--seed", str(seed)]
-        procs.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.PIPE, text=True))
-    for p in procs:
-        _, err = p.communicate()
-        if p.returncode:
-            raise RuntimeError(f"mvitac synth tag failed:\n{err[-2000:]}")
-    raw, splits = root / "touch_and_go", root / "tag_splits"
-    (raw / "dataset").mkdir(parents=True)
-    splits.mkdir()
-    texts: dict[str, list[str]] = defaultdict(list)
-    for seed in range(size.generators):
-        gen = root / f"gen{seed}"
-        for video in sorted((gen / "touch_and_go" / "dataset").iterdir()):
-            target = raw / "dataset" / video.name
-            if target.exists():
-                raise RuntimeError(f"two generators made video {video.name}")
-            video.rename(target)
-        for name in SPLIT_FILES:
-            texts[name].append((gen / "tag_splits" / name).read_text())
-        texts["label.txt"].append((gen / "touch_and_go" / "label.txt").read_text())
-        shutil.copy(gen / "touch_and_go" / "category_reference.txt", raw)
-        shutil.rmtree(gen)
-    join = lambda parts: "\n".join(p for p in parts if p)  # noqa: E731  (no trailing newline)
-    (raw / "label.txt").write_text(join(texts.pop("label.txt")))
-    for name, parts in texts.items():
-        (splits / name).write_text(join(parts))
-    return raw, splits
-
-
-def thin_split_files(split_dir: Path, total_frames: int, density: float, run: int) -> dict:
-    """Keep only split lines of frames ``f`` with ``f % period < run`` (runs of consecutive
-    frames, like real touches), the period chosen so that the distinct listed frames are
-    ``density`` of ``total_frames``. Line order and the no-trailing-newline format are kept."""
-    frames = listed_frames(split_dir)
-
-    def kept(period: int) -> int:
-        return sum(1 for fs in frames.values() for f in fs if f % period < run)
-
-    period = min(range(run, 20 * run), key=lambda p: abs(kept(p) / total_frames - density))
-    for name in SPLIT_FILES:
-        path = split_dir / name
-        lines = [ln for ln in path.read_text().split("\n") if ln.strip()]
-        keep = [ln for ln in lines
-                if int(ln.split(",")[0].split("/")[1].split(".")[0]) % period < run]
-        path.write_text("\n".join(keep))
-    return {"period": period, "listed": kept(period), "density": kept(period) / total_frames}
-
-
-def video_frame_counts(raw: Path) -> dict[str, tuple[int, int]]:
-    import cv2
-
-    counts = {}
-    for video in sorted((raw / "dataset").iterdir()):
-        n = []
-        for name in ("video.mp4", "gelsight.mp4"):
-            cap = cv2.VideoCapture(str(video / name))
-            n.append(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
-            cap.release()
-        counts[video.name] = (n[0], n[1])
-    return counts
 
 
 # --- the three ways (each runs in a fresh child process) -----------------------------------------
@@ -349,21 +239,6 @@ def seek_is_exact(video: Path, wanted: list[int]) -> tuple[int, int]:
     return int(same), len(wanted)
 
 
-def first_frame_only(split_dir: Path, out_dir: Path) -> Path:
-    """Split files that list only frame 0 of each video (in train.txt, with a material the video
-    has; the other files empty): converting them costs what a run costs besides its frames
-    (start-up, worker pool, manifest) plus one frame per video."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    firsts: dict[str, str] = {}
-    for name in ("train.txt", "test.txt"):
-        for line in (split_dir / name).read_text().split("\n"):
-            if line.strip():
-                firsts.setdefault(line.split("/")[0], line.split(",")[1])
-    for name in SPLIT_FILES:
-        lines = [f"{v}/{0:010d}.jpg,{label}" for v, label in sorted(firsts.items())]
-        (out_dir / name).write_text("\n".join(lines) if name == "train.txt" else "")
-    return out_dir
-
 
 # --- the benchmark -------------------------------------------------------------------------------
 
@@ -379,7 +254,9 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         root.mkdir(parents=True)
         gen_start = time.perf_counter()
         key = f"tag-{size.generators * 2}v-{size.frames}f-{size.width}x{size.height}-{__version__}"
-        generated, reused = cached(key, lambda d: generate(d, size), root)
+        make = lambda d: generate(d, generators=size.generators, frames=size.frames,  # noqa: E731
+                                  width=size.width, height=size.height)
+        generated, reused = cached(key, make, root)
         made = ("reused from the cache" if reused else
                 f"made by `mvitac synth tag` in {time.perf_counter() - gen_start:.0f} s")
         raw, splits = generated / "touch_and_go", root / "tag_splits"
@@ -438,7 +315,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f"all, {made}), split files thinned to the "
         f"real split-line density {100 * density:.2f} % (runs of {round(run_length)} frames; "
         f"here {thinned['listed']} listed frames = {100 * thinned['density']:.2f} %), "
-        f"{samples} samples in the four official splits. Median of {repeats} interleaved "
+        f"{samples} samples in the four official splits (`--split-set official`: the splits the "
+        f"baseline packs too). Median of {repeats} interleaved "
         "repeats, each in a fresh interpreter; times exclude interpreter start-up.",
         ["variant", "workers", "seconds", "frame pairs/s", "samples/s",
          "time / converter's", "peak RSS MiB"], rows, targets=targets)

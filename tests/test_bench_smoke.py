@@ -10,7 +10,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ is not installed
-from bench import common, convert_calandra, convert_tag, run_all  # noqa: E402
+from bench import common, convert_calandra, run_all, tag_data  # noqa: E402
 
 
 def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
@@ -40,8 +40,8 @@ def test_thinning_keeps_runs_at_the_asked_density(tmp_path):
              "test_rough.txt": []}
     for name, ls in lines.items():
         (tmp_path / name).write_text("\n".join(ls))
-    info = convert_tag.thin_split_files(tmp_path, total_frames=1200, density=0.1, run=20)
-    kept = convert_tag.listed_frames(tmp_path)["20220101_000000"]
+    info = tag_data.thin_split_files(tmp_path, total_frames=1200, density=0.1, run=20)
+    kept = tag_data.listed_frames(tmp_path)["20220101_000000"]
     assert abs(len(kept) / 1200 - 0.1) < 0.01
     assert info["listed"] == len(kept)
     assert all(f % info["period"] < 20 for f in kept)
@@ -54,11 +54,11 @@ def test_thinning_keeps_runs_at_the_asked_density(tmp_path):
 
 
 def test_real_density_of_the_reference_split_files():
-    if not convert_tag.REFERENCE.is_dir():
+    if not tag_data.REFERENCE.is_dir():
         pytest.skip("reference split files not on this machine")
-    density, run, source = convert_tag.real_density()
-    assert abs(density - convert_tag.REAL_DENSITY) < 0.001  # the recorded fallback is current
-    assert round(run) == convert_tag.REAL_RUN
+    density, run, source = tag_data.real_density()
+    assert abs(density - tag_data.REAL_DENSITY) < 0.001  # the recorded fallback is current
+    assert round(run) == tag_data.REAL_RUN
     assert "126 videos" in source
 
 
