@@ -23,8 +23,8 @@ from .shards.manifest import read_manifest, shard_paths
 class DemoSize:
     tag_videos: int = 12
     tag_frames: int = 150
-    calandra_files: int = 4
-    calandra_grasps: int = 30
+    calandra_files: int = 6
+    calandra_grasps: int = 40
     image_size: int = 64
     batch_size: int = 32
     train_steps: int = 150
@@ -32,7 +32,7 @@ class DemoSize:
 
 
 FULL = DemoSize()
-QUICK = DemoSize(tag_videos=8, tag_frames=90, calandra_files=3, calandra_grasps=16, batch_size=16,
+QUICK = DemoSize(tag_videos=8, tag_frames=90, calandra_files=4, calandra_grasps=24, batch_size=16,
                  train_steps=40, probe_epochs=40)
 
 # (dataset, task, probe train split, probe test split): TAG material and hard/soft on the official
@@ -43,7 +43,10 @@ PROBES = [
     ("tag", "rough_smooth", "official/rough_train", "official/rough_test"),
     ("calandra", "grasp", "mvitac-40/train_during", "mvitac-40/test_during"),
 ]
-PRETRAIN = {"tag": ["official/material_train"], "calandra": ["mvitac-40/train_during"]}
+# Pre-training sees the training side only (no labels): TAG's material train split, and every
+# phase of Calandra's training objects.
+PRETRAIN = {"tag": ["official/material_train"],
+            "calandra": [f"mvitac-40/train_{phase}" for phase in schema.CALANDRA_PHASES]}
 MODALITIES = ("tactile", "tactile+vision")
 
 
@@ -81,8 +84,8 @@ def convert(tag_root: Path, tag_splits: Path, calandra_dir: Path, shards: Path) 
 
     convert_main.main(["tag", str(tag_root), str(shards), "--splits", str(tag_splits)],
                       standalone_mode=False)
-    convert_main.main(["calandra", str(calandra_dir), str(shards), "--split", "mvitac-40",
-                       "--phases", "during"], standalone_mode=False)
+    convert_main.main(["calandra", str(calandra_dir), str(shards), "--split", "mvitac-40"],
+                      standalone_mode=False)
 
 
 def check(shards: Path, out: Path) -> None:
