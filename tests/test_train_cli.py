@@ -112,8 +112,10 @@ def test_undecodable_image_stops_training_with_one_line(tmp_path, capsys, worker
                                  {"dataset": "tag", "episode": "20220601_182052"}))
     assert main([str(tmp_path / "broken.tar"), "--out", str(tmp_path / "r"), "--steps", "2",
                  "--backbone", "tiny", *FAST, "--workers", workers]) == 1
-    assert one_line_error(capsys) == ("Error: reading the training shards failed: "
-                                      "image bytes do not decode")
+    error = one_line_error(capsys)
+    assert error.startswith("Error: reading the training shards failed: sample "
+                            "'20220601_182052-000000000")  # names the sample and its shard
+    assert "broken.tar" in error and error.endswith("image bytes do not decode")
 
 
 def test_cli_nan_loss_exits_with_one_line(tmp_path, capsys, monkeypatch):
