@@ -156,12 +156,19 @@ def _drain(progress, bar) -> None:
             return
 
 
-def _remove_temporaries(*folders: Path) -> None:
-    """Leftovers of an interrupted run are hidden temporary files; drop them."""
-    for folder in folders:
-        if folder.exists():
-            for tmp in folder.glob(f"{TMP_PREFIX}*"):
-                tmp.unlink(missing_ok=True)
+def _remove_temporaries(folder: Path, part: int | None = None, shards_only: bool = False) -> None:
+    """Leftovers of an interrupted run are hidden temporary files; drop them. In a split-set
+    folder (``shards_only``) only this part's shard temporaries go: another job-array part may be
+    writing its own shard there right now."""
+    if not folder.exists():
+        return
+    for tmp in folder.glob(f"{TMP_PREFIX}*"):
+        if shards_only:
+            m = schema.SHARD_RE.match(tmp.name[len(TMP_PREFIX):].rsplit(".", 1)[0])
+            mine = m is not None and m["part"] == (None if part is None else f"{part:03d}")
+            if not mine:
+                continue
+        tmp.unlink(missing_ok=True)
 
 
 def unit_reports(store: FragmentStore, units: Iterable[str]) -> tuple[SkipLog, dict[str, dict]]:
@@ -210,7 +217,7 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
               dynamic_ncols=True) as bar:
         for set_name, spec in split_sets.items():
             directory = schema.shard_set_dir(dataset_dir.parent, dataset_dir.name, set_name)
-            _remove_temporaries(directory)
+            _remove_temporaries(directory, part, shards_only=True)
             for split, entries in spec["splits"].items():
                 shards = pack_split(
                     store, [(u, k) for u, k, _ in entries], directory, split, seed=opts.seed,

@@ -35,6 +35,8 @@ class ConvertOptions:
             raise click.BadParameter("--resize is the short side in pixels (e.g. 256)")
         if not 1 <= self.quality <= 100:
             raise click.BadParameter("--quality must be in 1..100")
+        if self.max_count < 1 or self.max_bytes < 1:
+            raise click.BadParameter("--shard-max-count and --shard-max-bytes must be positive")
 
     def output_options(self) -> dict:
         """Options that change the shards' bytes (recorded in the manifest, compared on rerun);
@@ -63,9 +65,11 @@ def common_options(fn):
                   help="JPEG quality for images that are encoded (passed-through JPEGs are kept).")
     @click.option("--seed", type=int, default=0, show_default=True,
                   help="Seed of the shuffle that spreads samples across shards.")
-    @click.option("--shard-max-count", "max_count", type=int, default=1000, show_default=True,
+    @click.option("--shard-max-count", "max_count", type=click.IntRange(min=1), default=1000,
+                  show_default=True,
                   help="At most this many samples per shard.")
-    @click.option("--shard-max-bytes", "max_bytes", type=int, default=GIB, show_default=True,
+    @click.option("--shard-max-bytes", "max_bytes", type=click.IntRange(min=1), default=GIB,
+                  show_default=True,
                   help="At most this many bytes per shard.")
     @click.option("--keep-staging", is_flag=True,
                   help="Keep the per-unit staging tars after a successful run.")

@@ -86,7 +86,10 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
         manifest = read_manifest(directory)
     except (FileNotFoundError, ValueError) as e:
         raise click.ClickException(str(e))
-    click.echo(format_summary(directory, manifest))
+    try:
+        click.echo(format_summary(directory, manifest))
+    except ValueError as e:
+        raise click.ClickException(str(e))
     sets = manifest["split_sets"]
     split_set = split_set or next(iter(sorted(sets)), None)
     if split_set not in sets:

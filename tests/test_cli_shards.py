@@ -45,3 +45,11 @@ def test_inspect_summary_and_contact_sheet(tmp_path):
     assert image is not None and image.shape[0] > 2 * 128 and image.shape[1] > 2 * 2 * 128
     result = run("inspect", tmp_path / "tag", "--split", "nope", "--sheet", sheet)
     assert result.exit_code == 1 and "no split 'nope'" in result.output
+
+
+def test_inspect_names_a_missing_shard(tmp_path):
+    build(tmp_path / "tag")
+    (tmp_path / "tag" / "by_video" / "train-000001.tar").unlink()
+    result = run("inspect", tmp_path / "tag", "--sheet", tmp_path / "s.png")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert "train-000001.tar" in result.output and "mvitac validate" in result.output

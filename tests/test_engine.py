@@ -105,6 +105,8 @@ def test_options_are_checked():
         ConvertOptions(num_parts=2, part=2)
     with pytest.raises(click.BadParameter):
         ConvertOptions(workers=0)
+    with pytest.raises(click.BadParameter, match="shard-max"):
+        ConvertOptions(max_count=0)
 
 
 def test_parts_sharing_out_keep_each_others_staging(tmp_path):
@@ -120,3 +122,14 @@ def test_parts_sharing_out_keep_each_others_staging(tmp_path):
     store1 = staging_store(tmp_path / "tag", opts1)
     assert all(store1.done(u) for u in units1)
     assert not staging_store(tmp_path / "tag", ConvertOptions(num_parts=2, part=0)).root.exists()
+
+
+def test_a_part_removes_only_its_own_temporary_shards(tmp_path):
+    folder = tmp_path / "tag" / "by_video"
+    folder.mkdir(parents=True)
+    other = folder / ".tmp-train-001-000000.tar.4242"  # part 1 is writing this right now
+    mine = folder / ".tmp-train-000-000000.tar.4243"  # left by an interrupted part 0
+    other.write_bytes(b"partial")
+    mine.write_bytes(b"partial")
+    convert(tmp_path, ConvertOptions(num_parts=2, part=0))
+    assert other.exists() and not mine.exists()

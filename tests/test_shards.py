@@ -204,3 +204,26 @@ def test_corrupt_image_error_names_sample_and_shard(tmp_path):
     path = _tar_with(tmp_path, {"abc.json": b'{"key": "abc"}', "abc.vision.jpg": b"not a jpeg"})
     with pytest.raises(ValueError, match=r"'abc'.*evil-000000.tar.*vision.jpg"):
         list(shard_pipeline(str(path), split_by_node=False))
+
+
+def test_sample_shuffle_differs_between_ranks(tmp_path, monkeypatch):
+    build(tmp_path / "tag", max_count=18)  # the whole train split in one shard
+    url = str(tmp_path / "tag/by_video/train-000000.tar")
+
+    def order(rank):
+        monkeypatch.setenv("RANK", str(rank))
+        return [s["__key__"] for s in shard_pipeline(url, shuffle_buffer=12, seed=3,
+                                                     split_by_node=False)]
+
+    rank0, rank1 = order(0), order(1)
+    assert sorted(rank0) == sorted(rank1) and rank0 != rank1
+    assert order(0) == rank0  # still deterministic per rank
+
+
+def test_validate_names_an_unlisted_split_set_folder(tmp_path):
+    build(tmp_path / "tag")
+    stale = tmp_path / "tag" / "official"
+    stale.mkdir()
+    (stale / "material_train-000000.tar").write_bytes(b"")
+    problems = validate_dataset(tmp_path / "tag", progress=False)
+    assert [p.where for p in problems] == [str(stale)]

@@ -129,3 +129,15 @@ def test_cli_nan_loss_exits_with_one_line(tmp_path, capsys, monkeypatch):
                  "--backbone", "tiny", *FAST]) == 1
     err = one_line_error(capsys)
     assert "non-finite loss at step 1" in err and "no checkpoint was written yet" in err
+
+
+def test_test_split_shards_are_refused_unless_allowed(tmp_path, capsys):
+    shards = write_shards(tmp_path / "shards", "tag", samples=8, shards=2)
+    test_shard = shards[1].with_name(schema.shard_name("material_test", 0))
+    shards[1].rename(test_shard)
+    args = [str(tmp_path / "shards"), "--out", str(tmp_path / "r"), "--steps", "1",
+            "--backbone", "tiny", *FAST]
+    assert main(args) == 1
+    error = one_line_error(capsys)
+    assert "test split" in error and "material_test-000000.tar" in error
+    assert main([*args, "--allow-test-shards"]) == 0

@@ -36,6 +36,17 @@ def _header_count(capture: cv2.VideoCapture) -> int | None:
     return n if n > 0 else None
 
 
+def _reason_past_stream(frame: int, lengths: list[int | None], grabbed: list[bool]) -> str:
+    """Why a frame after the end of decoding is missing: the headers promised it (truncated), only
+    the shorter stream ended (unpaired), or it lies past the end of both."""
+    known = [n for n in lengths if n is not None]
+    if len(known) == 2:
+        if frame < min(known):
+            return "truncated_video"
+        return "frame_past_shorter_stream" if frame < max(known) else "frame_past_end"
+    return "frame_past_shorter_stream" if any(grabbed) else "frame_past_end"
+
+
 def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick,
                      facts: dict) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """Yield ``(frame, vision BGR, tactile BGR)`` for the ``wanted`` frames (sorted, distinct).
@@ -57,27 +68,18 @@ def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: T
             return
         lengths = [_header_count(c) for c in captures]
         facts["vision_frames"], facts["tactile_frames"] = lengths
-        known = [n for n in lengths if n is not None]
-        longest = max(known) if len(known) == 2 else None
-        paired = min(known) if len(known) == 2 else None
         position = 0  # index of the next frame pair that grab() will return
-        ended = False
+        grabbed = [True, True]
         for f in wanted:
-            if longest is not None and f >= longest:
-                skip(f, "frame_past_end")
-                continue
-            if paired is not None and f >= paired:
-                skip(f, "frame_past_shorter_stream")
-                continue
-            while not ended and position <= f:
-                if not all(c.grab() for c in captures):
-                    ended = True
-                    break
-                position += 1
-                tick(1)
-            if ended:
-                # The container promised this frame but the stream stopped earlier.
-                skip(f, "truncated_video" if paired is not None else "frame_past_end")
+            # Decode up to the frame whatever the headers say: a header that undercounts
+            # (estimated from duration x fps) must not drop frames that exist.
+            while all(grabbed) and position <= f:
+                grabbed = [c.grab() for c in captures]
+                if all(grabbed):
+                    position += 1
+                    tick(1)
+            if not all(grabbed):
+                skip(f, _reason_past_stream(f, lengths, grabbed))
                 continue
             images = [c.retrieve()[1] for c in captures]
             if any(image is None for image in images):

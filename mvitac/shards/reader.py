@@ -120,6 +120,20 @@ def _worker_seed() -> int:
     return rank * 1000 + worker
 
 
+class _SampleShuffle:
+    """The sample shuffle buffer, seeded per rank and worker when iteration starts (inside the
+    worker): with one seed everywhere, two streams that draw the same shards would emit the same
+    samples in the same order, i.e. duplicates within a global batch under DDP."""
+
+    def __init__(self, bufsize: int, initial: int, seed: int):
+        self.bufsize, self.initial, self.seed = bufsize, initial, seed
+
+    def __call__(self, src):
+        from webdataset.filters import _shuffle
+
+        return _shuffle(src, self.bufsize, self.initial, seed=f"{self.seed}:{_worker_seed()}")
+
+
 def shard_pipeline(
     urls: str | Iterable[str],
     *,
@@ -157,7 +171,7 @@ def shard_pipeline(
         stages.append(wds.split_by_worker)
     stages.append(wds.tarfile_to_samples())
     if shuffle_buffer:
-        stages.append(wds.shuffle(shuffle_buffer, initial=min(shuffle_buffer, 100), seed=seed))
+        stages.append(_SampleShuffle(shuffle_buffer, min(shuffle_buffer, 100), seed))
     stages.append(wds.map(lambda s: decode_sample(s, fields)))
     if map_fn is not None:
         stages.append(wds.map(map_fn))

@@ -16,10 +16,14 @@ def iter_meta(paths: list[Path]) -> Iterator[dict]:
     """The json of every sample in ``paths``, reading only the json members (images are skipped
     by seeking, so this is cheap even for large shards)."""
     for path in paths:
-        with tarfile.open(path, mode="r:") as tar:
-            for member in tar:
-                if member.name.endswith("." + schema.META):
-                    yield json.loads(tar.extractfile(member).read())
+        try:
+            with tarfile.open(path, mode="r:") as tar:
+                for member in tar:
+                    if member.name.endswith("." + schema.META):
+                        yield json.loads(tar.extractfile(member).read())
+        except (OSError, tarfile.TarError, ValueError) as e:
+            raise ValueError(f"cannot read {path}: {getattr(e, 'strerror', None) or e} "
+                             "(run 'mvitac validate' on the dataset)") from None
 
 
 def label_histograms(manifest: dict, metas) -> dict[str, Counter]:

@@ -71,6 +71,11 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
                 if path.name not in listed and not path.name.startswith(TMP_PREFIX):
                     problems.append(Problem(str(path), "shard not listed in the manifest"))
     bar.close()
+    for folder in sorted(p for p in dataset_dir.iterdir() if p.is_dir()):
+        if folder.name not in manifest["split_sets"] and not folder.name.startswith(".") \
+                and any(folder.glob("*.tar")):
+            problems.append(Problem(str(folder), "shards of a split set the manifest does not "
+                                                 "list (left by an earlier run?)"))
     return problems
 
 

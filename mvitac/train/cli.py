@@ -31,7 +31,7 @@ def _config_from_options(o: dict) -> TrainConfig:
         data=DataConfig(shards=list(o["shards"]), image_size=o["image_size"],
                         batch_size=o["batch_size"], shuffle_buffer=o["shuffle_buffer"],
                         workers=o["workers"], grayscale_p=o["grayscale_p"],
-                        augment_on=o["augment_on"]),
+                        augment_on=o["augment_on"], allow_test_shards=o["allow_test_shards"]),
         model=ModelConfig(backbone=o["backbone"], init=o["init"], sync_bn=o["sync_bn"]),
         objective=ObjectiveConfig(objective=o["objective"], lambda_inter=o["lambda_inter"],
                                   temperature=o["temperature"]),
@@ -98,6 +98,9 @@ def _check_init(value: str) -> str:
 @click.option("--image-size", default=224, help="Crop size; the resize before it scales as 256/224.")
 @click.option("--workers", default=4, help="DataLoader workers per rank.")
 @click.option("--shuffle-buffer", default=1000, help="Samples in the shuffle buffer.")
+@click.option("--allow-test-shards", is_flag=True,
+              help="Train even on shards of a test split (e.g. test-000000.tar); refused by "
+                   "default because the probe would then evaluate on pre-training data.")
 @click.option("--grayscale-p", type=float, default=None,
               help="Grayscale probability [default: 0.2, 0 for 6-channel grasp data].")
 @click.option("--augment-on", type=click.Choice(["auto", "workers", "device"]), default="auto",

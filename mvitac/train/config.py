@@ -20,6 +20,7 @@ class DataConfig:
     workers: int = 4
     grayscale_p: float | None = None  # None: the paper's 0.2, off for 6-channel (grasp) data
     augment_on: str = "auto"  # workers (torchvision, per sample) | device (batched) | auto
+    allow_test_shards: bool = False  # pre-training on a test split leaks it into the encoders
 
 
 @dataclass

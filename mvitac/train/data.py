@@ -11,6 +11,7 @@ shards, so a resume reproduces the stream exactly with the same ``workers``.)
 from __future__ import annotations
 
 import hashlib
+import os
 import tarfile
 from typing import Sequence
 
@@ -43,6 +44,18 @@ def tactile_channels_of(sample: dict) -> int:
                     f"image ({schema.TACTILE}, or {schema.TACTILE_LEFT} + {schema.TACTILE_RIGHT})")
 
 
+def check_not_test_shards(urls: Sequence[str]) -> None:
+    """Refuse shards of a test split (by the schema's shard names: ``test-…``, ``material_test-…``,
+    ``test_during-…``): a split-set folder holds every split, and pre-training on its test side
+    leaks the test set into the encoders that the probe then evaluates."""
+    tests = [u for u in urls
+             if (m := schema.SHARD_RE.match(os.path.basename(u))) and "test" in m["split"].split("_")]
+    if tests:
+        raise DataError(f"{len(tests)} of the shards belong to a test split (e.g. {tests[0]}); "
+                        "pass the training split only (e.g. 'OUT/tag/by_video/train-*.tar') or "
+                        "--allow-test-shards")
+
+
 def detect_tactile_channels(urls: Sequence[str]) -> int:
     """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked), from the first sample."""
     first = wds.DataPipeline(wds.SimpleShardList(list(urls[:1])), wds.tarfile_to_samples())
@@ -51,8 +64,11 @@ def detect_tactile_channels(urls: Sequence[str]) -> int:
     except StopIteration:
         raise DataError(f"shard {urls[0]} holds no samples") from None
     except (OSError, tarfile.TarError, ValueError) as exc:
-        # webdataset's errors carry (message, stream, url) as args: keep the message
-        raise DataError(f"cannot read shard {urls[0]}: {exc.args[0] if exc.args else exc}") from None
+        # webdataset's errors carry (message, stream, url) as args: keep the message; an OSError's
+        # first arg is its errno, so use its text
+        reason = (exc.strerror if isinstance(exc, OSError) and exc.strerror else
+                  exc.args[0] if exc.args and isinstance(exc.args[0], str) else str(exc))
+        raise DataError(f"cannot read shard {urls[0]}: {reason}") from None
     if schema.VISION not in sample:
         raise DataError(f"sample {sample.get('__key__')!r} in {urls[0]} has no {schema.VISION}")
     return tactile_channels_of(sample)

@@ -30,7 +30,8 @@ from ..shards import expand_urls
 from . import checkpoint as ckpt
 from ..augment import BatchViews
 from .config import TrainConfig, grayscale_probability, views_in_workers
-from .data import DataError, count_samples, detect_tactile_channels, segment_seed, train_loader
+from .data import (DataError, check_not_test_shards, count_samples, detect_tactile_channels,
+                   segment_seed, train_loader)
 from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
 
 ENCODERS = "encoders.pt"
@@ -190,6 +191,8 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
         raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
                           "or choose another --out")
     urls = expand_urls(config.data.shards)
+    if not config.data.allow_test_shards:
+        check_not_test_shards(urls)
     tactile_channels = detect_tactile_channels(urls)
     dataset_samples = count_samples(urls)
     steps = total_steps(config, dataset_samples, dist_info.world_size)
