@@ -22,5 +22,9 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest
 
+# The benchmarks (~15 minutes on 2 cores): prints the tables and rewrites docs/performance.md.
+bench: $(VENV)/.installed
+	$(PY) -m bench.run_all
+
 clean:
 	rm -rf $(DEMO_OUT) build dist *.egg-info
