@@ -86,6 +86,12 @@ class ChildRun:
     # a worker's mark includes what it shares with its parent at fork)
     tree_peak_rss: int  # bytes: largest sampled sum of RSS over the child and its descendants
     value: object  # what the function returned (json)
+    cpu_seconds: float = 0.0  # user + system CPU of the call, its threads and its worker processes
+
+    @property
+    def cores(self) -> float:
+        """Average number of cores the call kept busy."""
+        return self.cpu_seconds / self.seconds if self.seconds else 0.0
 
 
 def _children_map() -> dict[int, list[int]]:
@@ -162,7 +168,7 @@ def run_child(target: str, kwargs: dict, *, preload: tuple[str, ...] = (),
             raise RuntimeError(f"benchmark child {target} failed (exit {code}):\n{tail}")
         result = json.loads(result_path.read_text())
     return ChildRun(result["seconds"], max(result["maxrss_self"], result["maxrss_children"]),
-                    peak[0], result["value"])
+                    peak[0], result["value"], result["cpu_seconds"])
 
 
 def _child_main(target: str, kwargs_json: str, result_path: str, preload: str) -> None:
@@ -171,16 +177,21 @@ def _child_main(target: str, kwargs_json: str, result_path: str, preload: str) -
     module_name, func_name = target.split(":")
     func = getattr(importlib.import_module(module_name), func_name)
     kwargs = json.loads(kwargs_json)
-    start = time.perf_counter()
+
+    def cpu() -> float:
+        usage = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+        return sum(u.ru_utime + u.ru_stime for u in usage)
+
+    cpu_start, start = cpu(), time.perf_counter()
     value = func(**kwargs)
-    seconds = time.perf_counter() - start
+    seconds, cpu_seconds = time.perf_counter() - start, cpu() - cpu_start
     # VmHWM, not RUSAGE_SELF: Linux carries the parent's RSS at fork into ru_maxrss across exec,
     # so a child started by a big parent would report the parent's size.
     self_kb = _status_kb("VmHWM")
     children_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     Path(result_path).write_text(json.dumps({
         "seconds": seconds, "maxrss_self": self_kb * 1024, "maxrss_children": children_kb * 1024,
-        "value": value}))
+        "cpu_seconds": cpu_seconds, "value": value}))
 
 
 def _allocate(mib: int) -> int:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import io
 import json
 import multiprocessing as mp
+import os
 import shutil
 import tarfile
 import time
@@ -287,6 +288,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         exact = seek_is_exact(raw / "dataset" / first_video[0] / "video.mp4",
                               sorted(first_video[1]))
     seconds = {k: median([r.seconds for r in v]) for k, v in runs.items()}
+    cores = {k: median([r.cores for r in v]) for k, v in runs.items()}
     rss = {k: max(r.peak_rss for r in v) for k, v in runs.items()}
     samples = values[("converter", size.workers[0])]["samples"]
     rows, targets = [], []
@@ -298,7 +300,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                             ("seek", "what-if: seek over gaps, encode listed")):
             t = seconds[(kind, w)]
             rows.append([label, str(w), fmt(t), fmt(pairs / t), fmt(samples / t),
-                         fmt(t / conv), f"{rss[(kind, w)] / 2**20:,.0f}"])
+                         fmt(t / conv), f"{cores[(kind, w)]:.2f}",
+                         f"{rss[(kind, w)] / 2**20:,.0f}"])
         targets.append(Target(f"converter vs baseline, {w} worker(s)",
                               seconds[("baseline", w)] / conv, BASELINE_TARGET))
         targets.append(Target(f"converter vs floor, {w} worker(s)",
@@ -319,7 +322,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f"baseline packs too). Median of {repeats} interleaved "
         "repeats, each in a fresh interpreter; times exclude interpreter start-up.",
         ["variant", "workers", "seconds", "frame pairs/s", "samples/s",
-         "time / converter's", "peak RSS MiB"], rows, targets=targets)
+         "time / converter's", "cores busy", "peak RSS MiB"], rows, targets=targets)
     section.notes.append(f"real density: {density_source}; real videos run past their last "
                          "listed frame, so the real density is at most this and the baseline's "
                          "extra work (every frame) at least what is measured here.")
@@ -355,8 +358,11 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
             f"{seconds[('converter', w1)] / seconds[('converter', w2)]:.2f}× faster, the baseline "
             f"{seconds[('baseline', w1)] / seconds[('baseline', w2)]:.2f}×, the floor "
             f"{seconds[('floor', w1)] / seconds[('floor', w2)]:.2f}× (ideal {w2 / w1:.0f}×). "
-            "Where even the floor does not scale, the cores were busy with other work. The "
-            "converter has one unit of work per video (here "
+            f"OpenCV's FFmpeg decoder runs threads of its own: with {w1} worker the converter "
+            f"kept {cores[('converter', w1)]:.2f} cores busy on average and the floor "
+            f"{cores[('floor', w1)]:.2f} (of {os.cpu_count()}), so a second process has little "
+            "idle CPU left to use on this machine. The converter has one unit of work per video "
+            "(here "
             f"{len(counts)}) and packs the shards in one process afterwards; the baseline's "
             "extraction has one task per stream (twice as many), so it balances better.")
     seek_ratio = seconds[("baseline", size.workers[0])] / seconds[("seek", size.workers[0])]
