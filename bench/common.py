@@ -282,7 +282,8 @@ class Target:
             return "met"
         if self.higher_is_better:
             return f"MISSED by {100 * (1 - self.measured / self.goal):.0f} %"
-        return f"MISSED by {fmt(self.measured - self.goal)} {self.unit}".rstrip()
+        unit = "points" if self.unit == "%" else self.unit  # 18 % vs ≤ 15 %: 3 points over
+        return f"MISSED by {fmt(self.measured - self.goal)} {unit}".rstrip()
 
     def row(self) -> list[str]:
         sign = "≥" if self.higher_is_better else "≤"

@@ -129,6 +129,13 @@ def _run(size: StepSize, repeats: int | None) -> Section:
     section.notes.append(
         f"a small CPU size (batch {size.batch}, {size.image} px) so that a step takes seconds; "
         "the paper trains at batch 256 × 224 px on a GPU (bench/gpu.py).")
+    fastest = min(seconds["mvitac"]) / min(seconds["bare"]) - 1
+    section.notes.append(
+        f"spread: the {done} step times range {fmt(1000 * min(seconds['mvitac']))}–"
+        f"{fmt(1000 * max(seconds['mvitac']))} ms, the bare passes "
+        f"{fmt(1000 * min(seconds['bare']))}–{fmt(1000 * max(seconds['bare']))} ms; from the "
+        f"fastest of each the overhead is {100 * fastest:.1f} % (other work on the machine only "
+        "ever slows a run down).")
     section.notes.append(
         f"overhead {100 * overhead:.1f} %: of the {fmt(1000 * (step - bare))} ms extra per step, "
         f"Adam takes {fmt(1000 * adam)} ms and the EMA {fmt(1000 * ema)} ms (both independent of "
