@@ -69,10 +69,14 @@ def train_transform(image_size: int = 224, grayscale_p: float = GRAYSCALE_P) -> 
     """One random view: resize to a square 256 (scaled) → RandomResizedCrop (scale 0.2–1) →
     horizontal flip p=0.5 → grayscale p=``grayscale_p`` (0 for grasp data) → ImageNet
     normalisation. Randomness comes from torch's global RNG."""
-    side = resize_size(image_size)
+    return v2.Compose([*resize_transform(image_size).transforms,
+                       *random_view_transform(image_size, grayscale_p).transforms])
+
+
+def random_view_transform(image_size: int = 224, grayscale_p: float = GRAYSCALE_P) -> v2.Compose:
+    """The random part of ``train_transform``, for an image already through ``resize_transform``:
+    two views of one image then share its (deterministic) resize and give the same result."""
     return v2.Compose([
-        v2.ToImage(),
-        v2.Resize((side, side), antialias=True),
         v2.RandomResizedCrop(image_size, scale=CROP_SCALE, antialias=True),
         v2.RandomHorizontalFlip(p=0.5),
         SensorGrayscale(grayscale_p),

@@ -19,7 +19,7 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, get_worker_info
 
-from ..augment import resize_transform, train_transform
+from ..augment import random_view_transform, resize_transform
 from ..shards import schema, shard_pipeline, tactile_image
 
 IMAGE_FIELDS = (schema.VISION, schema.TACTILE, schema.TACTILE_LEFT, schema.TACTILE_RIGHT)
@@ -123,7 +123,8 @@ class TwoViews:
 
     def __init__(self, image_size: int, grayscale_p: float, tactile_channels: int, seed: int,
                  rank: int = 0):
-        self.transform = train_transform(image_size, grayscale_p)
+        self.resize = resize_transform(image_size)  # once per image, shared by its two views
+        self.view = random_view_transform(image_size, grayscale_p)
         self.tactile_channels = tactile_channels
         self.seed, self.rank = seed, rank
         self._state: torch.Tensor | None = None
@@ -141,8 +142,8 @@ class TwoViews:
         outside = torch.get_rng_state()
         torch.set_rng_state(self._state)
         try:
-            views = (self.transform(vision), self.transform(vision),
-                     self.transform(tactile), self.transform(tactile))
+            vision, tactile = self.resize(vision), self.resize(tactile)
+            views = (self.view(vision), self.view(vision), self.view(tactile), self.view(tactile))
         finally:
             self._state = torch.get_rng_state()
             torch.set_rng_state(outside)
