@@ -81,9 +81,9 @@ def shard_loader(shards, size: LoaderSize, workers: int) -> DataLoader:
 
 class ResizeOnce:
     """What-if for ``mvitac.train.data.TwoViews`` (not the trainer's code): turn each decoded
-    image into a contiguous C×H×W tensor and apply the deterministic square resize once, so the
-    two views of an image share it; the random part of ``train_transform`` then runs per view.
-    Same augmentation, same random draws, less work."""
+    image into a contiguous C×H×W tensor before the deterministic square resize (TwoViews resizes
+    once per image too, but from the H×W×C array's non-contiguous view). Same augmentation, same
+    random draws."""
 
     def __init__(self, image_size: int):
         side = resize_size(image_size)
@@ -101,7 +101,7 @@ class ResizeOnce:
 def resize_once_loader(shards, size: LoaderSize, workers: int) -> DataLoader:
     """``train_loader``'s pipeline with ResizeOnce before the views (same parameters)."""
     views = TwoViews(size.image, GRAYSCALE_P, 3, seed=0)
-    views.transform = v2.Compose(train_transform(size.image, GRAYSCALE_P).transforms[2:])
+    views.resize = lambda image: image  # ResizeOnce below already did the (shared) resize
     prepare = ResizeOnce(size.image)
     pipeline = shard_pipeline([str(s) for s in shards], map_fn=lambda s: views(prepare(s)),
                               fields=IMAGE_FIELDS, resampled=True, shuffle_buffer=100, seed=0,
@@ -222,9 +222,9 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     section.notes.append(
         "'what-if: resize once': the trainer's pipeline with one change that is not in "
         "mvitac/train/data.py (bench/loader.py ResizeOnce): each decoded image becomes a "
-        "contiguous C×H×W tensor and gets the deterministic square resize once, shared by its "
-        "two views; TwoViews today hands the H×W×C NumPy array to v2.ToImage, so every view "
-        "resizes the full frame from a non-contiguous tensor.")
+        "contiguous C×H×W tensor before its resize. TwoViews already resizes each image once and "
+        "shares it between the two views (it used to resize per view); it still hands the "
+        "H×W×C NumPy array to v2.ToImage, so the resize reads a non-contiguous tensor.")
     section.seconds = time.perf_counter() - started
     return section
 

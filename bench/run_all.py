@@ -76,8 +76,8 @@ def render_doc(sections: list[Section], command: str, info: dict, seconds: float
         "e.g. `.venv/bin/python -m bench.run_all`; needs the dev extras for `tables`)",
         f"- run: {when}, {seconds / 60:.1f} min in all",
         "- machine: " + ", ".join(f"{k} {v}" for k, v in info.items()),
-        "- the machine was shared with other work while this ran; single figures can be off "
-        "by tens of percent, ratios of interleaved runs much less.",
+        "- this is a shared virtual machine whose speed varies; single figures can be off by "
+        "tens of percent, ratios of interleaved runs much less.",
         "",
         "## Targets",
         "",
