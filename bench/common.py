@@ -355,6 +355,12 @@ def bench_argv(description: str):
     return parser
 
 
+def bench_main(run, doc: str) -> None:
+    """The command line every single benchmark module shares: parse, run, print its section."""
+    args = bench_argv(doc.splitlines()[0]).parse_args()
+    print_section(run(args.smoke, args.repeats, args.workdir))
+
+
 def cache_root() -> Path | None:
     """Where synthetic raw data is kept between runs (generation is not what is measured and
     takes minutes): ``$MVITAC_BENCH_CACHE``, default ``~/.cache/mvitac/bench``; "off" = never."""

@@ -27,8 +27,8 @@ from pathlib import Path
 
 from mvitac import __version__
 
-from .common import (MIB, REPO, Scratch, Section, Target, bench_argv, cached, fmt, interleaved,
-                     median, print_section, run_child)
+from .common import (MIB, REPO, Scratch, Section, Target, bench_main, cached, fmt, interleaved,
+                     median, run_child)
 
 REAL_GRASPS = 250  # grasps in each real file but the last
 RSS_TARGET_GB = 1.0
@@ -211,8 +211,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
 
 
 def main() -> None:
-    args = bench_argv(__doc__.splitlines()[0]).parse_args()
-    print_section(run(args.smoke, args.repeats, args.workdir))
+    bench_main(run, __doc__)
 
 
 if __name__ == "__main__":

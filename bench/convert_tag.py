@@ -34,8 +34,8 @@ from pathlib import Path
 
 from mvitac import __version__
 
-from .common import (Scratch, Section, Target, bench_argv, cached, fmt, interleaved, median,
-                     print_section, run_child)
+from .common import (Scratch, Section, Target, bench_main, cached, fmt, interleaved, median,
+                     run_child)
 from .tag_data import (SPLIT_FILES, first_frame_only, generate, listed_frames, real_density,
                        thin_split_files, video_frame_counts)
 
@@ -384,8 +384,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
 
 
 def main() -> None:
-    args = bench_argv(__doc__.splitlines()[0]).parse_args()
-    print_section(run(args.smoke, args.repeats, args.workdir))
+    bench_main(run, __doc__)
 
 
 if __name__ == "__main__":

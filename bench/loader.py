@@ -25,7 +25,7 @@ from mvitac.augment import GRAYSCALE_P, resize_size, train_transform
 from mvitac.shards import shard_pipeline
 from mvitac.train.data import IMAGE_FIELDS, TwoViews, collate_views, train_loader
 
-from .common import Scratch, Section, Target, bench_argv, fmt, interleaved, median, print_section
+from .common import Scratch, Section, Target, bench_main, fmt, interleaved, median
 from .data import write_frame_set
 
 PER_WORKER_TARGET = 2.0  # issue 7: ≥ 2× the per-file baseline per worker
@@ -230,8 +230,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
 
 
 def main() -> None:
-    args = bench_argv(__doc__.splitlines()[0]).parse_args()
-    print_section(run(args.smoke, args.repeats, args.workdir))
+    bench_main(run, __doc__)
 
 
 if __name__ == "__main__":

@@ -26,8 +26,7 @@ from mvitac.probe.features import extract_features
 from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, predict
 from mvitac.probe.tasks import task_labels
 
-from .common import (Scratch, Section, Target, bench_argv, fmt, interleaved, median, one_thread,
-                     print_section)
+from .common import (Scratch, Section, Target, bench_main, fmt, interleaved, median, one_thread)
 from .data import write_frame_set
 
 SPEEDUP_TARGET = 10.0  # issue 7: ≥ 10× faster
@@ -168,8 +167,7 @@ def _timed(fn, r):
 
 
 def main() -> None:
-    args = bench_argv(__doc__.splitlines()[0]).parse_args()
-    print_section(run(args.smoke, args.repeats, args.workdir))
+    bench_main(run, __doc__)
 
 
 if __name__ == "__main__":

@@ -21,8 +21,7 @@ from mvitac.momentum import update_momentum
 from mvitac.train.config import DataConfig, ModelConfig, RunConfig, TrainConfig
 from mvitac.train.loop import train_step
 
-from .common import (Section, Target, bench_argv, fmt, interleaved, median, one_thread,
-                     print_section)
+from .common import (Section, Target, bench_main, fmt, interleaved, median, one_thread)
 
 OVERHEAD_TARGET = 0.15  # issue 7: a step costs at most 15 % more than its backbone passes
 BUDGET_S = 90.0  # repeats beyond the third only while this lasts (a loaded machine is slow)
@@ -150,8 +149,7 @@ def _run(size: StepSize, repeats: int | None) -> Section:
 
 
 def main() -> None:
-    args = bench_argv(__doc__.splitlines()[0]).parse_args()
-    print_section(run(args.smoke, args.repeats))
+    bench_main(run, __doc__)
 
 
 if __name__ == "__main__":
