@@ -216,7 +216,7 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     with tqdm(total=total, desc="packing shards", unit="samples", unit_scale=True,
               dynamic_ncols=True) as bar:
         for set_name, spec in split_sets.items():
-            directory = schema.shard_set_dir(dataset_dir.parent, dataset_dir.name, set_name)
+            directory = schema.shard_set_dir(dataset_dir, set_name)
             _remove_temporaries(directory, part, shards_only=True)
             for split, entries in spec["splits"].items():
                 shards = pack_split(
@@ -249,7 +249,7 @@ def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions
     if manifest.get("options") != options_json:
         return None
     for set_name, entry in manifest["split_sets"].items():
-        directory = schema.shard_set_dir(Path(dataset_dir).parent, Path(dataset_dir).name, set_name)
+        directory = schema.shard_set_dir(dataset_dir, set_name)
         for info in entry["splits"].values():
             for shard in info["shards"]:
                 p = directory / shard["name"]

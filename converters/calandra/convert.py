@@ -249,7 +249,7 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
 
     manifest = calandra_manifest(chosen, phases, options_json, sources, skips, extras, published)
     splits = phase_splits(chosen, phases, extras)
-    remove_dropped_splits(schema.shard_set_dir(out, DATASET, split), set(splits),
+    remove_dropped_splits(schema.shard_set_dir(dataset_dir, split), set(splits),
                           opts.part if opts.num_parts > 1 else None)
     manifest = write_dataset(dataset_dir, store, manifest=manifest, opts=opts, split_sets={
         split: {"disjoint": chosen.disjoint_pairs(phases), "splits": splits}})

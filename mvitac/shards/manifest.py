@@ -120,7 +120,7 @@ def read_manifest(dataset_dir: Path) -> dict:
 def shard_paths(dataset_dir: Path, manifest: dict, split_set: str, split: str) -> list[Path]:
     """Paths of one split's shards, in manifest order."""
     entry = manifest["split_sets"][split_set]["splits"][split]
-    directory = schema.shard_set_dir(Path(dataset_dir).parent, manifest["dataset"], split_set)
+    directory = schema.shard_set_dir(dataset_dir, split_set)
     return [directory / s["name"] for s in entry["shards"]]
 
 

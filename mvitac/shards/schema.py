@@ -73,9 +73,11 @@ def shard_name(split: str, index: int, part: int | None = None) -> str:
     return f"{split}-{middle}{index:06d}.tar"
 
 
-def shard_set_dir(out: Path, dataset: str, split_set: str) -> Path:
-    """``<out>/<dataset>/<split-set>/`` holds the shards of one split set."""
-    return Path(out) / dataset / split_set
+def shard_set_dir(dataset_dir: Path, split_set: str) -> Path:
+    """``<dataset_dir>/<split-set>/`` holds the shards of one split set. Always relative to the
+    dataset folder itself, never rebuilt from the dataset's name, so a moved, copied or renamed
+    folder reads only its own shards."""
+    return Path(dataset_dir) / split_set
 
 
 def dataset_dir(out: Path, dataset: str) -> Path:

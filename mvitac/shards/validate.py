@@ -41,7 +41,7 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
     total = sum(len(info["shards"]) for *_, info in shards)
     bar = tqdm(total=total, desc="validating", unit="shards", disable=not progress)
     for set_name, entry in manifest["split_sets"].items():
-        directory = schema.shard_set_dir(dataset_dir.parent, manifest["dataset"], set_name)
+        directory = schema.shard_set_dir(dataset_dir, set_name)
         episodes: dict[str, set[str]] = {}
         listed = set()
         for split, info in entry["splits"].items():
