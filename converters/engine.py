@@ -21,7 +21,7 @@ import click
 from tqdm import tqdm
 
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
-from mvitac.shards.manifest import write_card, write_manifest
+from mvitac.shards.manifest import retract_manifest, retracted_path, write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.writer import STAGING
 
@@ -191,7 +191,10 @@ def manifest_name(opts: ConvertOptions) -> str:
 
 
 def _previous_shards(dataset_dir: Path, opts: ConvertOptions) -> dict:
+    """Shards an earlier run recorded (its manifest, or the one an interrupted rerun retracted)."""
     path = Path(dataset_dir) / manifest_name(opts)
+    if not path.is_file():
+        path = retracted_path(dataset_dir, manifest_name(opts))
     if not path.is_file():
         return {}
     try:
@@ -212,6 +215,13 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     dataset_dir = Path(dataset_dir)
     previous = _previous_shards(dataset_dir, opts)
     part = opts.part if opts.num_parts > 1 else None
+    # From here on shards change: no manifest may describe them until the new one is written. A
+    # part's shards are also described by the merged manifest.json, which goes too.
+    for name in {manifest_name(opts), schema.MANIFEST}:
+        retract_manifest(dataset_dir, name)
+    for set_name, spec in split_sets.items():
+        _remove_dropped_splits(schema.shard_set_dir(dataset_dir, set_name), set(spec["splits"]),
+                               part)
     total = sum(len(e) for spec in split_sets.values() for e in spec["splits"].values())
     with tqdm(total=total, desc="packing shards", unit="samples", unit_scale=True,
               dynamic_ncols=True) as bar:
@@ -226,14 +236,31 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
                 add_split(manifest, set_name, split, shards, [e for *_, e in entries],
                           disjoint=spec.get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
-    write_manifest(dataset_dir, manifest, manifest_name(opts))
     if opts.num_parts == 1:
         write_card(dataset_dir, manifest)
+    _commit_manifest(dataset_dir, manifest, manifest_name(opts))
     if not opts.keep_staging:
         store.remove()
     else:
         store.close()
     return manifest
+
+
+def _commit_manifest(dataset_dir: Path, manifest: dict, name: str) -> None:
+    """Write the manifest last (atomically): the dataset exists from this instant."""
+    write_manifest(dataset_dir, manifest, name)
+    retracted_path(dataset_dir, name).unlink(missing_ok=True)
+
+
+def _remove_dropped_splits(directory: Path, keep: set[str], part: int | None) -> None:
+    """Shards of this part whose split is no longer produced (e.g. a phase left out on rerun)."""
+    if not directory.is_dir():
+        return
+    mine = None if part is None else f"{part:03d}"
+    for path in directory.glob("*.tar"):
+        m = schema.SHARD_RE.match(path.name)
+        if m and m["split"] not in keep and m["part"] == mine:
+            path.unlink()
 
 
 def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> dict | None:
@@ -303,8 +330,8 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
         raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
     parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
     merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
-    write_manifest(dataset_dir, merged)
     write_card(dataset_dir, merged)
+    _commit_manifest(dataset_dir, merged, schema.MANIFEST)
     return merged
 
 

@@ -46,12 +46,16 @@ def validate_command(directory: Path, quiet: bool) -> None:
     sha256 and sample counts, that every sample has the manifest's fields, that images decode,
     that keys are unique and that splits declared disjoint share no episode (video or object).
     Exits with status 1 and names every bad shard or sample."""
-    from .shards.validate import find_datasets, validate_dataset
+    from .shards.validate import find_datasets, unfinished_conversions, validate_dataset
 
     datasets = find_datasets(directory)
-    if not datasets:
+    unfinished = unfinished_conversions(directory)
+    for folder in unfinished:
+        click.echo(f"{folder}: conversion in progress or interrupted (no {schema.MANIFEST} yet): "
+                   "rerun it", err=True)
+    if not datasets and not unfinished:
         raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
-    bad = 0
+    bad = len(unfinished)
     for dataset_dir in datasets:
         problems = validate_dataset(dataset_dir, progress=not quiet)
         if problems:

@@ -169,15 +169,6 @@ def check_output(dataset_dir: Path, split: str, opts: ConvertOptions) -> None:
             f"--split {split} into another OUT (or remove {dataset_dir})")
 
 
-def remove_dropped_splits(directory: Path, keep: set[str], part: int | None) -> None:
-    """Shards of this part whose split is no longer produced (e.g. a phase left out on rerun)."""
-    for path in directory.glob("*.tar"):
-        m = schema.SHARD_RE.match(path.name)
-        if m and m["split"] not in keep and (m["part"] is None) == (part is None) and \
-                (part is None or m["part"] == f"{part:03d}"):
-            path.unlink()
-
-
 def excluded_summary(split: str, extras: dict[str, dict]) -> dict:
     by_object = Counter()
     for facts in extras.values():
@@ -249,8 +240,6 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
 
     manifest = calandra_manifest(chosen, phases, options_json, sources, skips, extras, published)
     splits = phase_splits(chosen, phases, extras)
-    remove_dropped_splits(schema.shard_set_dir(dataset_dir, split), set(splits),
-                          opts.part if opts.num_parts > 1 else None)
     manifest = write_dataset(dataset_dir, store, manifest=manifest, opts=opts, split_sets={
         split: {"disjoint": chosen.disjoint_pairs(phases), "splits": splits}})
     print_summary(manifest, skips)

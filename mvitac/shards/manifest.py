@@ -14,6 +14,7 @@ Shape (documented in docs/shards.md)::
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -105,9 +106,37 @@ def write_manifest(dataset_dir: Path, manifest: dict, name: str = schema.MANIFES
     return path
 
 
+RETRACTED_PREFIX = "."
+RETRACTED_SUFFIX = ".retracted"
+
+
+def retracted_path(dataset_dir: Path, name: str = schema.MANIFEST) -> Path:
+    """Where a manifest goes while a conversion rewrites the shards it describes."""
+    return Path(dataset_dir) / f"{RETRACTED_PREFIX}{name}{RETRACTED_SUFFIX}"
+
+
+def retract_manifest(dataset_dir: Path, name: str = schema.MANIFEST) -> None:
+    """Take a manifest out of sight before the first shard it describes changes: ``manifest.json``
+    is the commit record, so it must never describe bytes that are not on disk. The retracted copy
+    stays beside it (hidden) so that the rerun can keep the shards that did not change."""
+    path = Path(dataset_dir) / name
+    if path.is_file():
+        os.replace(path, retracted_path(dataset_dir, name))
+
+
+def conversion_unfinished(dataset_dir: Path) -> bool:
+    """A conversion started here and has not written its manifest yet (running or killed)."""
+    dataset_dir = Path(dataset_dir)
+    return (any(dataset_dir.glob(f"{RETRACTED_PREFIX}manifest*{RETRACTED_SUFFIX}"))
+            or any(p.is_dir() for p in dataset_dir.glob(".staging*")))
+
+
 def read_manifest(dataset_dir: Path) -> dict:
     path = manifest_path(dataset_dir)
     if not path.is_file():
+        if conversion_unfinished(dataset_dir):
+            raise FileNotFoundError(f"{dataset_dir}: conversion in progress or interrupted (no "
+                                    f"{schema.MANIFEST} yet): rerun it")
         raise FileNotFoundError(f"no {schema.MANIFEST} in {dataset_dir}")
     manifest = json.loads(path.read_text())
     version = manifest.get("format_version")

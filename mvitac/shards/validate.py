@@ -10,7 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from . import schema
-from .manifest import read_manifest
+from .manifest import conversion_unfinished, read_manifest
 from .reader import decode_image
 from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
 
@@ -137,6 +137,14 @@ def _check_sample(sample, dataset: str, fields: set[str], seen_keys: set[str],
     else:
         episodes.add(str(meta["episode"]))
     return found
+
+
+def unfinished_conversions(root: Path) -> list[Path]:
+    """``root`` or its sub-folders where a conversion started and wrote no manifest yet."""
+    root = Path(root)
+    candidates = [root, *sorted(p for p in root.iterdir() if p.is_dir())] if root.is_dir() else []
+    return [p for p in candidates
+            if not (p / schema.MANIFEST).is_file() and conversion_unfinished(p)]
 
 
 def find_datasets(root: Path) -> list[Path]:
