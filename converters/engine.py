@@ -35,6 +35,10 @@ class BadInputError(click.ClickException):
     """A bad input under ``--strict``: the run stops and names it."""
 
 
+class ConversionError(click.ClickException):
+    """A conversion that cannot give a usable dataset (e.g. no sample at all); nothing is written."""
+
+
 class UnitLog(SkipLog):
     """A unit's skip log; with ``strict`` the first skip raises. ``extra`` holds json-able facts
     about the unit (e.g. frame counts) that the converter wants in its report."""
@@ -171,14 +175,29 @@ def _remove_temporaries(folder: Path, part: int | None = None, shards_only: bool
         tmp.unlink(missing_ok=True)
 
 
-def unit_reports(store: FragmentStore, units: Iterable[str]) -> tuple[SkipLog, dict[str, dict]]:
-    """All units' skips merged, and each unit's ``extra`` facts."""
+def unit_reports(store: FragmentStore, units: Iterable[str],
+                 strict: bool = False) -> tuple[SkipLog, dict[str, dict]]:
+    """All units' skips merged, and each unit's ``extra`` facts. With ``strict`` a skip that a
+    resumed unit recorded (staged by an earlier run without --strict) fails the run too."""
     skips, extras = SkipLog(), {}
     for name in units:
         report = store.index(name)["report"]
         skips.merge(report.get("skipped", {}))
         extras[name] = report.get("extra", {})
+    if strict:
+        fail_on_skips(skips, "staged by an earlier run")
     return skips, extras
+
+
+def fail_on_skips(skips: SkipLog | dict, where: str) -> None:
+    """``--strict`` on every path: raise for the first recorded skip (reasons in sorted order)."""
+    if isinstance(skips, dict):
+        skips = SkipLog.from_json(skips)
+    for reason in sorted(skips.counts):
+        if skips.counts[reason]:
+            example = (skips.examples.get(reason) or ["?"])[0]
+            raise BadInputError(f"{reason}: {example} (--strict; {skips.total():,} skipped "
+                                f"inputs {where})")
 
 
 # --- packing and manifests --------------------------------------------------------------------
@@ -213,6 +232,9 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
     """
     dataset_dir = Path(dataset_dir)
+    if opts.num_parts == 1:  # a part may lack a split that other parts fill: checked at merge
+        check_not_empty({n: {k: len(v) for k, v in spec["splits"].items()}
+                         for n, spec in split_sets.items()}, manifest["skipped"])
     previous = _previous_shards(dataset_dir, opts)
     part = opts.part if opts.num_parts > 1 else None
     # From here on shards change: no manifest may describe them until the new one is written. A
@@ -246,6 +268,19 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     return manifest
 
 
+def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict) -> None:
+    """A run that produced no sample, or a split with none, fails before anything is written."""
+    why = ", ".join(f"{reason} {n:,}" for reason, n in sorted(skipped.get("counts", {}).items()))
+    why = f"skipped inputs: {why}" if why else "no input was selected"
+    if not any(n for splits in counts.values() for n in splits.values()):
+        raise ConversionError(f"the conversion produced no sample ({why}); nothing was written")
+    for set_name, splits in sorted(counts.items()):
+        for split, n in sorted(splits.items()):
+            if n == 0:
+                raise ConversionError(f"split {set_name}/{split} has no sample ({why}); nothing "
+                                      "was written")
+
+
 def _commit_manifest(dataset_dir: Path, manifest: dict, name: str) -> None:
     """Write the manifest last (atomically): the dataset exists from this instant."""
     write_manifest(dataset_dir, manifest, name)
@@ -275,6 +310,8 @@ def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions
         return None
     if manifest.get("options") != options_json:
         return None
+    if opts.strict:
+        fail_on_skips(manifest.get("skipped", {}), "in the finished conversion")
     for set_name, entry in manifest["split_sets"].items():
         directory = schema.shard_set_dir(dataset_dir, set_name)
         for info in entry["splits"].values():
@@ -330,6 +367,8 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
         raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
     parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
     merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
+    check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
+                     for n, e in merged["split_sets"].items()}, merged["skipped"])
     write_card(dataset_dir, merged)
     _commit_manifest(dataset_dir, merged, schema.MANIFEST)
     return merged

@@ -249,7 +249,8 @@ def _distinct_frames(lists, video):
 def test_bad_inputs_are_counted(tree, lists, tmp_path):
     raw, split_dir = copy_tree(*tree, tmp_path)
     videos = sorted(p.name for p in (raw / "dataset").iterdir())
-    gone, garbage, cut, uneven = videos[0], videos[2], videos[3], videos[1]  # 1: tactile shorter
+    # 1: tactile shorter; 2 keeps rough_train non-empty (videos 0 and 2 are its only videos)
+    gone, garbage, cut, uneven = videos[0], videos[5], videos[3], videos[1]
     (raw / "dataset" / gone / "gelsight.mp4").unlink()
     (raw / "dataset" / garbage / "video.mp4").write_bytes(b"not a video")
     faststart_truncated(raw / "dataset" / cut / "video.mp4", keep=0.5)
@@ -303,6 +304,52 @@ def test_bad_inputs_are_counted(tree, lists, tmp_path):
     assert strict.exit_code != 0 and "(--strict)" in strict.output
     assert "Traceback" not in strict.output
     assert not (tmp_path / "out_strict" / "tag" / "manifest.json").exists()
+
+
+def test_no_sample_or_an_empty_split_fails_and_writes_nothing(tree, tmp_path):
+    raw, split_dir = copy_tree(*tree, tmp_path)
+    videos = sorted(p.name for p in (raw / "dataset").iterdir())
+    for video in (videos[0], videos[2]):  # the only videos of rough_train
+        (raw / "dataset" / video / "video.mp4").write_bytes(b"not a video")
+    result, manifest = convert(raw, split_dir, tmp_path / "out", "--source", "video")
+    assert result.exit_code == 1 and manifest is None and "Traceback" not in result.output
+    assert "Error: split official/rough_train has no sample (skipped inputs:" in result.output
+    assert "unreadable_video" in result.output and "nothing was written" in result.output
+
+    for video in videos:
+        (raw / "dataset" / video / "video.mp4").write_bytes(b"not a video")
+    result, manifest = convert(raw, split_dir, tmp_path / "out2", "--source", "video")
+    assert result.exit_code == 1 and manifest is None
+    assert "Error: the conversion produced no sample (skipped inputs:" in result.output
+    assert not list((tmp_path / "out2").rglob("*-000000.tar"))
+
+
+def test_strict_fails_on_a_finished_output_with_skips(tree, tmp_path):
+    raw, split_dir = copy_tree(*tree, tmp_path)
+    video = sorted(p.name for p in (raw / "dataset").iterdir())[0]
+    append_lines(split_dir / "train.txt", [f"{video}/{50_000:010d}.jpg,0"])  # past the end
+    result, manifest = convert(raw, split_dir, tmp_path / "out", "--source", "video")
+    assert result.exit_code == 0 and manifest["skipped"]["counts"] == {"frame_past_end": 1}
+    again, _ = convert(raw, split_dir, tmp_path / "out", "--source", "video", "--strict")
+    assert again.exit_code == 1 and "Traceback" not in again.output
+    assert f"frame_past_end: {video}/0000050000.jpg (--strict; 1 skipped inputs in the " \
+           "finished conversion)" in again.output
+
+
+def test_a_failing_by_video_split_fails_before_any_decoding(tree, tmp_path, monkeypatch):
+    decoded = []
+
+    def no_split(profiles):
+        raise ValueError("class 7 is on one side only")
+
+    def spy(video_dir, *args):
+        decoded.append(video_dir)
+        yield from ()
+    monkeypatch.setattr(tag_convert, "assign_videos", no_split)
+    monkeypatch.setattr(tag_convert, "read_video_pairs", spy)
+    result, manifest = convert(*tree, tmp_path / "out", "--source", "video")
+    assert result.exit_code == 1 and manifest is None and decoded == []
+    assert "by-video split of the given split files: class 7 is on one side only" in result.output
 
 
 def test_material_from_label_txt_and_null_when_unknown(tree, lists, tmp_path):

@@ -23,7 +23,7 @@ def convert(out, opts, jobs=JOBS):
     units = select_part([name for name, _ in jobs], opts.num_parts, opts.part)
     mine = [j for j in jobs if j[0] in units]
     store = stage(dataset_dir, mine, convert_video, opts=opts, desc="test", unit="frames")
-    skips, _ = unit_reports(store, units)
+    skips, _ = unit_reports(store, units, opts.strict)
     manifest = new_manifest("tag", options=opts.output_options(), sources=[],
                             fields=["json", "tactile.jpg", "vision.jpg"], labels={})
     manifest["skipped"] = skips.to_json()
@@ -55,6 +55,21 @@ def test_workers_give_identical_shards(tmp_path):
 def test_strict_fails_naming_the_input(tmp_path, workers):
     with pytest.raises(BadInputError, match="20220101_000000/0000000002.jpg"):
         convert(tmp_path, ConvertOptions(workers=workers, strict=True))
+
+
+def test_strict_holds_when_resuming_and_when_already_complete(tmp_path):
+    """Fragments staged without --strict, and a finished output, both carry a skip."""
+    convert(tmp_path / "resumed", ConvertOptions(keep_staging=True))
+    with pytest.raises(BadInputError, match=r"frame past end of video: 20220101_000000/0000000002"
+                                            r"\.jpg \(--strict; 1 skipped inputs staged"):
+        convert(tmp_path / "resumed", ConvertOptions(strict=True))
+    opts = ConvertOptions()
+    convert(tmp_path / "done", opts)
+    assert already_complete(tmp_path / "done" / "tag", opts.output_options(), opts) is not None
+    strict = ConvertOptions(strict=True)  # strict is not an output option: same options otherwise
+    with pytest.raises(BadInputError, match="0000000002.jpg .--strict; 1 skipped inputs in the "
+                                            "finished conversion"):
+        already_complete(tmp_path / "done" / "tag", strict.output_options(), strict)
 
 
 def test_resume_skips_staged_units(tmp_path, capsys):

@@ -236,7 +236,7 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
                         opts.resize, opts.quality)) for u in units]
     store = stage(dataset_dir, jobs, convert_file, opts=opts, desc="calandra", unit="grasps",
                   total=sum(count_grasps(by_unit[u]) for u in units))
-    skips, extras = unit_reports(store, units)
+    skips, extras = unit_reports(store, units, opts.strict)
 
     manifest = calandra_manifest(chosen, phases, options_json, sources, skips, extras, published)
     splits = phase_splits(chosen, phases, extras)

@@ -152,25 +152,30 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         engine.print_summary(done, SkipLog.from_json(done["skipped"]))
         return done
 
+    wanted = SPLIT_SETS[split_set]
+    if "by_video" in wanted:  # fails here, before any video is decoded
+        assignment, used = by_video_assignment(inputs, all_videos)
+        unassigned = [v for v in videos if v not in assignment]
+        if unassigned and opts.strict:
+            raise engine.BadInputError(f"video_not_in_by_video_split: {unassigned[0]} (--strict)")
+
     _reset_stale_staging(dataset_dir, options, opts)
     jobs = video_jobs(inputs, videos, source=source, opts=opts)
     total = sum(max(m["frame"] for m in p["metas"]) + 1 for _, p in jobs)
     store = engine.stage(dataset_dir, jobs, convert_video, opts=opts, desc="TAG videos",
                          unit="frames", total=total)
-    skips, extras = engine.unit_reports(store, videos)
+    skips, extras = engine.unit_reports(store, videos, opts.strict)
     if opts.part == 0:  # line-level skips are counted once, in part 0
         skips.merge(line_skips)
     staged = {v: set(store.keys(v)) for v in videos}
 
     split_sets, report = {}, {"split_files": _file_report(inputs, videos, staged, extras, opts)}
-    wanted = SPLIT_SETS[split_set]
     if "official" in wanted:
         split_sets["official"] = {"disjoint": OFFICIAL_DISJOINT,
                                   "splits": _official_splits(inputs, staged)}
     if "by_video" in wanted:
-        assignment, used = by_video_assignment(inputs, all_videos)
         split_sets["by_video"] = {"disjoint": [["train", "test"]],
-                                  "splits": _by_video_splits(assignment, staged, skips, opts)}
+                                  "splits": _by_video_splits(assignment, staged, skips)}
         report["by_video"] = used
     report["videos"] = {v: {k: extras[v].get(k) for k in ("source", "streams")} for v in videos}
 
@@ -215,16 +220,14 @@ def _official_splits(inputs: TagInputs, staged: dict[str, set[str]]) -> dict:
     return splits
 
 
-def _by_video_splits(assignment: dict[str, str], staged: dict[str, set[str]], skips: SkipLog,
-                     opts: ConvertOptions) -> dict:
+def _by_video_splits(assignment: dict[str, str], staged: dict[str, set[str]],
+                     skips: SkipLog) -> dict:
     splits: dict[str, list] = {"train": [], "test": []}
     for video, keys in sorted(staged.items()):
         side = assignment.get(video)
         for key in sorted(keys):
             if side is None:
                 skips.add("video_not_in_by_video_split", key)
-                if opts.strict:
-                    raise engine.BadInputError(f"video_not_in_by_video_split: {video} (--strict)")
             else:
                 splits[side].append((video, key, video))
     return splits
