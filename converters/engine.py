@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import queue
+import os
 import re
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -87,11 +88,26 @@ def _stage_unit(dataset_dir: Path, staging: str, name: str, payload, convert: Co
 
 
 _progress_queue = None
+PARENT_POLL_S = 0.5
 
 
-def _init_worker(progress_queue) -> None:
+def _init_worker(progress_queue, parent: int) -> None:
     global _progress_queue
     _progress_queue = progress_queue
+    _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker must not outlive the run that started it (SIGKILL of the parent included, which
+    no cleanup code sees): exit as soon as this process is re-parented. The parent's pid comes
+    from the parent itself: it may already be gone by the time a spawned worker gets here."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _worker(dataset_dir, staging, name, payload, convert, strict) -> int:
@@ -134,9 +150,9 @@ def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Conver
 
 def _stage_parallel(dataset_dir, todo, convert, opts, bar) -> None:
     ctx = mp.get_context("spawn")  # fork after OpenCV/torch threads started is unsafe
-    progress = ctx.Manager().Queue()
+    progress = ctx.SimpleQueue()  # no Manager: one process less that could outlive a kill
     with ProcessPoolExecutor(opts.workers, mp_context=ctx, initializer=_init_worker,
-                             initargs=(progress,)) as pool:
+                             initargs=(progress, os.getpid())) as pool:
         futures = {pool.submit(_worker, dataset_dir, staging_name(opts), name, payload, convert,
                                opts.strict) for name, payload in todo}
         try:
@@ -153,11 +169,8 @@ def _stage_parallel(dataset_dir, todo, convert, opts, bar) -> None:
 
 
 def _drain(progress, bar) -> None:
-    while True:
-        try:
-            bar.update(progress.get_nowait())
-        except queue.Empty:
-            return
+    while not progress.empty():
+        bar.update(progress.get())
 
 
 def _remove_temporaries(folder: Path, part: int | None = None, shards_only: bool = False) -> None:

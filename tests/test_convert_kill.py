@@ -1,0 +1,80 @@
+"""Killing a parallel conversion leaves no process behind, and the rerun finishes the job."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mvitac.synthetic.tag import generate_tag
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    # long enough that two workers are still decoding a few seconds after they start
+    return generate_tag(tmp_path_factory.mktemp("raw"), seed=3, videos=4, frames=300, width=320,
+                        height=240, materials=(0, 1, 7, 8))
+
+
+def group_members(pgid: int) -> list[str]:
+    """Live (non-zombie) processes of a process group, as "pid cmdline"."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        state, pgrp = fields[0], int(fields[2])
+        if pgrp == pgid and state != "Z":
+            cmd = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
+            alive.append(f"{stat.parent.name} {cmd}")
+    return alive
+
+
+def start(tree, out) -> subprocess.Popen:
+    raw, splits = tree
+    return subprocess.Popen(
+        [sys.executable, "-c", "from converters.cli import main; main()", "tag", str(raw), str(out), "--splits", str(splits),
+         "--source", "video", "--workers", "2"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def wait_for_workers(proc: subprocess.Popen, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if len(group_members(proc.pid)) >= 3:  # the parent and two workers
+            time.sleep(0.3)  # let them get into their videos
+            return
+        assert proc.poll() is None, "the conversion ended before its workers were seen"
+        time.sleep(0.05)
+    raise AssertionError("the workers did not start")
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, "ctrl-c"])
+def test_killed_parallel_run_leaves_no_process_and_reruns(tree, tmp_path, sig):
+    out = tmp_path / "out"
+    proc = start(tree, out)
+    wait_for_workers(proc)
+    assert proc.poll() is None, "the conversion finished before it could be killed"
+    if sig == "ctrl-c":  # a terminal sends SIGINT to the whole foreground process group
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, sig)  # the parent only: its workers must notice by themselves
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 5
+    while group_members(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert group_members(proc.pid) == []
+    assert not (out / "tag" / "manifest.json").exists()
+
+    rerun = start(tree, out)
+    assert rerun.wait(timeout=300) == 0
+    manifest = json.loads((out / "tag" / "manifest.json").read_text())
+    assert manifest["split_sets"]["by_video"]["splits"]["train"]["count"] > 0
