@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from mvitac.errors import describe_os_error
 from mvitac.shards import SkipLog
 
 from .calandra.cli import calandra_command
@@ -36,6 +37,9 @@ def merge_command(dataset_dir: Path) -> None:
     DATASET_DIR is OUT/<dataset>, where every part wrote manifest.part-III-of-NNN.json."""
     if not dataset_dir.is_dir():
         raise click.ClickException(f"{dataset_dir} is not a folder")
-    merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras})
+    try:
+        merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras})
+    except OSError as e:
+        raise click.ClickException(describe_os_error(e)) from None
     click.echo(f"merged {merged['parts']['num_parts']} parts into {dataset_dir / 'manifest.json'}")
     print_summary(merged, SkipLog.from_json(merged["skipped"]))

@@ -9,6 +9,8 @@ import click
 import cv2
 import numpy as np
 
+from mvitac.errors import describe_os_error
+
 GIB = 1 << 30
 
 
@@ -79,7 +81,10 @@ def common_options(fn):
         opts = ConvertOptions(workers=workers, num_parts=num_parts, part=part, strict=strict,
                               resize=resize, quality=quality, seed=seed, max_count=max_count,
                               max_bytes=max_bytes, keep_staging=keep_staging)
-        return fn(*args, opts=opts, **kwargs)
+        try:
+            return fn(*args, opts=opts, **kwargs)
+        except OSError as e:  # not writable, disk full, ...: one line, no traceback
+            raise click.ClickException(describe_os_error(e)) from None
 
     return wrapper
 

@@ -352,6 +352,43 @@ def test_a_failing_by_video_split_fails_before_any_decoding(tree, tmp_path, monk
     assert "by-video split of the given split files: class 7 is on one side only" in result.output
 
 
+def test_disk_full_is_one_line_and_the_rerun_resumes(tree, from_video, tmp_path, monkeypatch):
+    import errno
+
+    import mvitac.shards.tario as tario
+    real_write = tario.TarWriter.write
+    written = {"n": 0}
+
+    def fills_the_disk(self, sample):
+        if ".staging" not in str(self.path):
+            written["n"] += 1
+            if written["n"] > 5:
+                raise OSError(errno.ENOSPC, "No space left on device")
+        real_write(self, sample)
+    monkeypatch.setattr(tario.TarWriter, "write", fills_the_disk)
+    result, manifest = convert(*tree, tmp_path / "out", "--source", "video")
+    assert result.exit_code == 1 and manifest is None
+    assert result.output.splitlines()[-1].startswith("Error: ")
+    assert "Traceback" not in result.output
+    assert "-000000.tar: No space left on device (free some space and rerun" in result.output
+    staged = list((tmp_path / "out" / "tag" / ".staging").glob("*.tar"))
+    assert len(staged) == 6  # the staged videos stay
+
+    monkeypatch.setattr(tario.TarWriter, "write", real_write)
+    again, manifest = convert(*tree, tmp_path / "out", "--source", "video")
+    assert again.exit_code == 0 and "resuming: 6 of 6 units already staged" in again.output
+    assert manifest["split_sets"] == from_video[1]["split_sets"]
+
+
+def test_out_below_a_file_is_one_line(tree, tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    result, _ = convert(*tree, tmp_path / "file" / "out", "--source", "video")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"Error: {tmp_path / 'file' / 'out' / 'tag' / '.staging'}: Not a directory (a part of the "
+        "path is a file, not a folder)")
+
+
 def test_material_from_label_txt_and_null_when_unknown(tree, lists, tmp_path):
     raw, split_dir = copy_tree(*tree, tmp_path)
     rough = {(v, f): c for v, f, c in lists["train_rough.txt"]}

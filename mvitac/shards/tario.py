@@ -74,6 +74,10 @@ def atomic_path(path: Path) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as e:
+        if e.filename is None:  # write() and fsync() name no file (e.g. disk full): name it
+            raise OSError(e.errno, e.strerror, str(path)) from e
+        raise
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
