@@ -11,15 +11,23 @@ import re
 from typing import Iterator
 
 import h5py
+import hdf5plugin  # noqa: F401  registers blosc, blosc2, bzip2, lz4, zstd, ... with HDF5
 import numpy as np
 
 from mvitac.shards import schema
+
+from ..engine import ConversionError
 
 DATA_GROUP = "data"
 GRASP_RE = re.compile(r"^i(\d+)$")
 # shard field -> dataset name prefix in a grasp group (suffix: _before / _during / _after)
 CAMERAS = {schema.VISION: "kinectA_rgb", schema.TACTILE_LEFT: "gelsightA",
            schema.TACTILE_RIGHT: "gelsightB"}
+
+
+class UnsupportedCompression(ConversionError):
+    """A dataset compressed with an HDF5 filter that this installation cannot decode: every grasp
+    of the file would be lost, so the run stops instead of counting them as skips."""
 
 
 class BadGrasp(Exception):
@@ -94,7 +102,23 @@ def check_image(group: h5py.Group, dataset: str) -> h5py.Dataset:
         raise BadGrasp("wrong dtype (want uint8)", f"{dataset} {node.dtype}")
     if node.ndim != 3 or node.shape[2] != 3 or min(node.shape) == 0:
         raise BadGrasp("wrong shape (want H x W x 3)", f"{dataset} {node.shape}")
+    check_filters(node)
     return node
+
+
+def check_filters(node: h5py.Dataset) -> None:
+    """Raise ``UnsupportedCompression`` naming the filter when HDF5 cannot decode the dataset
+    (deepdish offers blosc, bzip2, lzo and others through PyTables; h5py alone reads only gzip,
+    lzf and szip, hdf5plugin adds blosc, blosc2, bzip2, lz4, zstd and more)."""
+    plist = node.id.get_create_plist()
+    for i in range(plist.get_nfilters()):
+        filter_id, _, _, name = plist.get_filter(i)
+        if not h5py.h5z.filter_avail(filter_id):
+            label = name.decode(errors="replace") or "unnamed"
+            raise UnsupportedCompression(
+                f"{node.file.filename}:{node.name}: compressed with HDF5 filter {filter_id} "
+                f"({label}), which this installation cannot decode; install its HDF5 plugin "
+                "(HDF5_PLUGIN_PATH) and rerun")
 
 
 def phase_images(group: h5py.Group, phase: str) -> dict[str, np.ndarray]:

@@ -27,6 +27,11 @@ DEEPDISH_IO_VERSION = 12
 # zlib as in the real files (deepdish's default); level 1 keeps generation fast, the reader does
 # not care about the level.
 FILTERS = tables.Filters(complevel=1, complib="zlib", shuffle=True)
+# What deepdish's ``dd.io.save(..., compression=...)`` wrote through PyTables in its time (blosc
+# was its default before 2016); lzo only where PyTables was built with it. Blosc2 postdates
+# deepdish (and is very slow to write at these chunk sizes), so it is left out.
+COMPRESSIONS = tuple(c for c in tables.filters.all_complibs if not c.startswith("blosc2")
+                     and (c != "lzo" or tables.which_lib_version("lzo")))
 
 # Real object names, chosen so that both published splits select data from the default set:
 # (mvitac-40 split, objects split) = (train, train), (train, test), (test, train), (test, test),
@@ -72,11 +77,11 @@ def grasp_arrays(look: scene.ObjectLook, draw: scene.GraspDraw, real_size: bool)
 
 
 def write_grasp(h5: tables.File, parent, name: str, arrays: dict[str, np.ndarray],
-                success: bool, object_name: str) -> None:
+                success: bool, object_name: str, filters: tables.Filters = FILTERS) -> None:
     group = h5.create_group(parent, name, f"dict:{len(arrays) + 2}")
     for key, array in arrays.items():
         node = h5.create_carray(group, key, atom=tables.Atom.from_dtype(array.dtype),
-                                shape=array.shape, filters=FILTERS)
+                                shape=array.shape, filters=filters)
         node[:] = array
     group._v_attrs.is_gripping = bool(success)
     group._v_attrs.object_name = object_name.encode()
@@ -84,10 +89,14 @@ def write_grasp(h5: tables.File, parent, name: str, arrays: dict[str, np.ndarray
 
 def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, real_size: bool = False,
                       seed: int = 0, objects: Sequence[str] | None = None,
-                      last_file_grasps: int | None = None) -> list[Path]:
+                      last_file_grasps: int | None = None, compression: str = "zlib") -> list[Path]:
     """Write ``files`` synthetic raw files into ``out`` and return their paths.
 
-    ``last_file_grasps`` gives the last file a different length (the real last file has 46)."""
+    ``last_file_grasps`` gives the last file a different length (the real last file has 46);
+    ``compression`` is a PyTables complib (``COMPRESSIONS``), as deepdish passes it through."""
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"compression must be one of {', '.join(COMPRESSIONS)}")
+    filters = tables.Filters(complevel=FILTERS.complevel, complib=compression, shuffle=True)
     objects = tuple(objects or DEFAULT_OBJECTS)
     if files < 1 or grasps_per_file < 1 or not objects:
         raise ValueError("need at least one file, one grasp per file and one object")
@@ -110,7 +119,7 @@ def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, r
                 name = schedule[g]
                 draw = scene.draw_grasp(looks[name], grasp_rng(seed, f, i))
                 write_grasp(h5, data, f"i{i}", grasp_arrays(looks[name], draw, real_size),
-                            draw.success, name)
+                            draw.success, name, filters)
                 g += 1
                 bar.update()
         tmp.replace(path)
@@ -128,8 +137,11 @@ def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, r
 @click.option("--real-size", is_flag=True,
               help="Real image sizes (GelSight 960x1280, Kinect 293x807) instead of small ones.")
 @click.option("--seed", default=0, show_default=True, type=int)
-def calandra_command(out: Path, files: int, grasps_per_file: int, real_size: bool, seed: int) -> None:
+@click.option("--compression", type=click.Choice(COMPRESSIONS), default="zlib", show_default=True,
+              help="HDF5 compression as deepdish writes it (blosc was deepdish's old default).")
+def calandra_command(out: Path, files: int, grasps_per_file: int, real_size: bool, seed: int,
+                     compression: str) -> None:
     """Write synthetic raw Calandra grasping files into OUT."""
     paths = generate_calandra(out, files=files, grasps_per_file=grasps_per_file,
-                              real_size=real_size, seed=seed)
+                              real_size=real_size, seed=seed, compression=compression)
     click.echo(f"wrote {len(paths)} files, {files * grasps_per_file} grasps, into {out}")
