@@ -389,6 +389,51 @@ def test_out_below_a_file_is_one_line(tree, tmp_path):
         "path is a file, not a folder)")
 
 
+def test_auto_source_takes_what_the_frame_folders_lack_from_the_mp4(tree, lists, from_video,
+                                                                    tmp_path):
+    raw, split_dir = copy_tree(*tree, tmp_path)
+    listed = [(v, f) for v, f, _ in lists["train.txt"]]
+    gone, corrupt = listed[3], listed[40]
+    (raw / "dataset" / gone[0] / "gelsight_frame" / f"{gone[1]:010d}.jpg").unlink()
+    (raw / "dataset" / corrupt[0] / "video_frame" / f"{corrupt[1]:010d}.jpg").write_bytes(b"junk")
+    result, manifest = convert(raw, split_dir, tmp_path / "out")  # --source auto
+    assert result.exit_code == 0 and "skipped nothing" in result.output, result.output
+    ours = read_shards(tmp_path / "out" / "tag", "official", "material_train")
+    decoded = read_shards(from_video[0], "official", "material_train")
+    assert len(ours) == len(lists["train.txt"])
+    for video, frame in (gone, corrupt):  # exactly what --source video makes of them
+        key = f"{video}-{frame:010d}"
+        assert ours[key]["vision.jpg"] == decoded[key]["vision.jpg"]
+        assert ours[key]["tactile.jpg"] == decoded[key]["tactile.jpg"]
+        assert frame in manifest["tag"]["videos"][video]["frames_from_video"]
+    untouched = f"{listed[5][0]}-{listed[5][1]:010d}"
+    name = f"{listed[5][1]:010d}.jpg"
+    assert ours[untouched]["vision.jpg"] == (raw / "dataset" / listed[5][0] / "video_frame"
+                                             / name).read_bytes()
+    assert any("decoded from their mp4 files" in note for note in manifest["notes"])
+
+
+def test_bom_and_a_frame_on_both_sides(tree, lists, tmp_path):
+    raw, split_dir = copy_tree(*tree, tmp_path)
+    train = split_dir / "train.txt"
+    train.write_bytes(b"\xef\xbb\xbf" + train.read_bytes())  # a UTF-8 byte-order mark
+    video, frame, material = lists["test.txt"][0]
+    append_lines(train, [f"{video}/{frame:010d}.jpg,{material}"])  # also in test.txt
+    result, manifest = convert(raw, split_dir, tmp_path / "out", "--split-set", "official")
+    assert result.exit_code == 0, result.output
+    assert manifest["skipped"]["counts"] == {"train_test_overlap": 1}
+    splits = manifest["split_sets"]["official"]["splits"]
+    assert splits["material_train"]["count"] == len(lists["train.txt"])  # the BOM line is kept
+    assert splits["material_test"]["count"] == len(lists["test.txt"])
+    train_keys = read_shards(tmp_path / "out" / "tag", "official", "material_train")
+    first = lists["train.txt"][0]
+    assert f"{first[0]}-{first[1]:010d}" in train_keys
+    assert f"{video}-{frame:010d}" not in train_keys
+    assert any("kept in the test split only" in note for note in manifest["notes"])
+    report = manifest["tag"]["split_files"]["train.txt"]
+    assert report["lines"] == report["samples"] + sum(report["skipped"].values())
+
+
 def test_material_from_label_txt_and_null_when_unknown(tree, lists, tmp_path):
     raw, split_dir = copy_tree(*tree, tmp_path)
     rough = {(v, f): c for v, f, c in lists["train_rough.txt"]}

@@ -20,7 +20,8 @@ from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 from .. import engine
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
 from .by_video import RULE, assign_videos, profile_videos
-from .frames import has_frame_folders, read_frame_files, read_video_pairs
+from .frames import (TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files,
+                     read_video_pairs)
 from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
 
@@ -63,6 +64,7 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
         skips.add(reason, f"{video_id}/{frame:010d}.jpg")
 
     source = payload["source"]
+    fallback = source == "auto"  # frames the folders lack come from the mp4
     if source == "auto":
         source = "frames" if has_frame_folders(video_dir) else "video"
     skips.extra.update(source=source, skipped_frames=skipped)
@@ -79,17 +81,42 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
         return encode_jpeg(rgb, quality)
 
     if source == "frames":
-        for frame, vision, tactile in read_frame_files(video_dir, wanted, skip, count):
+        lacking: dict[int, str] = {}
+        lack = (lambda f, reason: lacking.__setitem__(f, reason)) if fallback else skip
+        for frame, vision, tactile in read_frame_files(video_dir, wanted, lack, count):
             if resize is not None:  # re-encoding only when asked to change the pixels
                 vision, tactile = (encode_bgr(cv2.imdecode(_buffer(b), cv2.IMREAD_COLOR))
                                    for b in (vision, tactile))
             yield _sample(video_id, frame, vision, tactile, metas[frame])
+        if lacking:
+            yield from _frames_from_video(video_id, video_dir, lacking, metas, skip, skips.extra,
+                                          encode_bgr)
     else:
         facts: dict = {}
         skips.extra["streams"] = facts
         for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, count, facts):
             yield _sample(video_id, frame, encode_bgr(vision), encode_bgr(tactile), metas[frame])
     tick(max(0, wanted[-1] + 1 - ticked))  # frames a broken video never reached
+
+
+def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], metas: dict,
+                       skip, extra: dict, encode_bgr) -> Iterator:
+    """``--source auto``: frames missing (or corrupt) in the extracted folders are decoded from
+    the video's mp4 files instead of being lost; a frame the mp4 lacks too is skipped with the
+    folder's reason."""
+    if not all((video_dir / name).is_file() for name in (VISION_VIDEO, TACTILE_VIDEO)):
+        for frame, reason in sorted(lacking.items()):
+            skip(frame, reason)
+        return
+    facts: dict = {}
+    extra["streams"] = facts
+    from_video = []
+    for frame, vision, tactile in read_video_pairs(video_dir, sorted(lacking),
+                                                   lambda f, _: skip(f, lacking[f]),
+                                                   lambda n: None, facts):
+        from_video.append(frame)
+        yield _sample(video_id, frame, encode_bgr(vision), encode_bgr(tactile), metas[frame])
+    extra["frames_from_video"] = from_video
 
 
 def _buffer(data: bytes) -> np.ndarray:
@@ -177,7 +204,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         split_sets["by_video"] = {"disjoint": [["train", "test"]],
                                   "splits": _by_video_splits(assignment, staged, skips)}
         report["by_video"] = used
-    report["videos"] = {v: {k: extras[v].get(k) for k in ("source", "streams")} for v in videos}
+    facts = ("source", "streams", "frames_from_video")
+    report["videos"] = {v: {k: extras[v].get(k) for k in facts} for v in videos}
 
     manifest = new_manifest(DATASET, options=options, sources=inputs.sources,
                                    fields=[schema.VISION, schema.TACTILE, schema.META],
@@ -273,6 +301,16 @@ def _notes(inputs: TagInputs, split_sets: dict, report: dict) -> list[str]:
     if unequal:
         notes.append(f"{len(unequal)} videos have streams of different length; frames are paired "
                      "up to the shorter stream")
+    patched = {v: len(r["frames_from_video"]) for v, r in report["videos"].items()
+               if r.get("frames_from_video")}
+    if patched:
+        notes.append(f"{sum(patched.values())} frames missing from the frame folders of "
+                     f"{len(patched)} videos were decoded from their mp4 files instead "
+                     "(tag.videos.<id>.frames_from_video)")
+    if inputs.train_test_overlap:
+        notes.append(f"{inputs.train_test_overlap} frames were listed in both a train and a test "
+                     "list of the same task: they are kept in the test split only (skipped "
+                     "reason train_test_overlap)")
     if inputs.label_txt["disagreements"]:
         notes.append(f"label.txt disagrees with the material lists on "
                      f"{inputs.label_txt['disagreements']} frames; the lists were used")

@@ -42,6 +42,7 @@ class TagInputs:
     files: dict[str, dict]  # split file name -> {"lines", "split", "sha256", "skipped": Counter}
     sources: list[dict]
     label_txt: dict  # facts about label.txt: lines, disagreements with the split files
+    train_test_overlap: int = 0  # train lines dropped because the test list names the frame too
 
     def frames_by_video(self) -> dict[str, list[Frame]]:
         grouped: dict[str, list[Frame]] = defaultdict(list)
@@ -132,12 +133,34 @@ def read_inputs(raw_root: Path, split_dir: Path, skips: SkipLog) -> TagInputs:
         for line in kept:
             entry = frames.setdefault(line.frame_ref, Frame(line.video_id, line.frame))
             entry.sources.append({"file": line.file, "line": line.line})
+    overlap = _drop_train_test_overlap(frames, official, lines, files, skips)
     _set_labels(frames, lines, official, files, skips)
     label_txt = _labels_from_label_txt(raw_root / LABELS_FILE, frames, len(names), skips)
     sources.append({"file": LABELS_FILE, "sha256": _sha256(raw_root / LABELS_FILE),
                     "lines": label_txt["lines"]})
     sources.append({"file": CATEGORY_FILE, "sha256": _sha256(raw_root / CATEGORY_FILE)})
-    return TagInputs(raw_root, names, frames, official, lines, files, sources, label_txt)
+    return TagInputs(raw_root, names, frames, official, lines, files, sources, label_txt, overlap)
+
+
+def _drop_train_test_overlap(frames, official, lines, files, skips) -> int:
+    """A frame listed on both sides of one task (e.g. in train.txt and test.txt) would leak the
+    test set into training: it stays in the test list only, and its train line is counted as
+    ``train_test_overlap``. Returns how many train lines were dropped."""
+    dropped = 0
+    for train, test in (("material_train", "material_test"), ("rough_train", "rough_test")):
+        both = set(official[train]) & set(official[test])
+        if not both:
+            continue
+        file = next(name for name, st in files.items() if st["split"] == train)
+        for line in lines[train]:
+            if line.frame_ref in both:
+                skips.add("train_test_overlap", f"{line.file}:{line.line}: {line.frame_ref}")
+                files[file]["skipped"]["train_test_overlap"] += 1
+                frames[line.frame_ref].sources.remove({"file": line.file, "line": line.line})
+        lines[train] = [ln for ln in lines[train] if ln.frame_ref not in both]
+        official[train] = [r for r in official[train] if r not in both]
+        dropped += len(both)
+    return dropped
 
 
 def _set_labels(frames, lines, official, files, skips) -> None:

@@ -82,7 +82,7 @@ def parse_lines(text: str, file: str) -> tuple[list[SplitLine], list[BadLine]]:
     line is either a ``SplitLine`` or a ``BadLine``."""
     good, bad = [], []
     for number, raw in enumerate(text.split("\n"), start=1):
-        line = raw.strip()
+        line = raw.strip().lstrip("\ufeff")  # a byte-order mark (editors on Windows add one)
         if not line:
             continue
         m = _LINE_RE.match(line)
