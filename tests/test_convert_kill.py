@@ -37,11 +37,11 @@ def group_members(pgid: int) -> list[str]:
     return alive
 
 
-def start(tree, out) -> subprocess.Popen:
+def start(tree, out, *args: str) -> subprocess.Popen:
     raw, splits = tree
     return subprocess.Popen(
-        [sys.executable, "-c", "from converters.cli import main; main()", "tag", str(raw), str(out), "--splits", str(splits),
-         "--source", "video", "--workers", "2"],
+        [sys.executable, "-c", "from converters.cli import main; main()", "tag", str(raw),
+         str(out), "--splits", str(splits), "--source", "video", "--workers", "2", *args],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
@@ -78,3 +78,36 @@ def test_killed_parallel_run_leaves_no_process_and_reruns(tree, tmp_path, sig):
     assert rerun.wait(timeout=300) == 0
     manifest = json.loads((out / "tag" / "manifest.json").read_text())
     assert manifest["split_sets"]["by_video"]["splits"]["train"]["count"] > 0
+
+
+def shard_hashes(dataset_dir: Path) -> dict:
+    manifest = json.loads((dataset_dir / "manifest.json").read_text())
+    return {s["name"]: s["sha256"] for e in manifest["split_sets"].values()
+            for i in e["splits"].values() for s in i["shards"]}
+
+
+def test_sigkill_at_several_points_of_a_reconversion(tree, tmp_path):
+    """A finished --seed 0 output, reconverted with --seed 1 and killed at several moments: after
+    each kill a reader sees a valid dataset or the "interrupted" error; the last rerun equals an
+    uninterrupted --seed 1 run byte for byte."""
+    from mvitac.shards import read_manifest
+    from mvitac.shards.validate import validate_dataset
+
+    fresh = tmp_path / "fresh"
+    assert start(tree, fresh, "--seed", "1", "--shard-max-count", "20").wait(timeout=300) == 0
+    out = tmp_path / "out"
+    assert start(tree, out, "--shard-max-count", "20").wait(timeout=300) == 0
+    for delay in (0.8, 1.5, 2.2, 3.0):
+        proc = start(tree, out, "--seed", "1", "--shard-max-count", "20")
+        time.sleep(delay)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        try:
+            read_manifest(out / "tag")
+        except FileNotFoundError as e:
+            assert "conversion in progress or interrupted" in str(e)
+        else:
+            assert validate_dataset(out / "tag", progress=False) == []
+    assert start(tree, out, "--seed", "1", "--shard-max-count", "20").wait(timeout=300) == 0
+    assert shard_hashes(out / "tag") == shard_hashes(fresh / "tag")
+    assert validate_dataset(out / "tag", progress=False) == []
