@@ -75,7 +75,9 @@ def run_converter(raw: str, out: str) -> dict:
     from converters.cli import main
 
     shutil.rmtree(out, ignore_errors=True)
-    main(["calandra", raw, out, "--split", "objects"], standalone_mode=False)
+    # one small file holds few objects: a side of the split may be empty
+    main(["calandra", raw, out, "--split", "objects", "--allow-empty-splits"],
+         standalone_mode=False)
     manifest = json.loads((Path(out) / "calandra" / "manifest.json").read_text())
     splits = [s for e in manifest["split_sets"].values() for s in e["splits"].values()]
     return {"samples": sum(s["count"] for s in splits),

@@ -67,8 +67,9 @@ def run_converter(raw: str, splits: str, out: str, workers: int) -> dict:
     from converters.cli import main
 
     shutil.rmtree(out, ignore_errors=True)
+    # the fixed-cost run lists frame 0 in train.txt only: its other splits are empty on purpose
     main(["tag", raw, out, "--splits", splits, "--split-set", "official", "--workers",
-          str(workers)], standalone_mode=False)
+          str(workers), "--allow-empty-splits"], standalone_mode=False)
     manifest = json.loads((Path(out) / "tag" / "manifest.json").read_text())
     splits_info = manifest["split_sets"]["official"]["splits"]
     return {"samples": sum(s["count"] for s in splits_info.values())}

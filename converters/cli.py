@@ -31,14 +31,17 @@ main.add_command(calandra_command)
 
 @main.command("merge")
 @click.argument("dataset_dir", type=click.Path(file_okay=False, path_type=Path))
-def merge_command(dataset_dir: Path) -> None:
+@click.option("--allow-empty-splits", is_flag=True,
+              help="Write the merged manifest even when a split has no sample.")
+def merge_command(dataset_dir: Path, allow_empty_splits: bool) -> None:
     """Merge the part manifests of a job-array conversion (--num-parts N) into manifest.json.
 
     DATASET_DIR is OUT/<dataset>, where every part wrote manifest.part-III-of-NNN.json."""
     if not dataset_dir.is_dir():
         raise click.ClickException(f"{dataset_dir} is not a folder")
     try:
-        merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras})
+        merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras},
+                             allow_empty_splits)
     except OSError as e:
         raise click.ClickException(describe_os_error(e)) from None
     click.echo(f"merged {merged['parts']['num_parts']} parts into {dataset_dir / 'manifest.json'}")

@@ -247,7 +247,8 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     dataset_dir = Path(dataset_dir)
     if opts.num_parts == 1:  # a part may lack a split that other parts fill: checked at merge
         check_not_empty({n: {k: len(v) for k, v in spec["splits"].items()}
-                         for n, spec in split_sets.items()}, manifest["skipped"])
+                         for n, spec in split_sets.items()}, manifest["skipped"],
+                        opts.allow_empty_splits)
     previous = _previous_shards(dataset_dir, opts)
     part = opts.part if opts.num_parts > 1 else None
     # From here on shards change: no manifest may describe them until the new one is written. A
@@ -281,17 +282,19 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     return manifest
 
 
-def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict) -> None:
-    """A run that produced no sample, or a split with none, fails before anything is written."""
+def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
+                    allow_empty_splits: bool = False) -> None:
+    """A run that produced no sample, or a split with none (unless allowed), fails before
+    anything is written."""
     why = ", ".join(f"{reason} {n:,}" for reason, n in sorted(skipped.get("counts", {}).items()))
     why = f"skipped inputs: {why}" if why else "no input was selected"
     if not any(n for splits in counts.values() for n in splits.values()):
         raise ConversionError(f"the conversion produced no sample ({why}); nothing was written")
-    for set_name, splits in sorted(counts.items()):
-        for split, n in sorted(splits.items()):
-            if n == 0:
-                raise ConversionError(f"split {set_name}/{split} has no sample ({why}); nothing "
-                                      "was written")
+    empty = [f"{s}/{split}" for s, splits in sorted(counts.items())
+             for split, n in sorted(splits.items()) if n == 0]
+    if empty and not allow_empty_splits:
+        raise ConversionError(f"split {empty[0]} has no sample ({why}); nothing was written "
+                              "(--allow-empty-splits writes it anyway)")
 
 
 def _commit_manifest(dataset_dir: Path, manifest: dict, name: str) -> None:
@@ -355,7 +358,8 @@ def print_summary(manifest: dict, skips: SkipLog) -> None:
 MergeExtras = Callable[[list[dict]], dict]
 
 
-def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None = None) -> dict:
+def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None = None,
+                allow_empty_splits: bool = False) -> dict:
     """Merge ``manifest.part-III-of-NNN.json`` files into ``manifest.json`` (and the card).
 
     Top-level keys that a converter adds to its manifest (reports, exclusions) are merged by
@@ -381,7 +385,8 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
     parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
     merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
     check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
-                     for n, e in merged["split_sets"].items()}, merged["skipped"])
+                     for n, e in merged["split_sets"].items()}, merged["skipped"],
+                    allow_empty_splits)
     write_card(dataset_dir, merged)
     _commit_manifest(dataset_dir, merged, schema.MANIFEST)
     return merged

@@ -26,6 +26,7 @@ class ConvertOptions:
     max_count: int = 1000
     max_bytes: int = GIB
     keep_staging: bool = False
+    allow_empty_splits: bool = False
 
     def __post_init__(self):
         if self.workers < 1:
@@ -44,7 +45,7 @@ class ConvertOptions:
         """Options that change the shards' bytes (recorded in the manifest, compared on rerun);
         workers and staging only change how the work is done."""
         d = asdict(self)
-        for k in ("workers", "keep_staging", "strict"):
+        for k in ("workers", "keep_staging", "strict", "allow_empty_splits"):
             d.pop(k)
         return d
 
@@ -75,12 +76,17 @@ def common_options(fn):
                   help="At most this many bytes per shard.")
     @click.option("--keep-staging", is_flag=True,
                   help="Keep the per-unit staging tars after a successful run.")
+    @click.option("--allow-empty-splits", is_flag=True,
+                  help="Write the dataset even when a split has no sample (e.g. a partial "
+                       "download); by default that is an error. A run with no sample at all "
+                       "always fails.")
     @functools.wraps(fn)
     def wrapper(*args, workers, num_parts, part, strict, resize, quality, seed, max_count,
-                max_bytes, keep_staging, **kwargs):
+                max_bytes, keep_staging, allow_empty_splits, **kwargs):
         opts = ConvertOptions(workers=workers, num_parts=num_parts, part=part, strict=strict,
                               resize=resize, quality=quality, seed=seed, max_count=max_count,
-                              max_bytes=max_bytes, keep_staging=keep_staging)
+                              max_bytes=max_bytes, keep_staging=keep_staging,
+                              allow_empty_splits=allow_empty_splits)
         try:
             return fn(*args, opts=opts, **kwargs)
         except OSError as e:  # not writable, disk full, ...: one line, no traceback

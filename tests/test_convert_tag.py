@@ -315,6 +315,10 @@ def test_no_sample_or_an_empty_split_fails_and_writes_nothing(tree, tmp_path):
     assert result.exit_code == 1 and manifest is None and "Traceback" not in result.output
     assert "Error: split official/rough_train has no sample (skipped inputs:" in result.output
     assert "unreadable_video" in result.output and "nothing was written" in result.output
+    result, manifest = convert(raw, split_dir, tmp_path / "out", "--source", "video",
+                               "--allow-empty-splits")
+    assert result.exit_code == 0 and manifest["split_sets"]["official"]["splits"]["rough_train"][
+        "count"] == 0
 
     for video in videos:
         (raw / "dataset" / video / "video.mp4").write_bytes(b"not a video")
