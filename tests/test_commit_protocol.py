@@ -100,3 +100,20 @@ def test_crash_before_packing_keeps_the_old_dataset_readable(tmp_path, monkeypat
         convert(out, ConvertOptions(max_count=3, seed=1, quality=80))
     assert (out / "tag" / ".staging").is_dir()
     assert reader_view(out / "tag") == ("dataset", old)
+
+
+def test_a_rerun_part_retracts_the_merged_manifest_until_the_next_merge(tmp_path):
+    from converters.engine import merge_parts
+
+    out = tmp_path / "parts"
+    for p in range(2):
+        convert(out, ConvertOptions(num_parts=2, part=p, max_count=3))
+    merge_parts(out / "tag")
+    assert reader_view(out / "tag")[0] == "dataset"
+    next((out / "tag" / "by_video").glob("*-000-*.tar")).unlink()  # lose one of part 0's shards
+    convert(out, ConvertOptions(num_parts=2, part=0, max_count=3))  # part 0 rewrites it
+    state, detail = reader_view(out / "tag")
+    assert state == "unfinished" and "conversion in progress or interrupted" in detail
+    merge_parts(out / "tag")
+    assert reader_view(out / "tag")[0] == "dataset"
+    assert not list((out / "tag").glob(".*retracted"))
