@@ -1,5 +1,11 @@
 """Deterministic, atomic tar files: the byte-level part of writing shards.
 
+Why not ``webdataset.TarWriter`` (which, set up with user="", group="", mode=0o644, mtime=0 and
+USTAR, writes the same bytes): importing webdataset imports torch (measured: +3.7 s and ~0.5 GB
+peak RSS per converter process, and the Calandra memory test fails), and converters must stay
+free of torch. This module is the standard library's ``tarfile`` plus what webdataset lacks
+anyway: the atomic rename, the sha256 and the member offsets.
+
 Every member gets the same metadata (mtime 0, uid/gid 0, no user names, mode 0644) and members are
 written in the order given, so the same samples give byte-identical tars. A tar appears under its
 final name only once it is complete (write to a hidden temporary file, fsync, rename).
