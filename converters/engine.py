@@ -23,6 +23,7 @@ from tqdm import tqdm
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
 from mvitac.shards.manifest import write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
+from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
 
 from .options import ConvertOptions
@@ -226,9 +227,10 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
                 add_split(manifest, set_name, split, shards, [e for *_, e in entries],
                           disjoint=spec.get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
-    write_manifest(dataset_dir, manifest, manifest_name(opts))
-    if opts.num_parts == 1:
+    if opts.num_parts == 1:  # the card and indexes first: manifest.json is the commit record
         write_card(dataset_dir, manifest)
+        write_wids_indexes(dataset_dir, manifest)
+    write_manifest(dataset_dir, manifest, manifest_name(opts))
     if not opts.keep_staging:
         store.remove()
     else:
@@ -303,8 +305,9 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
         raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
     parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
     merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
-    write_manifest(dataset_dir, merged)
     write_card(dataset_dir, merged)
+    write_wids_indexes(dataset_dir, merged)
+    write_manifest(dataset_dir, merged)
     return merged
 
 

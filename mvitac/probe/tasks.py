@@ -49,6 +49,19 @@ TASKS = {
 }
 
 
+DATASET_NAMES = {"tag": "Touch-and-Go", "calandra": "Calandra et al., 'The Feeling of Success'"}
+
+
+def check_dataset(task: Task, dataset: str, where: object) -> None:
+    """A one-line error when ``task`` is asked of shards of another dataset (e.g. grasp of TAG)."""
+    if dataset != task.dataset:
+        others = ", ".join(t.name for t in TASKS.values() if t.dataset == dataset) or "none"
+        raise ValueError(f"task {task.name} needs {task.dataset} shards "
+                         f"({DATASET_NAMES.get(task.dataset, task.dataset)}); {where} holds "
+                         f"{dataset} shards ({DATASET_NAMES.get(dataset, dataset)}), whose tasks "
+                         f"are: {others}")
+
+
 def get_task(name: str) -> Task:
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r} (choose from {', '.join(TASKS)})")

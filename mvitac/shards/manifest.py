@@ -1,4 +1,4 @@
-"""``manifest.json``: what a dataset folder holds and how it was made, plus its README card.
+"""``manifest.json``: what a dataset folder holds and how it was made (the card is in ``card``).
 
 Shape (documented in docs/shards.md)::
 
@@ -19,6 +19,8 @@ from pathlib import Path
 
 from .. import __version__
 from . import schema
+from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
+from .resolve import resolve_split
 from .tario import write_bytes_atomic
 
 MAX_SKIP_EXAMPLES = 20
@@ -118,37 +120,6 @@ def read_manifest(dataset_dir: Path) -> dict:
 
 
 def shard_paths(dataset_dir: Path, manifest: dict, split_set: str, split: str) -> list[Path]:
-    """Paths of one split's shards, in manifest order."""
-    entry = manifest["split_sets"][split_set]["splits"][split]
-    directory = schema.shard_set_dir(dataset_dir, split_set)
-    return [directory / s["name"] for s in entry["shards"]]
-
-
-def write_card(dataset_dir: Path, manifest: dict) -> Path:
-    """A dataset card beside the shards, generated from the manifest."""
-    lines = [
-        f"# {manifest['dataset']} shards (mvitac format {manifest['format_version']})",
-        "",
-        f"Written by mvitac {manifest['tool_version']}. The format is documented in mvitac's "
-        "`docs/shards.md`; `manifest.json` beside this file lists every shard with its sha256.",
-        "",
-        "| split set | split | samples | episodes | shards |",
-        "|---|---|---:|---:|---:|",
-    ]
-    for set_name, entry in sorted(manifest["split_sets"].items()):
-        for split, info in sorted(entry["splits"].items()):
-            lines.append(f"| {set_name} | {split} | {info['count']:,} | {info['episodes']:,} "
-                         f"| {len(info['shards'])} |")
-    lines += ["", "Fields per sample: " + ", ".join(f"`{f}`" for f in manifest["fields"]), ""]
-    for name, vocab in sorted(manifest["labels"].items()):
-        lines.append(f"- `{name}`: " + ", ".join(f"{i} = {v}" for i, v in enumerate(vocab)))
-    skipped = manifest["skipped"]["counts"]
-    lines += ["", f"Skipped inputs: {sum(skipped.values()):,}"]
-    lines += [f"- {reason}: {n:,}" for reason, n in sorted(skipped.items())]
-    lines += ["", "Read without mvitac:", "", "```python", "import webdataset as wds",
-              f"ds = wds.WebDataset('{manifest['dataset']}/<split-set>/<split>-{{000000..000009}}.tar',"
-              " shardshuffle=False)", "for sample in ds:  # dict of bytes: '__key__', 'json', ...",
-              "    ...", "```", ""]
-    path = Path(dataset_dir) / schema.CARD
-    write_bytes_atomic(path, "\n".join(lines).encode())
-    return path
+    """Paths of one split's shards, in manifest order (``resolve.resolve_split`` gives counts and
+    sha256 too; a wrong name is an ``UnknownSplitError`` listing the valid ones)."""
+    return resolve_split(dataset_dir, split_set, split, manifest).paths

@@ -28,6 +28,17 @@ SAFE_EXTENSIONS = ("jpg", "jpeg", "png", "json", "cls", "npy", "txt")
 # Calandra object name. The validator checks disjointness on it.
 COMMON_META = ("dataset", "key", "episode")
 
+# Every json key of each dataset with its type ("string", "int64", or a list of such records):
+# dataset cards declare these so that readers (Hugging Face ``datasets``) never infer a type from
+# a first row whose label happens to be null. Converters write exactly these keys.
+JSON_TYPES = {
+    "tag": {"dataset": "string", "key": "string", "episode": "string", "video_id": "string",
+            "frame": "int64", "material": "int64", "material_name": "string", "hard_soft": "int64",
+            "rough_smooth": "int64", "sources": [{"file": "string", "line": "int64"}]},
+    "calandra": {"dataset": "string", "key": "string", "episode": "string", "object": "string",
+                 "success": "int64", "file": "string", "index": "int64", "phase": "string"},
+}
+
 # --- labels ---------------------------------------------------------------------------
 TAG_NUM_MATERIALS = 20
 TAG_SOFT_MATERIALS = frozenset({7, 8, 9, 11, 13})  # the authors' hard/soft rule: these are soft
@@ -62,6 +73,7 @@ def calandra_key(file_stem: str, index: int, phase: str) -> str:
 # --- layout ---------------------------------------------------------------------------
 MANIFEST = "manifest.json"
 CARD = "README.md"
+WIDS_INDEX_SUFFIX = ".wids.json"  # <split-set>/<split>.wids.json: the split's wids shard index
 SHARD_RE = re.compile(r"^(?P<split>[A-Za-z0-9_]+)-(?:(?P<part>\d{3})-)?(?P<index>\d{6})\.tar$")
 
 
@@ -83,3 +95,9 @@ def shard_set_dir(dataset_dir: Path, split_set: str) -> Path:
 def dataset_dir(out: Path, dataset: str) -> Path:
     """``<out>/<dataset>/`` holds ``manifest.json``, ``README.md`` and one folder per split set."""
     return Path(out) / dataset
+
+
+def wids_index_path(dataset_dir: Path, split_set: str, split: str) -> Path:
+    """``<dataset_dir>/<split-set>/<split>.wids.json``: the wids shard index of one split, beside
+    its shards (the shard URLs inside are relative to it)."""
+    return shard_set_dir(dataset_dir, split_set) / f"{split}{WIDS_INDEX_SUFFIX}"

@@ -1,0 +1,157 @@
+"""One split of a dataset folder, resolved from its manifest: shard paths, counts and sha256.
+
+Everything that reads a split (the public ``mvitac.data`` API, the trainer, the probe, ``validate``
+and ``inspect``) goes through ``resolve_split``, so split names are checked in one place (with an
+error that lists the valid ones) and counts and hashes come from the manifest, which vouches for
+them, instead of being rescanned. Split-set names are accepted with ``-`` or ``_`` (``by-video``
+is ``by_video``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+from . import schema
+
+
+class UnknownSplitError(ValueError):
+    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
+
+
+@dataclass(frozen=True)
+class Shard:
+    path: Path
+    count: int
+    bytes: int
+    sha256: str
+
+
+@dataclass(frozen=True)
+class Split:
+    """One split as its manifest describes it. ``shards`` are in manifest order."""
+
+    dataset_dir: Path
+    dataset: str  # "tag" or "calandra"
+    split_set: str  # the on-disk name, e.g. "by_video"
+    split: str
+    shards: tuple[Shard, ...]
+    episodes: int
+
+    @property
+    def count(self) -> int:
+        return sum(s.count for s in self.shards)
+
+    @property
+    def paths(self) -> list[Path]:
+        return [s.path for s in self.shards]
+
+    @property
+    def urls(self) -> list[str]:
+        return [str(s.path) for s in self.shards]
+
+    @property
+    def wids_index(self) -> Path:
+        return schema.wids_index_path(self.dataset_dir, self.split_set, self.split)
+
+    @property
+    def name(self) -> str:
+        return f"{self.split_set}/{self.split}"
+
+
+def normalise(name: str) -> str:
+    """The spelling-independent form of a split-set name (``by-video`` and ``by_video`` agree)."""
+    return name.replace("-", "_")
+
+
+def split_set_name(manifest: dict, name: str, where: object = "") -> str:
+    """The on-disk name of split set ``name`` (either spelling), or a clear error."""
+    sets = manifest["split_sets"]
+    if name in sets:
+        return name
+    matches = [s for s in sets if normalise(s) == normalise(name)]
+    if len(matches) == 1:
+        return matches[0]
+    place = f" in {where}" if where else ""
+    raise UnknownSplitError(f"no split set {name!r}{place}; it has: {', '.join(sorted(sets)) or 'none'}")
+
+
+def resolve_split(dataset_dir: Path, split_set: str, split: str, manifest: dict | None = None) -> Split:
+    """The split ``split_set/split`` of ``dataset_dir`` (its manifest is read unless given)."""
+    from .manifest import read_manifest
+
+    dataset_dir = Path(dataset_dir)
+    manifest = read_manifest(dataset_dir) if manifest is None else manifest
+    set_name = split_set_name(manifest, split_set, dataset_dir)
+    splits = manifest["split_sets"][set_name]["splits"]
+    if split not in splits:
+        raise UnknownSplitError(f"no split {split!r} in {dataset_dir}/{set_name}; it has: "
+                                f"{', '.join(sorted(splits))}")
+    info = splits[split]
+    directory = schema.shard_set_dir(dataset_dir, set_name)
+    shards = tuple(Shard(directory / s["name"], s["count"], s.get("bytes", 0), s["sha256"])
+                   for s in info["shards"])
+    return Split(dataset_dir, manifest["dataset"], set_name, split, shards, info.get("episodes", 0))
+
+
+def resolve_splits(dataset_dir: Path, manifest: dict) -> Iterator[Split]:
+    """Every split of the dataset, sorted by split set and split."""
+    for set_name, entry in sorted(manifest["split_sets"].items()):
+        for split in sorted(entry["splits"]):
+            yield resolve_split(dataset_dir, set_name, split, manifest)
+
+
+def shards_of_urls(urls: Sequence[str]) -> list[Shard | None]:
+    """For each local shard path, what its dataset's manifest says about it (count, sha256), or
+    None where no manifest lists it (a loose tar, a URL, a renamed file). The manifest of a shard
+    ``D/<split-set>/<name>.tar`` is ``D/manifest.json``."""
+    return [shard for _, shard in _lookup(urls)]
+
+
+def dataset_of_urls(urls: Sequence[str]) -> dict[str, str]:
+    """``{dataset name: dataset folder}`` of the manifests that list any of ``urls``."""
+    out: dict[str, str] = {}
+    for manifest, shard in _lookup(urls):
+        if shard is not None:
+            out.setdefault(manifest["dataset"], str(shard.path.parent.parent))
+    return out
+
+
+def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None]]:
+    from .manifest import read_manifest
+
+    manifests: dict[Path, dict | None] = {}
+    found = []
+    for url in urls:
+        if "://" in str(url) or str(url).startswith("pipe:"):
+            found.append((None, None))
+            continue
+        path = Path(url)
+        dataset_dir = path.parent.parent
+        if dataset_dir not in manifests:
+            try:
+                manifests[dataset_dir] = read_manifest(dataset_dir)
+            except (FileNotFoundError, ValueError, OSError):
+                manifests[dataset_dir] = None
+        manifest = manifests[dataset_dir]
+        found.append((manifest, _listed(manifest, path)))
+    return found
+
+
+def _listed(manifest: dict | None, path: Path) -> Shard | None:
+    if manifest is None:
+        return None
+    entry = manifest["split_sets"].get(path.parent.name)
+    for info in (entry or {}).get("splits", {}).values():
+        for s in info["shards"]:
+            if s["name"] == path.name:
+                return Shard(path, s["count"], s.get("bytes", 0), s["sha256"])
+    return None
+
+
+def manifest_count(urls: Sequence[str]) -> int | None:
+    """Samples in ``urls`` as their manifests record them; None unless a manifest lists every one
+    (then the caller counts some other way)."""
+    shards = shards_of_urls(urls)
+    return None if not shards or any(s is None for s in shards) else sum(s.count for s in shards)
