@@ -10,11 +10,25 @@ from .demo import demo_command
 from .report import report_command
 from .shards import schema
 from .shards.manifest import read_manifest
+from .shards.resolve import UnknownSplitError, resolve_split, split_set_name
 from .synthetic.calandra import calandra_command
 from .synthetic.tag import tag_command
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
+
+
+class MvitacGroup(click.Group):
+    """Points to the separate commands (mvitac-train, ...) instead of a bare 'No such command'."""
+
+    def resolve_command(self, ctx, args):
+        if args and args[0] in OTHER_COMMANDS and args[0] not in self.commands:
+            ctx.fail(f"'mvitac {args[0]}' is its own command: run '{OTHER_COMMANDS[args[0]]} "
+                     f"{' '.join(args[1:])}'".rstrip() + f" (see '{OTHER_COMMANDS[args[0]]} --help')")
+        return super().resolve_command(ctx, args)
+
+
+@click.group(cls=MvitacGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="mvitac")
 def main() -> None:
     """mvitac: visuo-tactile self-supervised learning toolkit.
@@ -71,7 +85,8 @@ def validate_command(directory: Path, quiet: bool) -> None:
               help="Write the contact sheet PNG here [default: contact_sheet_<dataset>.png].")
 @click.option("-n", "--samples", type=int, default=16, show_default=True,
               help="Samples on the contact sheet.")
-@click.option("--split-set", default=None, help="Split set for the sheet [default: the first].")
+@click.option("--split-set", default=None,
+              help="Split set for the sheet, e.g. by_video (or by-video) [default: the first].")
 @click.option("--split", default=None, help="Split for the sheet [default: the first].")
 def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set: str | None,
                     split: str | None) -> None:
@@ -92,18 +107,46 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
         raise click.ClickException(str(e))
     sets = manifest["split_sets"]
     split_set = split_set or next(iter(sorted(sets)), None)
-    if split_set not in sets:
-        raise click.ClickException(f"no split set {split_set!r}; have {sorted(sets)}")
-    split = split or next(iter(sorted(sets[split_set]["splits"])), None)
-    if split not in sets[split_set]["splits"]:
-        raise click.ClickException(f"no split {split!r} in {split_set}; have "
-                                   f"{sorted(sets[split_set]['splits'])}")
+    if split_set is None:
+        raise click.ClickException(f"{directory}: the manifest lists no split set")
+    try:
+        split_set = split_set_name(manifest, split_set, directory)
+        split = split or next(iter(sorted(sets[split_set]["splits"])), None)
+        resolve_split(directory, split_set, split, manifest)
+    except UnknownSplitError as e:
+        raise click.ClickException(str(e))
     out = sheet or Path(f"contact_sheet_{manifest['dataset']}.png")
     try:
         contact_sheet(directory, manifest, split_set, split, samples, out)
     except ValueError as e:
         raise click.ClickException(str(e))
     click.echo(f"\ncontact sheet ({split_set}/{split}, {samples} samples): {out}")
+
+
+@main.command("index")
+@click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
+def index_command(directory: Path) -> None:
+    """Write the files readers use beside the shards of DIRECTORY, from its manifest.json.
+
+    DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Writes a wids
+    shard index <split-set>/<split>.wids.json per split (map-style random access) and README.md,
+    the Hugging Face dataset card (configs, features, licence, citations). Conversion writes both;
+    this is for folders converted by an older mvitac. No shard is read."""
+    from .shards.card import write_card
+    from .shards.validate import find_datasets
+    from .shards.wids_index import write_wids_indexes
+
+    datasets = find_datasets(directory)
+    if not datasets:
+        raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
+    for dataset_dir in datasets:
+        try:
+            manifest = read_manifest(dataset_dir)
+        except (FileNotFoundError, ValueError) as e:
+            raise click.ClickException(str(e))
+        indexes = write_wids_indexes(dataset_dir, manifest)
+        card = write_card(dataset_dir, manifest)
+        click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
 
 
 main.add_command(demo_command)

@@ -199,7 +199,9 @@ class IndexedSplit(Dataset):
 
     def __getitem__(self, index: int) -> dict:
         raw = self.wids[int(self.indices[index])]
-        fields = {k.lstrip("."): v for k, v in raw.items() if not k.startswith("__")}
+        # wids names fields ".vision.jpg" and hands out file-like views of the mapped tar
+        fields = {k.lstrip("."): v.read() if hasattr(v, "read") else bytes(v)
+                  for k, v in raw.items() if not k.startswith("__")}
         sample = self.maker({"__key__": raw["__key__"], **fields})
         assert sample is not None  # unlabelled samples are not indexed
         return sample

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Iterator
 
 from . import schema
-from .manifest import shard_paths
+from .resolve import resolve_splits
 
 
 def iter_meta(paths: list[Path]) -> Iterator[dict]:
@@ -45,11 +45,9 @@ def label_histograms(manifest: dict, metas) -> dict[str, Counter]:
 
 def summary_rows(dataset_dir: Path, manifest: dict):
     """(split set, split, shards, samples, episodes, histograms) per split."""
-    for set_name, entry in sorted(manifest["split_sets"].items()):
-        for split, info in sorted(entry["splits"].items()):
-            paths = shard_paths(dataset_dir, manifest, set_name, split)
-            hist = label_histograms(manifest, iter_meta(paths))
-            yield set_name, split, len(info["shards"]), info["count"], info["episodes"], hist
+    for split in resolve_splits(dataset_dir, manifest):  # counts from the manifest, labels read
+        hist = label_histograms(manifest, iter_meta(split.paths))
+        yield split.split_set, split.split, len(split.shards), split.count, split.episodes, hist
 
 
 def format_summary(dataset_dir: Path, manifest: dict) -> str:

@@ -12,6 +12,7 @@ from tqdm import tqdm
 from . import schema
 from .manifest import read_manifest
 from .reader import decode_image
+from .resolve import Shard, resolve_split
 from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
 
 MAX_PER_SHARD = 10  # sample-level problems reported per shard before summarising
@@ -48,10 +49,9 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
             seen_keys: set[str] = set()
             episodes[split] = set()
             count = 0
-            for shard in info["shards"]:
-                path = directory / shard["name"]
-                listed.add(shard["name"])
-                count += _check_shard(path, shard, manifest["dataset"], fields, seen_keys,
+            for shard in resolve_split(dataset_dir, set_name, split, manifest).shards:
+                listed.add(shard.path.name)
+                count += _check_shard(shard, manifest["dataset"], fields, seen_keys,
                                       episodes[split], problems)
                 bar.update(1)
             if count != info["count"]:
@@ -79,13 +79,15 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
     return problems
 
 
-def _check_shard(path: Path, shard: dict, dataset: str, fields: set[str], seen_keys: set[str],
+def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[str],
                  episodes: set[str], problems: list[Problem]) -> int:
-    """Check one shard; returns how many samples it holds."""
+    """Check one shard against its manifest entry (re-hashing it: that is what validate is for);
+    returns how many samples it holds."""
+    path = shard.path
     if not path.is_file():
         problems.append(Problem(str(path), "shard is missing"))
         return 0
-    if sha256_file(path) != shard["sha256"]:
+    if sha256_file(path) != shard.sha256:
         problems.append(Problem(str(path), "sha256 differs from the manifest (modified or "
                                            "corrupt)"))
     count, local = 0, []
@@ -99,8 +101,8 @@ def _check_shard(path: Path, shard: dict, dataset: str, fields: set[str], seen_k
     problems += local[:MAX_PER_SHARD]
     if len(local) > MAX_PER_SHARD:
         problems.append(Problem(str(path), f"... and {len(local) - MAX_PER_SHARD} more problems"))
-    if count != shard["count"]:
-        problems.append(Problem(str(path), f"{count} samples, manifest says {shard['count']}"))
+    if count != shard.count:
+        problems.append(Problem(str(path), f"{count} samples, manifest says {shard.count}"))
     return count
 
 

@@ -1,0 +1,159 @@
+"""``mvitac.data.load_split`` — the dataset API other projects use — and the wids indexes, on both
+datasets converted from synthetic raw data; expectations from the manifest and plain tarfile."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+import torch
+from click.testing import CliRunner
+from torch.utils.data import DataLoader
+
+from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
+from mvitac.cli import main
+from mvitac.data import UnknownSplitError, load_split
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("api")
+    return {"tag": convert_tag(root), "calandra": convert_calandra(root)}
+
+
+def splits_of(folder):
+    manifest = json.loads((folder / "manifest.json").read_text())
+    return [(s, sp, info["count"]) for s, e in manifest["split_sets"].items()
+            for sp, info in e["splits"].items()]
+
+
+def keys_of(loader):
+    return [k for batch in loader for k in batch["key"]]
+
+
+@pytest.mark.parametrize("name", ["tag", "calandra"])
+def test_every_split_batches_with_the_manifests_count(folders, name):
+    folder = folders[name]
+    for split_set, split, count in splits_of(folder):
+        ds = load_split(folder, split_set, split)
+        assert len(ds) == count
+        batches = list(DataLoader(ds, batch_size=8))
+        assert sum(len(b["key"]) for b in batches) == count
+        assert sorted(k for b in batches for k in b["key"]) == \
+            sorted(tar_samples(manifest_paths(folder, split_set, split)))
+        first = batches[0]
+        channels = 3 if name == "tag" else 6
+        assert first["tactile"].shape[:2] == (len(first["key"]), channels)
+        assert first["vision"].dtype == torch.float32 and first["vision"].shape[1] == 3
+        assert 0 <= float(first["vision"].min()) and float(first["vision"].max()) <= 1
+
+
+def test_task_labels_are_integers_and_null_labels_are_dropped_and_counted(folders):
+    folder = folders["tag"]
+    metas = tar_samples(manifest_paths(folder, "by_video", "train"))
+    null = sum(m["rough_smooth"] is None for m in metas.values())
+    assert 0 < null < len(metas)
+    ds = load_split(folder, "by-video", "train", task="rough_smooth", modalities=["tactile"])
+    assert len(ds) == len(metas) - null and ds.dropped == {"rough_smooth is null": null}
+    got = {}
+    for batch in DataLoader(ds, batch_size=5):
+        assert batch["label"].dtype == torch.int64 and "vision" not in batch
+        got.update(zip(batch["key"], batch["label"].tolist()))
+    assert got == {k: m["rough_smooth"] for k, m in metas.items() if m["rough_smooth"] is not None}
+
+
+def test_grasp_reads_the_during_phase_of_calandra(folders):
+    folder = folders["calandra"]
+    metas = tar_samples(manifest_paths(folder, "mvitac-40", "test_during"))
+    ds = load_split(folder, "mvitac-40", "test_during", task="grasp")
+    got = {k: int(label) for b in DataLoader(ds, batch_size=4) for k, label in zip(b["key"], b["label"])}
+    assert got == {k: m["success"] for k, m in metas.items()}
+    with pytest.raises(ValueError, match="reads the during phase only"):
+        load_split(folder, "mvitac-40", "train_after", task="grasp")
+
+
+def test_a_task_of_the_other_dataset_says_which_dataset_it_needs(folders):
+    with pytest.raises(ValueError, match=r"task grasp needs calandra shards .*holds tag shards "
+                                         r"\(Touch-and-Go\), whose tasks are: material"):
+        load_split(folders["tag"], "by_video", "train", task="grasp")
+    with pytest.raises(ValueError, match="task material needs tag shards"):
+        load_split(folders["calandra"], "mvitac-40", "train_during", task="material")
+
+
+def test_wrong_names_list_the_valid_ones(folders):
+    with pytest.raises(UnknownSplitError, match="no split set 'byvideo'.*by_video, official"):
+        load_split(folders["tag"], "byvideo", "train")
+    with pytest.raises(UnknownSplitError, match="no split 'training'.*: test, train$"):
+        load_split(folders["tag"], "by_video", "training")
+    assert len(load_split(folders["calandra"], "mvitac_40", "train_during")) == 12
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_ranks_and_workers_share_a_split_without_duplicates(folders, workers):
+    folder = folders["tag"]
+    expected = tar_samples(manifest_paths(folder, "official", "material_train"))
+    seen = []
+    for rank in range(3):
+        ds = load_split(folder, "official", "material_train", rank=rank, world_size=3,
+                        modalities=["tactile"])
+        keys = keys_of(DataLoader(ds, batch_size=4, num_workers=workers))
+        assert len(keys) == len(ds) > 0  # len() is this rank's share, from the manifest
+        seen += keys
+    assert sorted(seen) == sorted(expected)
+
+
+def test_shuffle_is_seeded_and_loses_nothing(folders):
+    folder = folders["tag"]
+    def order(seed, epoch=0):
+        ds = load_split(folder, "by_video", "train", shuffle=True, seed=seed, modalities=["tactile"])
+        ds.set_epoch(epoch)
+        return keys_of(DataLoader(ds, batch_size=10))
+    plain = keys_of(DataLoader(load_split(folder, "by_video", "train", modalities=["tactile"]),
+                               batch_size=10))
+    assert order(1) == order(1) and sorted(order(1)) == sorted(plain)
+    assert order(1) != plain and order(1) != order(1, epoch=1)
+
+
+def test_map_style_access_through_the_wids_index(folders):
+    folder = folders["tag"]
+    stream = load_split(folder, "by_video", "test", task="material")
+    indexed = load_split(folder, "by_video", "test", task="material", access="map")
+    assert len(indexed) == len(stream)
+    assert [indexed[i]["key"] for i in range(len(indexed))] == keys_of(DataLoader(stream, batch_size=7))
+    last = indexed[len(indexed) - 1]
+    assert isinstance(last["label"], int) and last["tactile"].shape[0] == 3
+    batch = next(iter(DataLoader(indexed, batch_size=6, shuffle=True)))
+    assert batch["vision"].shape[0] == 6 and batch["label"].dtype == torch.int64
+    assert not list(folder.rglob("*.lock"))  # read in place: nothing written into the folder
+
+
+def test_wids_reads_a_moved_folder_with_its_relative_index(folders, tmp_path):
+    import wids
+
+    moved = tmp_path / "copy" / "renamed_tag"
+    shutil.copytree(folders["tag"], moved)
+    for split_set, split, count in splits_of(moved):
+        index_path = moved / split_set / f"{split}.wids.json"
+        index = json.loads(index_path.read_text())
+        assert index["__kind__"] == "wids-shard-index-v1"
+        assert all("/" not in s["url"] for s in index["shardlist"])
+        ds = wids.ShardListDataset(str(index_path), transformations=[],
+                                   cache_dir=str(tmp_path / "wids-cache"))
+        assert len(ds) == count
+        keys = [ds[i]["__key__"] for i in range(len(ds))]
+        assert keys == list(tar_samples(manifest_paths(moved, split_set, split)))
+
+
+def test_index_command_rewrites_the_reader_files_of_an_older_folder(folders, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(folders["calandra"], old / "calandra")
+    written = {p.relative_to(old): p.read_bytes() for p in (old / "calandra").rglob("*")
+               if p.name.endswith(".wids.json") or p.name == "README.md"}
+    assert len(written) == 7
+    for path in written:
+        (old / path).unlink()
+    result = CliRunner().invoke(main, ["index", str(old)])
+    assert result.exit_code == 0, result.output
+    assert "6 wids indexes, README.md" in result.output
+    assert {p: (old / p).read_bytes() for p in written} == written
