@@ -10,6 +10,13 @@ from ..options import ConvertOptions, common_options
 from .convert import SOURCES, SPLIT_SETS, convert_tag
 
 
+class SplitSetChoice(click.Choice):
+    """The folder's spelling (by_video) is the option's; by-video is accepted too."""
+
+    def convert(self, value, param, ctx):
+        return super().convert(str(value).replace("-", "_"), param, ctx)
+
+
 @click.command("tag")
 @click.argument("raw_root", type=click.Path(path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
@@ -20,9 +27,10 @@ from .convert import SOURCES, SPLIT_SETS, convert_tag
               help="Read video.mp4/gelsight.mp4, or the extracted video_frame/ and "
                    "gelsight_frame/ JPEGs (passed through untouched); auto uses the folders "
                    "where both exist.")
-@click.option("--split-set", type=click.Choice(tuple(SPLIT_SETS)), default="all",
+@click.option("--split-set", type=SplitSetChoice(tuple(SPLIT_SETS)), default="all",
               show_default=True,
-              help="official (the authors' lists), by-video (leakage-free), or all.")
+              help="official (the authors' lists), by_video (leakage-free; by-video works too), "
+                   "or all.")
 @common_options
 def tag_command(raw_root: Path, out: Path, split_dir: Path, source: str, split_set: str,
                 opts: ConvertOptions) -> None:

@@ -26,7 +26,7 @@ from .labels import hard_soft
 
 DATASET = "tag"
 SOURCES = ("auto", "video", "frames")
-SPLIT_SETS = {"official": ("official",), "by-video": ("by_video",), "all": ("official", "by_video")}
+SPLIT_SETS = {"official": ("official",), "by_video": ("by_video",), "all": ("official", "by_video")}
 OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
 BY_VIDEO_FILE = "tag/by_video.json"
 STAGING_MARKER = "tag-options.json"
@@ -136,6 +136,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/)."""
     if source not in SOURCES:
         raise click.BadParameter(f"--source must be one of {', '.join(SOURCES)}")
+    split_set = split_set.replace("-", "_")  # by-video is by_video, the folder's name
     if split_set not in SPLIT_SETS:
         raise click.BadParameter(f"--split-set must be one of {', '.join(SPLIT_SETS)}")
     dataset_dir = schema.dataset_dir(out, DATASET)

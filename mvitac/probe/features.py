@@ -32,6 +32,7 @@ from tqdm import tqdm
 from ..augment import resize_size, test_transform
 from ..shards import schema
 from ..shards.reader import decode_sample, tactile_image
+from ..shards.resolve import manifest_count, shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
 from .config import ProbeError
 from .tasks import Task
@@ -57,10 +58,14 @@ def is_remote(url: str) -> bool:
 
 
 def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
-    """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards."""
+    """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards. A shard its dataset's
+    manifest lists takes the manifest's sha256 (``mvitac validate`` checks it) instead of being
+    re-hashed."""
     out = []
-    for url in urls:
-        if is_remote(url):
+    for url, listed in zip(urls, shards_of_urls([str(u) for u in urls])):
+        if listed is not None and listed.path.is_file():
+            out.append({"url": str(url), "sha256": listed.sha256})
+        elif is_remote(url):
             out.append({"url": url, "sha256": None})
         elif not Path(url).is_file():
             raise ProbeError(f"no shard at {url}")
@@ -70,7 +75,10 @@ def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
 
 
 def count_samples(urls: Sequence[str]) -> int | None:
-    """Samples in local shards, from the tar headers (for the progress bar)."""
+    """Samples in the shards, from their manifest or the tar headers (for the progress bar)."""
+    known = manifest_count([str(u) for u in urls])
+    if known is not None:
+        return known
     if any(is_remote(u) for u in urls):
         return None
     total = 0

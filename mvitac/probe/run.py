@@ -15,13 +15,14 @@ import numpy as np
 
 from .. import __version__
 from ..shards.reader import expand_urls
+from ..shards.resolve import dataset_of_urls
 from ..shards.tario import write_bytes_atomic
 from . import evaluate
 from .backbones import assert_unchanged, resolve_encoders, snapshot
 from .config import ProbeConfig, ProbeError, resolve_device
 from .features import load_features, shard_fingerprints
 from .linear import LinearOptions, predict, train_linear
-from .tasks import check_modality, get_task, task_labels
+from .tasks import check_dataset, check_modality, get_task, task_labels
 from .validation import carve_validation
 
 RESULTS = "results.json"
@@ -82,6 +83,11 @@ def probe(config: ProbeConfig) -> dict:
     if not config.seeds:
         raise ProbeError("--seeds: give at least one seed")
     train_urls, test_urls = expand(config.train, "train"), expand(config.test, "test")
+    for dataset, folder in dataset_of_urls(train_urls + test_urls).items():
+        try:
+            check_dataset(task, dataset, folder)
+        except ValueError as exc:
+            raise ProbeError(str(exc)) from None
     device = resolve_device(config.device)
     prints = {"train": shard_fingerprints(train_urls), "test": shard_fingerprints(test_urls)}
     shared = {f["sha256"] for f in prints["train"]} & {f["sha256"] for f in prints["test"]} - {None}

@@ -57,7 +57,8 @@ def check_dataset(task: Task, dataset: str, where: object) -> None:
     if dataset != task.dataset:
         others = ", ".join(t.name for t in TASKS.values() if t.dataset == dataset) or "none"
         raise ValueError(f"task {task.name} needs {task.dataset} shards "
-                         f"({DATASET_NAMES.get(task.dataset, task.dataset)}); {where} holds "
+                         f"({DATASET_NAMES.get(task.dataset, task.dataset)}: "
+                         f"{', '.join(task.tactile_fields)}); {where} holds "
                          f"{dataset} shards ({DATASET_NAMES.get(dataset, dataset)}), whose tasks "
                          f"are: {others}")
 

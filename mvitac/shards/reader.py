@@ -103,7 +103,10 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
             if "://" in item or item.startswith("pipe:"):
                 urls.append(item)
             elif os.path.isdir(item):
-                urls.extend(sorted(str(p) for p in Path(item).glob("*.tar")))
+                found = sorted(str(p) for p in Path(item).glob("*.tar"))
+                if not found and (Path(item) / schema.MANIFEST).is_file():
+                    raise FileNotFoundError(dataset_folder_hint(Path(item)))
+                urls.extend(found)
             elif any(c in item for c in "*?["):
                 urls.extend(sorted(glob.glob(item)))
             else:
@@ -111,6 +114,23 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
     if not urls:
         raise FileNotFoundError(f"no shards match {list(specs)!r}")
     return urls
+
+
+def dataset_folder_hint(folder: Path) -> str:
+    """The error for a dataset folder given where shards are expected: its split folders."""
+    import json
+
+    try:
+        sets = json.loads((folder / schema.MANIFEST).read_text()).get("split_sets", {})
+    except (OSError, ValueError):
+        sets = {}
+    listed = "; ".join(f"{name}/ ({', '.join(sorted(e.get('splits', {})))})"
+                       for name, e in sorted(sets.items()))
+    example = next((f"{folder}/{name}/{split}-*.tar" for name, e in sorted(sets.items())
+                    for split in sorted(e.get("splits", {})) if "train" in split.split("_")),
+                   f"{folder}/<split-set>/<split>-*.tar")
+    return (f"{folder} is a dataset folder; its shards are in its split-set folders: "
+            f"{listed or 'none listed'}. Pass one split's shards, e.g. '{example}'")
 
 
 def _worker_seed() -> int:

@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader, get_worker_info
 
 from ..augment import random_view_transform, resize_transform
 from ..shards import schema, shard_pipeline, tactile_image
+from ..shards.resolve import manifest_count
 
 IMAGE_FIELDS = (schema.VISION, schema.TACTILE, schema.TACTILE_LEFT, schema.TACTILE_RIGHT)
 
@@ -75,7 +76,11 @@ def detect_tactile_channels(urls: Sequence[str]) -> int:
 
 
 def count_samples(urls: Sequence[str]) -> int | None:
-    """Samples in local shards (distinct keys, from the tar headers only); None for remote URLs."""
+    """Samples in the shards: from their manifest when it lists them all, else from the tar
+    headers (distinct keys); None for remote URLs."""
+    known = manifest_count(urls)  # the dataset's manifest vouches for its shards' counts
+    if known is not None:
+        return known
     if any("://" in u or u.startswith("pipe:") for u in urls):
         return None
     total = 0
