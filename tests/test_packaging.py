@@ -21,6 +21,7 @@ def test_wheel_contains_packages_and_split_files(tmp_path):
         assert f"mvitac_splits/{rel.as_posix()}" in names
     for module in ("mvitac/shards/schema.py", "mvitac/cli.py", "converters/engine.py"):
         assert module in names
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     assert "mvitac = mvitac.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
 
