@@ -8,6 +8,7 @@ from .manifest import (SkipLog, add_split, new_manifest, read_manifest, shard_pa
                        write_manifest)
 from .reader import (UnsafeFieldError, decode_field, decode_image, decode_sample, expand_urls,
                      read_split, shard_pipeline, stack_tactile, tactile_image)
+from .resolve import Shard, Split, UnknownSplitError, resolve_split, resolve_splits
 from .tario import Sample, TarWriter, iter_tar_samples, sha256_file
 from .writer import FragmentStore, ShardInfo, encode_meta, make_sample, pack_split, plan_shards
 
@@ -16,5 +17,6 @@ __all__ = [
     "write_manifest", "UnsafeFieldError", "decode_field", "decode_image", "decode_sample",
     "expand_urls", "read_split", "shard_pipeline", "stack_tactile", "tactile_image", "Sample",
     "TarWriter", "iter_tar_samples", "sha256_file", "FragmentStore", "ShardInfo", "encode_meta",
-    "make_sample", "pack_split", "plan_shards",
+    "make_sample", "pack_split", "plan_shards", "Shard", "Split", "UnknownSplitError",
+    "resolve_split", "resolve_splits",
 ]
