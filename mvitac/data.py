@@ -16,13 +16,16 @@ through the split's wids index (use a ``DistributedSampler`` under DDP).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 import os
 import random
 import shutil
 import tempfile
 import weakref
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -31,7 +34,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from .probe.tasks import Task, check_dataset, get_task
+from .probe.tasks import Task, check_dataset, get_task, task_labels
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, tactile_image
@@ -64,8 +67,7 @@ class SampleMaker:
             if label is None:
                 return None
             out["label"] = int(label)
-        decoded = decode_sample({k: v for k, v in raw.items() if k in self.fields or k == "__key__"},
-                                self.fields)
+        decoded = decode_sample(raw, self.fields)  # refuses unsafe members, decodes only fields
         for modality in self.modalities:
             image = decoded[schema.VISION] if modality == "vision" else tactile_image(decoded)
             fn = self.transform.get(modality, to_tensor) if isinstance(self.transform, dict) \
@@ -83,23 +85,19 @@ class Labelled:
 
 
 def labelled_positions(split: Split, task: Task) -> Labelled:
-    """Read the json members once (images are skipped) to find the samples with a label."""
-    positions, null = [], 0
+    """Read the json members once (images are skipped) to find the samples with a label; a
+    missing label key or a value outside the task's classes is an error (``task_labels``)."""
+    positions, dropped = [], Counter()
     for shard in split.shards:
-        keep = []
-        for i, meta in enumerate(iter_meta([shard.path])):
-            if task.label not in meta:
-                raise ValueError(f"sample {meta.get('key')!r} in {shard.path} has no "
-                                 f"{task.label!r} label: task {task.name} needs {task.dataset} shards")
-            if task.phase is not None and meta.get("phase") != task.phase:
-                raise ValueError(f"{split.name} holds phase {meta.get('phase')!r}; task {task.name} "
-                                 f"reads the {task.phase} phase only (a *_{task.phase} split)")
-            if meta[task.label] is None:
-                null += 1
-            else:
-                keep.append(i)
+        metas = list(iter_meta([shard.path]))
+        phases = {m.get("phase") for m in metas} - {task.phase}
+        if task.phase is not None and phases:
+            raise ValueError(f"{split.name} holds phase {sorted(map(str, phases))[0]!r}; task "
+                             f"{task.name} reads the {task.phase} phase only (a *_{task.phase} split)")
+        keep, _, excluded = task_labels(metas, task, f" in {shard.path}")
         positions.append(keep)
-    return Labelled(positions, {f"{task.label} is null": null} if null else {})
+        dropped.update(excluded)
+    return Labelled(positions, dict(dropped))
 
 
 def rank_and_world(rank: int | None = None, world_size: int | None = None) -> tuple[int, int]:
@@ -186,8 +184,9 @@ class IndexedSplit(Dataset):
             raise FileNotFoundError(f"no wids index {split.wids_index}: run 'mvitac index "
                                     f"{split.dataset_dir}' (folders converted before mvitac wrote one)")
         self.split, self.maker = split, maker
-        self.wids = wids.ShardListDataset(str(split.wids_index), localname=_ReadInPlace(),
-                                          transformations=[])
+        with contextlib.redirect_stderr(io.StringIO()):  # wids prints a banner on every open
+            self.wids = wids.ShardListDataset(str(split.wids_index), localname=_ReadInPlace(),
+                                              transformations=[])
         starts = np.cumsum([0] + [s.count for s in split.shards])
         self.indices = (np.concatenate([np.asarray(p, dtype=np.int64) + starts[i]
                                         for i, p in enumerate(labelled.positions)])

@@ -32,9 +32,14 @@ def keys_of(loader):
     return [k for batch in loader for k in batch["key"]]
 
 
+PAIRS = {"tag": [("by_video", "train", "test"), ("official", "rough_train", "rough_test")],
+         "calandra": [("mvitac-40", f"train_{p}", f"test_{p}") for p in ("before", "during", "after")]}
+
+
 @pytest.mark.parametrize("name", ["tag", "calandra"])
 def test_every_split_batches_with_the_manifests_count(folders, name):
     folder = folders[name]
+    keys = {}
     for split_set, split, count in splits_of(folder):
         ds = load_split(folder, split_set, split)
         assert len(ds) == count
@@ -47,6 +52,20 @@ def test_every_split_batches_with_the_manifests_count(folders, name):
         assert first["tactile"].shape[:2] == (len(first["key"]), channels)
         assert first["vision"].dtype == torch.float32 and first["vision"].shape[1] == 3
         assert 0 <= float(first["vision"].min()) and float(first["vision"].max()) <= 1
+        keys[(split_set, split)] = {k for b in batches for k in b["key"]}
+    for split_set, train, test in PAIRS[name]:
+        assert keys[(split_set, train)] and not keys[(split_set, train)] & keys[(split_set, test)]
+
+
+def test_rank_and_world_size_from_the_environment(folders, monkeypatch):
+    monkeypatch.setenv("RANK", "1")
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    folder = folders["tag"]
+    manifest = json.loads((folder / "manifest.json").read_text())
+    shards = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]
+    ds = load_split(folder, "by_video", "train", modalities=["tactile"])
+    assert len(ds) == sum(s["count"] for s in shards[1::2])
+    assert len(keys_of(DataLoader(ds, batch_size=16))) == len(ds)
 
 
 def test_task_labels_are_integers_and_null_labels_are_dropped_and_counted(folders):

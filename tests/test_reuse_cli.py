@@ -44,6 +44,9 @@ def test_a_dataset_folder_given_to_mvitac_train_lists_its_split_folders(folders,
     assert "by_video/ (test, train); official/ (material_test, material_train, rough_test, " \
            "rough_train)" in error
     assert f"'{tag}/by_video/train-*.tar'" in error
+    assert train_main([str(tag.parent), "--out", str(tmp_path / "r"), "--steps", "1"]) == 1
+    error = capsys.readouterr().err.strip()
+    assert "holds dataset folders (calandra/, tag/), not shards" in error, error
 
 
 def test_a_calandra_task_on_tag_shards_names_the_dataset_it_needs(folders, tmp_path):

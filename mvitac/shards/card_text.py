@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from . import schema
+
 MVITAC_BIBTEX = """@inproceedings{dave2024mvitac,
   title     = {Multimodal Visual-Tactile Representation Learning through Self-Supervised Contrastive Pre-Training},
   author    = {Dave, Vedant and Lygerakis, Fotios and Rueckert, Elmar},
@@ -130,8 +132,12 @@ def body_lines(manifest: dict, configs) -> list[str]:
     lines += _load_lines(manifest, configs) + ["", "## Fields", "",
                                                "Per sample: " + ", ".join(
                                                    f"`{f}`" for f in manifest["fields"]), ""]
+    types = schema.JSON_TYPES.get(manifest["dataset"], {})
     for name, vocab in sorted(manifest["labels"].items()):
-        lines.append(f"- `{name}`: " + ", ".join(f"{i} = {v}" for i, v in enumerate(vocab)))
+        if types.get(name) == "string":  # stored as its name, e.g. "during"
+            lines.append(f"- `{name}` (text): " + ", ".join(vocab))
+        else:
+            lines.append(f"- `{name}`: " + ", ".join(f"{i} = {v}" for i, v in enumerate(vocab)))
     lines += ["", "A label unknown for a sample is `null`.", ""]
     skipped = manifest.get("skipped", {}).get("counts", {})
     lines += [f"Skipped inputs: {sum(skipped.values()):,}"]

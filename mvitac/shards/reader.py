@@ -104,8 +104,9 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
                 urls.append(item)
             elif os.path.isdir(item):
                 found = sorted(str(p) for p in Path(item).glob("*.tar"))
-                if not found and (Path(item) / schema.MANIFEST).is_file():
-                    raise FileNotFoundError(dataset_folder_hint(Path(item)))
+                hint = None if found else dataset_folder_hint(Path(item))
+                if hint:
+                    raise FileNotFoundError(hint)
                 urls.extend(found)
             elif any(c in item for c in "*?["):
                 urls.extend(sorted(glob.glob(item)))
@@ -116,9 +117,17 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
     return urls
 
 
-def dataset_folder_hint(folder: Path) -> str:
-    """The error for a dataset folder given where shards are expected: its split folders."""
+def dataset_folder_hint(folder: Path) -> str | None:
+    """The error for a dataset folder (or a folder of datasets) given where shards are expected:
+    what is inside and an example of what to pass; None for any other folder."""
     import json
+
+    if not (folder / schema.MANIFEST).is_file():
+        inside = sorted(p.name for p in folder.iterdir() if (p / schema.MANIFEST).is_file())
+        if not inside:
+            return None
+        return (f"{folder} holds dataset folders ({', '.join(n + '/' for n in inside)}), not shards; "
+                f"pass one split's shards, e.g. '{folder}/{inside[0]}/<split-set>/<split>-*.tar'")
 
     try:
         sets = json.loads((folder / schema.MANIFEST).read_text()).get("split_sets", {})
