@@ -12,6 +12,8 @@ from click.testing import CliRunner
 from torch.utils.data import DataLoader
 
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
+from converters.calandra.cli import calandra_command
+from converters.engine import merge_parts
 from mvitac.cli import main
 from mvitac.data import UnknownSplitError, load_split
 
@@ -176,3 +178,43 @@ def test_index_command_rewrites_the_reader_files_of_an_older_folder(folders, tmp
     assert result.exit_code == 0, result.output
     assert "6 wids indexes, README.md" in result.output
     assert {p: (old / p).read_bytes() for p in written} == written
+
+
+def test_card_and_indexes_come_before_the_manifest_and_after_a_merge(tmp_path, monkeypatch):
+    import converters.engine as engine
+    from converters.calandra.convert import merge_extras
+
+    seen = []
+    real = engine.write_manifest
+
+    def spy(dataset_dir, manifest, name="manifest.json"):
+        seen.append((name, (dataset_dir / "README.md").is_file(),
+                     len(list(dataset_dir.rglob("*.wids.json")))))
+        return real(dataset_dir, manifest, name)
+
+    monkeypatch.setattr(engine, "write_manifest", spy)
+    folder = convert_calandra(tmp_path / "whole")
+    assert seen == [("manifest.json", True, 6)]  # the commit record is written last
+    # job-array parts: neither card nor indexes until the merge writes them with merged counts
+    seen.clear()
+    raw = tmp_path / "whole" / "raw_calandra"
+    for part in ("0", "1"):
+        result = CliRunner().invoke(calandra_command, [
+            str(raw), str(tmp_path / "parts"), "--split", "mvitac-40", "--shard-max-count", "5",
+            "--resize", "32", "--num-parts", "2", "--part", part])
+        assert result.exit_code == 0, result.output
+    merged_dir = tmp_path / "parts" / "calandra"
+    assert not (merged_dir / "README.md").exists() and not list(merged_dir.rglob("*.wids.json"))
+    merge_parts(merged_dir, {"calandra": merge_extras})
+    assert seen[-1] == ("manifest.json", True, 6)
+    for split_set, split, count in splits_of(folder):
+        index = json.loads((merged_dir / split_set / f"{split}.wids.json").read_text())
+        assert sum(s["nsamples"] for s in index["shardlist"]) == count
+        assert len(load_split(merged_dir, split_set, split, access="map")) == count
+
+
+def test_a_transform_per_modality(folders):
+    ds = load_split(folders["tag"], "by_video", "test",
+                    transform={"vision": lambda image: torch.tensor(image.shape)})
+    sample = next(iter(ds))
+    assert sample["vision"].tolist() == [24, 32, 3] and sample["tactile"].shape == (3, 24, 32)
