@@ -218,3 +218,20 @@ def test_a_transform_per_modality(folders):
                     transform={"vision": lambda image: torch.tensor(image.shape)})
     sample = next(iter(ds))
     assert sample["vision"].tolist() == [24, 32, 3] and sample["tactile"].shape == (3, 24, 32)
+
+
+def test_validate_flags_a_stale_wids_index(folders, tmp_path):
+    from mvitac.shards.validate import validate_dataset
+
+    copy = tmp_path / "tag"
+    shutil.copytree(folders["tag"], copy)
+    assert validate_dataset(copy, progress=False) == []
+    index_path = copy / "by_video" / "test.wids.json"
+    index = json.loads(index_path.read_text())
+    index["shardlist"][0]["nsamples"] += 1
+    index_path.write_text(json.dumps(index))
+    problems = validate_dataset(copy, progress=False)
+    assert [str(p) for p in problems] == [f"{index_path}: wids index differs from the manifest "
+                                          "(run 'mvitac index')"]
+    assert CliRunner().invoke(main, ["index", str(copy)]).exit_code == 0
+    assert validate_dataset(copy, progress=False) == []

@@ -14,6 +14,7 @@ from .manifest import read_manifest
 from .reader import decode_image
 from .resolve import Shard, resolve_split
 from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
+from .wids_index import wids_index
 
 MAX_PER_SHARD = 10  # sample-level problems reported per shard before summarising
 
@@ -49,7 +50,9 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
             seen_keys: set[str] = set()
             episodes[split] = set()
             count = 0
-            for shard in resolve_split(dataset_dir, set_name, split, manifest).shards:
+            resolved = resolve_split(dataset_dir, set_name, split, manifest)
+            problems += _check_wids_index(resolved)
+            for shard in resolved.shards:
                 listed.add(shard.path.name)
                 count += _check_shard(shard, manifest["dataset"], fields, seen_keys,
                                       episodes[split], problems)
@@ -77,6 +80,20 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
             problems.append(Problem(str(folder), "shards of a split set the manifest does not "
                                                  "list (left by an earlier run?)"))
     return problems
+
+
+def _check_wids_index(split) -> list[Problem]:
+    """A wids index that no longer matches the manifest (a folder converted by an older mvitac
+    has none, which is fine: ``mvitac index`` writes it)."""
+    path = split.wids_index
+    if not path.is_file():
+        return []
+    try:
+        stale = json.loads(path.read_text()) != wids_index(split)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        stale = True
+    return [Problem(str(path), "wids index differs from the manifest (run 'mvitac index')")] \
+        if stale else []
 
 
 def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[str],
