@@ -58,7 +58,8 @@ def validate_command(directory: Path, quiet: bool) -> None:
 
     DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Checks
     sha256 and sample counts, that every sample has the manifest's fields, that images decode,
-    that keys are unique and that splits declared disjoint share no episode (video or object).
+    that keys are unique, that splits declared disjoint share no episode (video or object) and
+    that the wids indexes match the manifest.
     Exits with status 1 and names every bad shard or sample."""
     from .shards.validate import find_datasets, validate_dataset
 
