@@ -235,3 +235,17 @@ def test_validate_flags_a_stale_wids_index(folders, tmp_path):
                                           "(run 'mvitac index')"]
     assert CliRunner().invoke(main, ["index", str(copy)]).exit_code == 0
     assert validate_dataset(copy, progress=False) == []
+
+
+def test_read_split_has_the_manifests_length_and_names_valid_splits(folders):
+    from mvitac.shards import read_split
+
+    folder = folders["tag"]
+    split = read_split(folder, "by-video", "test")
+    assert len(split) == len(list(split)) == count_of(folder, "by_video", "test")
+    with pytest.raises(UnknownSplitError, match="no split 'val'.*: test, train$"):
+        read_split(folder, "by_video", "val")
+
+
+def count_of(folder, split_set, split):
+    return json.loads((folder / "manifest.json").read_text())["split_sets"][split_set]["splits"][split]["count"]

@@ -216,9 +216,11 @@ def shard_pipeline(
 
 
 def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[str] | None = None):
-    """Iterate one split of a converted dataset in manifest order, decoded (no shuffling)."""
-    from .manifest import read_manifest, shard_paths
+    """Iterate one split of a converted dataset in manifest order, decoded (no shuffling); its
+    ``len()`` is the manifest's count. For PyTorch training or evaluation (tensors, integer
+    labels, DDP) use ``mvitac.data.load_split``."""
+    from .resolve import resolve_split
 
-    manifest = read_manifest(dataset_dir)
-    paths = [str(p) for p in shard_paths(dataset_dir, manifest, split_set, split)]
-    return shard_pipeline(paths, fields=fields, split_by_node=False)
+    resolved = resolve_split(dataset_dir, split_set, split)
+    return shard_pipeline(resolved.urls, fields=fields, split_by_node=False).with_length(
+        resolved.count, silent=True)
