@@ -24,6 +24,7 @@ from tqdm import tqdm
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
 from mvitac.shards.manifest import retract_manifest, retracted_path, write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
+from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
 
 from .options import ConvertOptions
@@ -272,8 +273,9 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
                 add_split(manifest, set_name, split, shards, [e for *_, e in entries],
                           disjoint=spec.get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
-    if opts.num_parts == 1:
+    if opts.num_parts == 1:  # the card and indexes first: manifest.json is the commit record
         write_card(dataset_dir, manifest)
+        write_wids_indexes(dataset_dir, manifest)
     _commit_manifest(dataset_dir, manifest, manifest_name(opts))
     if not opts.keep_staging:
         store.remove()
@@ -388,6 +390,7 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
                      for n, e in merged["split_sets"].items()}, merged["skipped"],
                     allow_empty_splits)
     write_card(dataset_dir, merged)
+    write_wids_indexes(dataset_dir, merged)
     _commit_manifest(dataset_dir, merged, schema.MANIFEST)
     return merged
 

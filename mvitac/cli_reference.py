@@ -20,8 +20,10 @@ def _commands():
 
 
 def _walk(name: str, command: click.Command, parent: click.Context | None = None):
-    ctx = click.Context(command, info_name=name, parent=parent, terminal_width=100,
-                        max_content_width=100)
+    # the command's own context settings (e.g. -h as well as --help), as when it runs: click
+    # caches the help option per command, so a rendering without them depends on test order
+    settings = {"terminal_width": 100, "max_content_width": 100, **command.context_settings}
+    ctx = click.Context(command, info_name=name, parent=parent, **settings)
     yield ctx.command_path, command.get_help(ctx)
     if isinstance(command, click.Group):
         for sub in command.list_commands(ctx):

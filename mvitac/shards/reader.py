@@ -103,7 +103,11 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
             if "://" in item or item.startswith("pipe:"):
                 urls.append(item)
             elif os.path.isdir(item):
-                urls.extend(sorted(str(p) for p in Path(item).glob("*.tar")))
+                found = sorted(str(p) for p in Path(item).glob("*.tar"))
+                hint = None if found else dataset_folder_hint(Path(item))
+                if hint:
+                    raise FileNotFoundError(hint)
+                urls.extend(found)
             elif any(c in item for c in "*?["):
                 urls.extend(sorted(glob.glob(item)))
             else:
@@ -111,6 +115,31 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
     if not urls:
         raise FileNotFoundError(f"no shards match {list(specs)!r}")
     return urls
+
+
+def dataset_folder_hint(folder: Path) -> str | None:
+    """The error for a dataset folder (or a folder of datasets) given where shards are expected:
+    what is inside and an example of what to pass; None for any other folder."""
+    import json
+
+    if not (folder / schema.MANIFEST).is_file():
+        inside = sorted(p.name for p in folder.iterdir() if (p / schema.MANIFEST).is_file())
+        if not inside:
+            return None
+        return (f"{folder} holds dataset folders ({', '.join(n + '/' for n in inside)}), not shards; "
+                f"pass one split's shards, e.g. '{folder}/{inside[0]}/<split-set>/<split>-*.tar'")
+
+    try:
+        sets = json.loads((folder / schema.MANIFEST).read_text()).get("split_sets", {})
+    except (OSError, ValueError):
+        sets = {}
+    listed = "; ".join(f"{name}/ ({', '.join(sorted(e.get('splits', {})))})"
+                       for name, e in sorted(sets.items()))
+    example = next((f"{folder}/{name}/{split}-*.tar" for name, e in sorted(sets.items())
+                    for split in sorted(e.get("splits", {})) if "train" in split.split("_")),
+                   f"{folder}/<split-set>/<split>-*.tar")
+    return (f"{folder} is a dataset folder; its shards are in its split-set folders: "
+            f"{listed or 'none listed'}. Pass one split's shards, e.g. '{example}'")
 
 
 def _worker_seed() -> int:
@@ -187,9 +216,11 @@ def shard_pipeline(
 
 
 def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[str] | None = None):
-    """Iterate one split of a converted dataset in manifest order, decoded (no shuffling)."""
-    from .manifest import read_manifest, shard_paths
+    """Iterate one split of a converted dataset in manifest order, decoded (no shuffling); its
+    ``len()`` is the manifest's count. For PyTorch training or evaluation (tensors, integer
+    labels, DDP) use ``mvitac.data.load_split``."""
+    from .resolve import resolve_split
 
-    manifest = read_manifest(dataset_dir)
-    paths = [str(p) for p in shard_paths(dataset_dir, manifest, split_set, split)]
-    return shard_pipeline(paths, fields=fields, split_by_node=False)
+    resolved = resolve_split(dataset_dir, split_set, split)
+    return shard_pipeline(resolved.urls, fields=fields, split_by_node=False).with_length(
+        resolved.count, silent=True)

@@ -128,7 +128,7 @@ def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, r
     return paths
 
 
-@click.command("calandra")
+@click.command("calandra", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--files", default=3, show_default=True, type=click.IntRange(1, 999),
               help="Number of calandra_corl2017_NNN.h5 files.")

@@ -164,7 +164,7 @@ def _parse_size(ctx, param, value: str) -> tuple[int, int]:
     return width, height
 
 
-@click.command("tag")
+@click.command("tag", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--videos", type=click.IntRange(min=2), default=12, show_default=True,
               help="Number of videos (scenes).")
