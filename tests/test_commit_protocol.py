@@ -78,6 +78,12 @@ def test_crash_during_reconversion_never_exposes_mixed_shards(tmp_path, monkeypa
     assert result.exit_code == 1 and "conversion in progress or interrupted" in result.output
     assert "Traceback" not in result.output
 
+    # the trainer's and the probe's shard lookup refuse the folder's loose shards too
+    from mvitac.shards.resolve import manifest_count
+    loose = sorted(str(p) for p in (out / "tag" / "by_video").glob("train-*.tar"))
+    with pytest.raises(FileNotFoundError, match="conversion in progress or interrupted"):
+        manifest_count(loose)
+
     # The rerun finishes byte-identical to an uninterrupted run; so does going back to the old
     # options afterwards (a rerun with other flags).
     assert hashes(convert(out, new_opts)) == new

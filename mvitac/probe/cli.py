@@ -70,7 +70,7 @@ def main(encoders, train, test, task, modality, out, seeds, epochs, lr, batch_si
         device=device, workers=workers, extract_batch_size=extract_batch_size, progress=not quiet)
     try:
         results = probe(config)
-    except ProbeError as exc:
+    except (ProbeError, FileNotFoundError) as exc:  # e.g. shards of an unfinished conversion
         raise click.ClickException(str(exc)) from None
     acc = results["accuracy"]
     click.echo(f"{results['method']} | {modality} | {task}: top-1 {100 * acc['mean']:.1f} "

@@ -119,7 +119,9 @@ def dataset_of_urls(urls: Sequence[str]) -> dict[str, str]:
 
 
 def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None]]:
-    from .manifest import read_manifest
+    """Raises FileNotFoundError for a shard of a dataset folder whose conversion is in progress or
+    was interrupted: its shards may be of two runs at once."""
+    from .manifest import conversion_unfinished, read_manifest
 
     manifests: dict[Path, dict | None] = {}
     found = []
@@ -133,6 +135,8 @@ def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None]]:
             try:
                 manifests[dataset_dir] = read_manifest(dataset_dir)
             except (FileNotFoundError, ValueError, OSError):
+                if conversion_unfinished(dataset_dir):
+                    raise
                 manifests[dataset_dir] = None
         manifest = manifests[dataset_dir]
         found.append((manifest, _listed(manifest, path)))
