@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .model import build_backbone
+from .backbones import InitError, build_backbone, imagenet_backbone
 from .shards.tario import atomic_path
 
 ENCODERS_FORMAT = 1
@@ -86,3 +86,21 @@ def load_encoders(path: Path, map_location: str | torch.device = "cpu"
         _load_strict(net, payload[modality], f"{path} [{modality}]")
         backbones.append(net.eval())
     return backbones[0], backbones[1], dict(meta)
+
+
+def initial_backbone(init: str, arch: str, in_channels: int, modality: str) -> nn.Module:
+    """A backbone for ``init`` = "random", "imagenet" or the path of an exported encoders.pt
+    (``modality`` = "vision" or "tactile" picks which of its two backbones)."""
+    if init == "random":
+        return build_backbone(arch, in_channels)
+    if init == "imagenet":
+        if arch != "resnet18":
+            raise InitError(f"--init imagenet needs the resnet18 backbone, not {arch!r}")
+        return imagenet_backbone(in_channels)
+    vision, tactile, meta = load_encoders(init)
+    backbone = vision if modality == "vision" else tactile
+    channels = meta[f"{modality}_channels"]
+    if meta["arch"] != arch or channels != in_channels:
+        raise InitError(f"{init}: its {modality} backbone is {meta['arch']} with {channels} "
+                        f"channels, this run needs {arch} with {in_channels}")
+    return backbone.train()  # load_encoders hands out eval-mode backbones (for probing)

@@ -5,6 +5,7 @@ import torch
 import torch.nn.functional as F
 import torchvision
 
+from mvitac import backbones
 from mvitac import model as model_mod
 from mvitac.encoders import EncoderLoadError, load_encoders, save_encoders
 from mvitac.model import (InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone,
@@ -63,9 +64,9 @@ def test_adapt_first_conv_repeats_the_rgb_filter_per_sensor_scaled():
 
 def test_imagenet_init_six_channels_matches_rgb_network_on_duplicated_sensors(monkeypatch):
     state = fake_imagenet_state()
-    monkeypatch.setattr(model_mod, "imagenet_state_dict", lambda: state)
-    rgb = model_mod.imagenet_backbone(3).eval()
-    six = model_mod.imagenet_backbone(6).eval()
+    monkeypatch.setattr(backbones, "imagenet_state_dict", lambda: state)
+    rgb = backbones.imagenet_backbone(3).eval()
+    six = backbones.imagenet_backbone(6).eval()
     torch.testing.assert_close(rgb.conv1.weight, state["conv1.weight"])
     torch.testing.assert_close(rgb.layer4[1].conv2.weight, state["layer4.1.conv2.weight"])
     image = torch.randn(2, 3, 32, 32)
