@@ -56,6 +56,25 @@ def init_distributed(device_preference: str = "auto") -> DistInfo:
     return DistInfo(rank, world_size, local_rank, device)
 
 
+def resolve_sync_bn(requested: bool | None, info: DistInfo) -> tuple[bool, str | None]:
+    """Whether BatchNorm runs as SyncBatchNorm, and a one-line warning when the default cannot
+    apply. ``requested`` None (the default) = on whenever more than one rank runs on CUDA: with
+    keys gathered across ranks, per-rank statistics let a query spot the keys of its own rank
+    (SimCLR's global BN, MoCo's shuffle BN and MoCo v3's SyncBN exist for this). torch's
+    SyncBatchNorm needs CUDA (NCCL); on gloo/CPU it stays off, with the warning."""
+    if not info.distributed:
+        return False, None
+    if info.device.type != "cuda":
+        if requested:
+            raise ValueError("--sync-bn needs CUDA (torch's SyncBatchNorm does not run on the CPU)")
+        if requested is None:
+            return False, (f"warning: BatchNorm statistics are per rank ({info.world_size} ranks on "
+                           "the CPU/gloo, where SyncBatchNorm cannot run): not equivalent to one "
+                           "process on the global batch")
+        return False, None
+    return requested is not False, None
+
+
 def shutdown() -> None:
     if dist.is_initialized():
         dist.destroy_process_group()

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import click
 
+from . import provenance
+from . import report_ordering as ordering
 from .shards.tario import write_bytes_atomic
 
 REPORT_FORMAT = 1
@@ -96,44 +98,83 @@ def _test_set(result: dict) -> list:
     return [s.get("sha256") or s.get("url") for s in result["test"]["shards"]]
 
 
-def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) -> dict | None:
-    """One table as json: rows with our cells (mean, std, n, source) and the paper's numbers."""
-    spec = TABLES[name]
-    tasks = list(spec["tasks"])
-    runs = [(p, r) for p, r in runs if r["task"] in tasks]
-    if not runs:
-        return None
-    cells, chance, test_sets = {}, {}, {}
+def _spread(r: dict) -> str:
+    n = r["accuracy"]["n"]
+    return (f"std over {n} linear-probe (classifier) seeds on one set of frozen encoders"
+            if n > 1 else "one classifier seed: no spread")
+
+
+def _cells_and_chance(runs, tasks):
+    """Our cells keyed (method, modality, provenance key, task), the chance rate per task."""
+    cells, chance, test_sets, provenances = {}, {}, {}, {}
     for path, r in runs:
-        slot = (r["method"], r["modality"], r["task"])
+        prov = provenance.of_result(r)
+        pkey = provenance.key(prov)
+        slot = (r["method"], r["modality"], pkey, r["task"])
         if slot in cells:
-            raise ReportError(f"two results for {r['method']} / {r['modality']} / {r['task']}: "
-                              f"{cells[slot]['source']} and {path} (give them distinct --method names)")
+            raise ReportError(f"two results for {r['method']} / {r['modality']} / {r['task']} "
+                              f"with the same provenance: {cells[slot]['source']} and {path} "
+                              "(give them distinct --method names)")
         first = test_sets.setdefault(r["task"], (path, _test_set(r)))
         if first[1] != _test_set(r):
             raise ReportError(f"{r['task']}: {first[0]} and {path} were tested on different test "
                               "shards; a table compares methods on one test set")
         acc = r["accuracy"]
         cells[slot] = {"mean": 100 * acc["mean"], "std": 100 * acc["std"], "n": acc["n"],
-                       "source": str(path)}
+                       "spread": _spread(r), "source": str(path)}
+        provenances[pkey] = prov
         chance[r["task"]] = {"mean": 100 * r["chance"]["rate"], "std": 0.0, "n": 1,
                              "test_count": r["test"]["count"]}
+    return cells, chance, provenances
+
+
+def _row_labels(keys) -> dict:
+    """Row label per (method, modality, provenance key): the method, plus the provenance fields
+    that tell it apart from another row of the same method (never two rows under one label)."""
+    labels = {}
+    for method, modality, pkey in keys:
+        siblings = [k for m, mod, k in keys if (m, mod) == (method, modality)]
+        differing = [f for i, f in enumerate(provenance.FIELDS)
+                     if len({k[i] for k in siblings}) > 1]
+        suffix = ", ".join(f"{f} {pkey[provenance.FIELDS.index(f)]}" for f in differing)
+        labels[(method, modality, pkey)] = f"{method} ({suffix})" if suffix else method
+    return labels
+
+
+def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) -> dict | None:
+    """One table as json: rows with our cells (mean, std, n, what the std is over, source), the
+    row's provenance and the paper's numbers. Results of different provenance (objective, init,
+    backbone, steps, image size, split set, pre-training seed) are different rows."""
+    spec = TABLES[name]
+    tasks = list(spec["tasks"])
+    runs = [(p, r) for p, r in runs if r["task"] in tasks]
+    if not runs:
+        return None
+    cells, chance, provenances = _cells_and_chance(runs, tasks)
     published = {(m, mod): values for m, mod, values in PAPER[name]} if paper else {}
     equivalent = PAPER_EQUIVALENT[name]
     rows = [{"kind": "chance", "method": "chance (majority class of the test set)", "modality": "-",
              "cells": {t: chance.get(t) for t in tasks},
              "paper": published.get(("Chance", "tactile"), {}) if paper else {}}]
     used = {("Chance", "tactile")}
-    for method, modality in sorted({(m, mod) for m, mod, _ in cells}, key=lambda mm: _order(*mm)):
+    keys = sorted({(m, mod, k) for m, mod, k, _ in cells}, key=lambda mk: (*_order(*mk[:2]), mk[2]))
+    labels = _row_labels(keys)
+    for method, modality, pkey in keys:
         paper_row = (equivalent.get(method), modality)
         used.add(paper_row)
-        rows.append({"kind": "ours", "method": method, "modality": modality,
-                     "cells": {t: cells.get((method, modality, t)) for t in tasks},
+        prov = provenances[pkey]
+        rows.append({"kind": "ours", "method": labels[(method, modality, pkey)],
+                     "objective_method": method, "modality": modality,
+                     "provenance": prov, "provenance_text": provenance.compact(prov),
+                     "cells": {t: cells.get((method, modality, pkey, t)) for t in tasks},
                      "paper": published.get(paper_row, {})})
     for (method, modality), values in published.items():
         if (method, modality) not in used:
             rows.append({"kind": "paper only", "method": method, "modality": modality,
                          "cells": {t: None for t in tasks}, "paper": values})
+    for row in rows:
+        if row["kind"] == "ours":
+            row["paper_ordering"] = ordering.note(row, rows, tasks)
     return {"title": spec["title"], "tasks": tasks, "columns": spec["tasks"], "rows": rows}
 
 
@@ -167,16 +208,30 @@ def render_markdown(report: dict) -> str:
             header += [f"paper: {c}" for c in columns]
         lines += [f"## {table['title']}", "", "| " + " | ".join(header) + " |",
                   "|" + "---|" * 2 + "---:|" * (len(header) - 2)]
+        sources = list(dict.fromkeys(r["provenance_text"] for r in table["rows"]
+                                     if r["kind"] == "ours"))
         for row in table["rows"]:
             method = row["method"] + (" (paper only)" if row["kind"] == "paper only" else "")
+            if row["kind"] == "ours":
+                method += f" [{sources.index(row['provenance_text']) + 1}]"
             values = [format_cell(row["cells"][t]) for t in table["tasks"]]
             if report["paper_column"]:
                 values += [f"{row['paper'][t]:.1f}" if t in row["paper"] else "–"
                            for t in table["tasks"]]
             lines.append("| " + " | ".join([method, row["modality"]] + values) + " |")
+        lines += ["", "Provenance of our rows:", ""]
+        lines += [f"[{i}] {text}" + "  " for i, text in enumerate(sources, 1)]
+        notes = [(r["method"], r["modality"], r["paper_ordering"]) for r in table["rows"]
+                 if r["kind"] == "ours" and r.get("paper_ordering")]
+        if notes:
+            lines += ["", "Ordering against the paper:", ""]
+            lines += [f"- {m} ({mod}): {n}" for m, mod, n in notes]
         lines += [""]
-    lines += ["Our cells: mean ± standard deviation over classifier seeds (n = seeds; one seed shows "
-              "the value alone); the test set is evaluated once, at the epoch chosen without it.",
+    lines += ["Our cells: mean ± standard deviation over linear-probe (classifier) seeds, n = seeds, "
+              "on ONE pre-training run per row (its seed is in the provenance); one seed shows "
+              "the value alone. The spread over pre-training seeds is not in it "
+              "(docs/reproduce.md). The test set is evaluated once, at the epoch chosen without "
+              "it.",
               ]
     if report["paper_column"]:
         lines += ["", "Columns marked \"paper\" are the numbers published in the MViTac paper "

@@ -93,9 +93,11 @@ def calandra_split(root: Path, split: str, objects: list[str], grasps: int = 4) 
 
 
 def save_random_encoders(path: Path, arch: str = "tiny", tactile_channels: int = 3, seed: int = 0,
-                         objective: str = "mvitac") -> Path:
+                         objective: str = "mvitac", image_size: int | None = None) -> Path:
     torch.manual_seed(seed)
     vision, tactile = build_backbone(arch, 3), build_backbone(arch, tactile_channels)
-    return save_encoders(path, vision, tactile, {"arch": arch, "vision_channels": 3,
-                                                 "tactile_channels": tactile_channels,
-                                                 "objective": objective})
+    meta = {"arch": arch, "vision_channels": 3, "tactile_channels": tactile_channels,
+            "objective": objective}
+    if image_size is not None:
+        meta["image_size"] = image_size
+    return save_encoders(path, vision, tactile, meta)

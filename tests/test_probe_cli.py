@@ -182,3 +182,21 @@ def test_probes_the_encoders_the_trainer_exports(data, tmp_path):
                           task="hard_soft", seeds=[0], cache_dir="", **FAST))
     assert r["method"] == "intra-modal only" and r["encoders"]["meta"]["step"] == 2
     assert r["encoders_unchanged"]
+
+
+def test_probe_uses_the_encoders_image_size_and_warns_when_told_otherwise(data, tmp_path, capfd):
+    enc = save_random_encoders(tmp_path / "enc40.pt", image_size=40)
+    common = dict(encoders=str(enc), train=data["train"][:1], test=data["test"], task="hard_soft",
+                  cache_dir="", workers=0, progress=False, epochs=2, seeds=[0])
+    default = probe(ProbeConfig(**common))
+    assert default["image_size"] == {"used": 40, "encoders_trained_at": 40}
+    assert default["options"]["image_size"] == 40
+    assert "warning" not in capfd.readouterr().err
+    told = probe(ProbeConfig(**common, image_size=32))
+    assert told["image_size"] == {"used": 32, "encoders_trained_at": 40}
+    warnings = [l for l in capfd.readouterr().err.splitlines() if l.startswith("warning:")]
+    assert len(warnings) == 1 and "32 px" in warnings[0] and "40 px" in warnings[0]
+    # no recorded size (random encoders, or an old encoders.pt): the paper's 224
+    old = probe(ProbeConfig(**{**common, "encoders": str(data["enc"])}))
+    assert old["image_size"] == {"used": 224, "encoders_trained_at": None}
+    assert "warning" not in capfd.readouterr().err

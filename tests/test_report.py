@@ -11,13 +11,30 @@ from mvitac.report import (PAPER, ReportError, build_report, collect_results, re
 TEST_SHARDS = {"material": "m", "hard_soft": "m", "rough_smooth": "r", "grasp": "g"}
 
 
-def result(task, modality, method, accs, chance=0.5, test_sha=None):
+def pretrained(objective="mvitac", steps=150, seed=0):
+    """The encoders part of a probe results.json for an encoders.pt from mvitac-train."""
+    return {"kind": "file", "arch": "resnet18",
+            "meta": {"arch": "resnet18", "objective": objective, "init": "random", "step": steps,
+                     "seed": seed, "image_size": 64, "pretrain_splits": ["official/material_train"]}}
+
+
+RANDOM = {"kind": "random", "arch": "resnet18", "seed": 0}
+
+
+def result(task, modality, method, accs, chance=0.5, test_sha=None, encoders=None):
     mean = sum(accs) / len(accs)
     std = (sum((a - mean) ** 2 for a in accs) / (len(accs) - 1)) ** 0.5 if len(accs) > 1 else 0.0
-    return {"task": task, "modality": modality, "method": method,
+    if encoders is None:
+        encoders = RANDOM if method == "random init" else pretrained()
+    split = {"material": "official/material", "hard_soft": "official/material",
+             "rough_smooth": "official/rough", "grasp": "mvitac-40/train"}[task]
+    return {"task": task, "modality": modality, "method": method, "encoders": encoders,
+            "image_size": {"used": 64, "encoders_trained_at": encoders.get("meta", {}).get("image_size")},
+            "train": {"shards": [{"url": f"out/tag/{split}_train-000000.tar"}]},
             "accuracy": {"mean": mean, "std": std, "n": len(accs), "per_seed": accs},
             "chance": {"rate": chance, "majority_class": 0},
-            "test": {"count": 10, "shards": [{"url": "t.tar", "sha256": test_sha or TEST_SHARDS[task]}]}}
+            "test": {"count": 10, "shards": [{"url": f"out/tag/{split}_test-000000.tar",
+                                              "sha256": test_sha or TEST_SHARDS[task]}]}}
 
 
 def write_runs(root, results):
@@ -69,8 +86,12 @@ def test_markdown_has_the_tables_and_a_labelled_paper_column(tmp_path):
     header = next(line for line in md.splitlines() if line.startswith("| Method"))
     assert header == ("| Method | Modality | Category | Hard/Soft | Rough/Smooth | paper: Category "
                       "| paper: Hard/Soft | paper: Rough/Smooth |")
-    assert "| MViTac | tactile+vision | 82.0 ± 2.0 (n=3) | 82.0 ± 2.0 (n=3) | 82.0 ± 2.0 (n=3) " \
+    assert "| MViTac [2] | tactile+vision | 82.0 ± 2.0 (n=3) | 82.0 ± 2.0 (n=3) | 82.0 ± 2.0 (n=3) " \
            "| 74.9 | 91.8 | 84.1 |" in md
+    assert "[1] no pre-training · random init · resnet18 · 64 px · probe: official · weights seed 0" in md
+    assert ("[2] mvitac · random init · resnet18 · 150 steps · 64 px · pre-trained on "
+            "official/material_train · probe: official · pre-training seed 0") in md
+    assert "over linear-probe (classifier) seeds" in md and "ONE pre-training run" in md
     assert "| chance (majority class of the test set) | - | 18.6 | 66.1 | 56.3 | 18.6 | 66.1 | 56.3 |" in md
     assert "TAG (CMC) (paper only)" in md
     plain = render_markdown(build_report(collect_results([tmp_path]), paper=False))
@@ -83,6 +104,42 @@ def test_published_numbers_are_the_papers():
                                                       "rough_smooth": 75.8}
     assert table1[("ResNet18 supervised", "tactile")]["hard_soft"] == 89.1
     assert [v["grasp"] for _, _, v in PAPER["table2"]] == [56.3, 60.3, 73.1]
+
+
+def test_rows_carry_provenance_and_never_merge_across_it(tmp_path):
+    runs = [result("material", "tactile", "MViTac", [0.5], encoders=pretrained(steps=40)),
+            result("material", "tactile", "MViTac", [0.7], encoders=pretrained(steps=150)),
+            result("hard_soft", "tactile", "MViTac", [0.9], encoders=pretrained(steps=150))]
+    table = build_report(collect_results([write_runs(tmp_path, runs)]))["tables"]["table1"]
+    ours = {r["method"]: r for r in table["rows"] if r["kind"] == "ours"}
+    assert set(ours) == {"MViTac (steps 40)", "MViTac (steps 150)"}
+    assert ours["MViTac (steps 40)"]["cells"]["material"]["mean"] == pytest.approx(50.0)
+    assert ours["MViTac (steps 40)"]["cells"]["hard_soft"] is None  # not merged with 150 steps
+    assert ours["MViTac (steps 150)"]["cells"]["hard_soft"]["mean"] == pytest.approx(90.0)
+    prov = ours["MViTac (steps 150)"]["provenance"]
+    assert {k: prov[k] for k in ("objective", "init", "backbone", "steps", "image_size",
+                                 "split_set", "pretrain_seed")} == {
+        "objective": "mvitac", "init": "random", "backbone": "resnet18", "steps": 150,
+        "image_size": 64, "split_set": "official", "pretrain_seed": 0}
+    assert ours["MViTac (steps 150)"]["cells"]["material"]["spread"].startswith("one classifier")
+
+
+def test_each_ablation_row_says_whether_it_reproduces_the_papers_ordering(tmp_path):
+    runs = []
+    for task, inter, intra in (("material", 0.5, 0.6), ("hard_soft", 0.7, 0.95),
+                               ("rough_smooth", 0.6, 0.7)):
+        runs += [result(task, "tactile", "MViTac", [0.8]),
+                 result(task, "tactile", "inter-modal only (SSVTP-style)", [inter],
+                        encoders=pretrained("inter")),
+                 result(task, "tactile", "intra-modal only", [intra], encoders=pretrained("intra"))]
+    table = build_report(collect_results([write_runs(tmp_path, runs)]))["tables"]["table1"]
+    notes = {r["method"]: r["paper_ordering"] for r in table["rows"] if r["kind"] == "ours"}
+    assert notes["inter-modal only (SSVTP-style)"].endswith("reproduced (3 of 3 cells)")
+    assert "SSVTP" in notes["inter-modal only (SSVTP-style)"]
+    assert notes["intra-modal only"].endswith("does NOT hold (2 of 3 cells)")
+    assert "publishes no intra-only row" in notes["intra-modal only"]
+    md = render_markdown(build_report(collect_results([tmp_path])))
+    assert "- intra-modal only (tactile): the paper publishes no intra-only row" in md
 
 
 def test_conflicts_are_errors(tmp_path):

@@ -12,6 +12,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from torch.nn.parallel import DistributedDataParallel
 
+from mvitac.distributed import DistInfo, resolve_sync_bn
 from mvitac.model import MViTac, TinyCNN
 from mvitac.momentum import update_momentum
 from mvitac.train.config import TrainConfig
@@ -91,8 +92,35 @@ def test_torchrun_two_processes_trains_end_to_end(tmp_path):
     done = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.count("trained 3 steps") == 1  # only rank 0 reports
+    # gloo cannot run SyncBatchNorm: the default stays off and says so, once, in one line
+    warnings = [l for l in done.stderr.splitlines() if "BatchNorm statistics are per rank" in l]
+    assert len(warnings) == 1, done.stderr[-3000:]
     records = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [1, 2, 3]  # written once, by rank 0
     assert records[-1]["samples_seen"] == 3 * 4 * 2
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 3
     assert (run / "encoders.pt").is_file() and (run / "loss_curve.png").is_file()
+
+
+CUDA, CPU = torch.device("cuda", 0), torch.device("cpu")
+
+
+@pytest.mark.parametrize("requested, world, device, expected, warns", [
+    (None, 1, CUDA, False, False),  # one rank: nothing to synchronise
+    (None, 4, CUDA, True, False),  # the default under DDP on GPUs
+    (False, 4, CUDA, False, False),  # --no-sync-bn
+    (True, 4, CUDA, True, False),
+    (None, 2, CPU, False, True),  # gloo: off, with a warning
+    (False, 2, CPU, False, False),  # asked off: no warning
+])
+def test_sync_bn_is_on_by_default_for_several_cuda_ranks(requested, world, device, expected, warns):
+    use, warning = resolve_sync_bn(requested, DistInfo(0, world, 0, device))
+    assert use is expected
+    assert (warning is not None) is warns
+    if warning:
+        assert "\n" not in warning and warning.startswith("warning:")
+
+
+def test_sync_bn_asked_for_on_gloo_is_an_error():
+    with pytest.raises(ValueError, match="needs CUDA"):
+        resolve_sync_bn(True, DistInfo(0, 2, 0, CPU))

@@ -20,6 +20,7 @@ from .config import ProbeError
 
 BASELINES = ("random", "imagenet")
 ENCODERS_FILE = "encoders.pt"  # what mvitac-train writes into its run folder
+DEFAULT_IMAGE_SIZE = 224  # the paper's, for encoders that record no size (random, imagenet)
 
 
 @dataclass
@@ -69,6 +70,19 @@ def resolve_encoders(spec: str, tactile_channels: int, arch: str = "resnet18",
     for net in (vision, tactile):
         net.requires_grad_(False).eval()
     return Encoders(vision, tactile, source)
+
+
+def probe_image_size(requested: int | None, source: dict) -> tuple[dict, str | None]:
+    """The image size to probe at: ``requested``, else the size the encoders were trained at
+    (recorded in encoders.pt), else DEFAULT_IMAGE_SIZE. Returns ``{"used", "encoders_trained_at"}``
+    and a one-line warning when ``requested`` overrides a different recorded size."""
+    trained_at = (source.get("meta") or {}).get("image_size")
+    used = requested or trained_at or DEFAULT_IMAGE_SIZE
+    warning = None
+    if requested and trained_at and requested != trained_at:
+        warning = (f"warning: probing at {requested} px encoders trained at {trained_at} px "
+                   "(--image-size overrides the size recorded in encoders.pt)")
+    return {"used": used, "encoders_trained_at": trained_at}, warning
 
 
 def snapshot(module: nn.Module) -> dict[str, torch.Tensor]:

@@ -35,8 +35,10 @@ def parse_seeds(ctx, param, value: str) -> list[int]:
 @click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=1e-4, show_default=True)
 @click.option("--batch-size", type=click.IntRange(1), default=256, show_default=True)
 @click.option("--dropout", type=click.FloatRange(0, 1, max_open=True), default=0.2, show_default=True)
-@click.option("--image-size", type=click.IntRange(8), default=224, show_default=True,
-              help="Center-crop size of the test transform (resize = size·256/224).")
+@click.option("--image-size", type=click.IntRange(8), default=None,
+              help="Center-crop size of the test transform (resize = size·256/224) [default: the "
+                   "size the encoders were trained at, recorded in encoders.pt; 224 for random / "
+                   "imagenet]. A different size is used, with a warning.")
 @click.option("--val-fraction", type=click.FloatRange(0, 1, min_open=True, max_open=True),
               default=None, help="Carve this fraction of train, by episode, as validation and "
                                  "select the epoch on it; without it the final epoch is reported.")

@@ -33,7 +33,7 @@ class ProbeConfig:
     lr: float = 1e-4  # paper
     batch_size: int = 256
     dropout: float = 0.2  # paper
-    image_size: int = 224
+    image_size: int | None = None  # None: the encoders' training size (encoders.pt), else 224
     val_fraction: float | None = None  # validation carved from train by episode
     supervised: bool = False
     method: str | None = None  # row label in the report; derived when None

@@ -8,7 +8,9 @@ check that the encoders did not change → results.json.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,7 @@ from .. import __version__
 from ..shards.reader import expand_urls
 from ..shards.tario import write_bytes_atomic
 from . import evaluate
-from .backbones import assert_unchanged, resolve_encoders, snapshot
+from .backbones import assert_unchanged, probe_image_size, resolve_encoders, snapshot
 from .config import ProbeConfig, ProbeError, resolve_device
 from .features import load_features, shard_fingerprints
 from .linear import LinearOptions, predict, train_linear
@@ -95,6 +97,7 @@ def probe(config: ProbeConfig) -> dict:
         return finish(config, probe_supervised(config, task, train_urls, test_urls, device, prints))
     encoders = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                 config.encoder_seed)
+    image_size, config = resolve_image_size(config, encoders.source)
     before = {m: snapshot(encoders.backbone(m)) for m in ("vision", "tactile")}
     streams = ["tactile"] + (["vision"] if "vision" in config.modality else [])
     backbones = {s: encoders.backbone(s).to(device) for s in streams}
@@ -133,6 +136,7 @@ def probe(config: ProbeConfig) -> dict:
         assert_unchanged(encoders.backbone(modality), state, modality)
     results = {
         "encoders": {"spec": config.encoders, **encoders.source},
+        "image_size": image_size,
         "feature_dim": int(x_train.shape[1]),
         "epoch_selection": trained.rule,
         "encoders_unchanged": True,
@@ -143,6 +147,15 @@ def probe(config: ProbeConfig) -> dict:
         "per_seed": per_seed,
     }
     return finish(config, results, task, encoders.source.get("meta"))
+
+
+def resolve_image_size(config: ProbeConfig, source: dict) -> tuple[dict, ProbeConfig]:
+    """The probe's image size (see ``probe_image_size``), warning once on stderr when
+    --image-size overrides the encoders' recorded size; and the config with that size."""
+    image_size, warning = probe_image_size(config.image_size, source)
+    if warning:
+        print(warning, file=sys.stderr)
+    return image_size, dataclasses.replace(config, image_size=image_size["used"])
 
 
 def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> dict:
@@ -159,7 +172,8 @@ def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> 
                      "per_seed": [r["accuracy"] for r in per_seed], "seeds": list(config.seeds)},
         "per_class_accuracy": evaluate.mean_per_class([r["per_class_accuracy"] for r in per_seed]),
         **results,
-        "options": config.to_dict(),
+        "options": {**config.to_dict(),
+                    "image_size": results.get("image_size", {}).get("used", config.image_size)},
     }
     if config.out:
         out = Path(config.out)

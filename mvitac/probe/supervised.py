@@ -173,6 +173,9 @@ def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, dev
     """The supervised baseline's results (same fields as the linear probe's)."""
     initial = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                config.encoder_seed)
+    from .run import resolve_image_size  # run imports this module
+
+    image_size, config = resolve_image_size(config, initial.source)
     train_labels, train_episodes, train_excluded = scan_labels(train_urls, task, " in --train")
     test_labels, test_episodes, test_excluded = scan_labels(test_urls, task, " in --test")
     for name, labels in (("train", train_labels), ("test", test_labels)):
@@ -200,6 +203,7 @@ def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, dev
     return {
         "encoders": {"spec": config.encoders, "role": "initialisation, trained end to end",
                      **initial.source},
+        "image_size": image_size,
         "epoch_selection": BEST_VALIDATION if val_labels else FINAL_EPOCH,
         **summaries,
         "episodes_shared_by_train_and_test": len(set(train_episodes.values()) & set(test_episodes.values())),

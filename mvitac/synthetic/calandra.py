@@ -52,6 +52,11 @@ def grasp_rng(seed: int, file_index: int, grasp: int) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(digest[:8], "little"))
 
 
+def session_rng(seed: int, file_index: int) -> np.random.Generator:
+    digest = hashlib.sha256(f"calandra-session:{seed}:{file_index}".encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
+
+
 def object_schedule(objects: Sequence[str], total: int, seed: int) -> list[str]:
     """The object of every grasp across all files: runs of RUN_LENGTH grasps cycling through a
     seeded order of the objects, so each object recurs in several files."""
@@ -84,10 +89,12 @@ def write_grasp(h5: tables.File, parent, name: str, arrays: dict[str, np.ndarray
 
 def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, real_size: bool = False,
                       seed: int = 0, objects: Sequence[str] | None = None,
-                      last_file_grasps: int | None = None) -> list[Path]:
+                      last_file_grasps: int | None = None, nuisance: bool = True) -> list[Path]:
     """Write ``files`` synthetic raw files into ``out`` and return their paths.
 
-    ``last_file_grasps`` gives the last file a different length (the real last file has 46)."""
+    ``last_file_grasps`` gives the last file a different length (the real last file has 46).
+    ``nuisance=False``: ideal captures (no lighting, wear, pose or depth variation) whose contact
+    shows the outcome without ambiguity."""
     objects = tuple(objects or DEFAULT_OBJECTS)
     if files < 1 or grasps_per_file < 1 or not objects:
         raise ValueError("need at least one file, one grasp per file and one object")
@@ -103,12 +110,14 @@ def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, r
     for f, n in enumerate(counts):
         path = out / file_name(f)
         tmp = path.with_name(f".tmp-{path.name}")
+        session = scene.draw_session(session_rng(seed, f)) if nuisance else None
         with tables.open_file(tmp, mode="w") as h5:
             h5.root._v_attrs["DEEPDISH_IO_VERSION"] = DEEPDISH_IO_VERSION
             data = h5.create_group(h5.root, "data", f"list:{n}")
             for i in range(n):
                 name = schedule[g]
-                draw = scene.draw_grasp(looks[name], grasp_rng(seed, f, i))
+                draw = scene.draw_grasp(looks[name], grasp_rng(seed, f, i), session,
+                                        (scene.REAL_KINECT if real_size else scene.SMALL_KINECT)[1])
                 write_grasp(h5, data, f"i{i}", grasp_arrays(looks[name], draw, real_size),
                             draw.success, name)
                 g += 1

@@ -6,14 +6,19 @@ The generative rule (documented in docs/synthetic-calandra.md):
   texture (stripes, checks or dots with a frequency and an orientation) for the GelSights;
 - ``before``: the gripper is high, the object stands on the table, the gels show no contact;
 - ``during``: the fingers close around the object; both gels show the object's texture inside a
-  contact patch that is large, bright and centred for a grasp that will succeed, and small, faint
-  and at the edge (slipping) for one that will fail;
+  contact patch whose size, brightness and centring follow the grasp's quality (a good grasp: large,
+  bright, centred; a poor one: small, faint, at the edge, slipping). The outcome depends on that
+  quality, on the object's success rate and on chance: touch predicts it well, not perfectly;
 - ``after``: a success shows the object lifted between the fingers and the contact still on the
   gels; a failure shows an empty gripper, the object left on the table, and no contact.
 
 Colours are asymmetric in R and B (a warm table, a bluish gel A and a warm gel B), and gel A and gel
 B differ in tint, marker grid and contact position, so an RGB/BGR swap and a left/right swap are
 both visible in converted data.
+
+Nuisances like those of real sessions: each file (a recording session) has its own room lighting
+(gain and colour cast of the Kinect) and gel wear (a tint drift per finger); each grasp its camera
+shift, pressing depth (contact size independent of the outcome) and noise level.
 """
 
 from __future__ import annotations
@@ -72,24 +77,67 @@ def object_look(name: str) -> ObjectLook:
 
 
 @dataclass(frozen=True)
+class Session:
+    """One recording session (file): lighting and gel wear. The defaults are nuisance-free."""
+
+    light_gain: float = 1.0
+    light_cast: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    gel_offset: dict | None = None  # finger -> RGB tint drift; None = none
+
+    def gel_drift(self, finger: str) -> np.ndarray:
+        return np.array((self.gel_offset or {}).get(finger, (0, 0, 0)), np.float32)
+
+
+IDEAL_SESSION = Session()
+
+
+def draw_session(rng: np.random.Generator) -> Session:
+    return Session(light_gain=float(rng.uniform(0.7, 1.25)),
+                   light_cast=tuple(float(c) for c in rng.uniform(0.85, 1.15, 3)),
+                   gel_offset={f: tuple(float(c) for c in rng.normal(0, 12, 3)) for f in "AB"})
+
+
+@dataclass(frozen=True)
 class GraspDraw:
-    """The random part of one grasp: outcome and small placement jitters."""
+    """The random part of one grasp: quality, outcome, placement and nuisances."""
 
     success: bool
     object_x: float  # object centre, fraction of the Kinect width
-    slip_side: int  # -1 or +1: where a failing contact slips to
+    slip_side: int  # -1 or +1: where a poor contact slips to
     jitter: tuple[float, float]  # contact centre jitter, fraction of the gel size
     noise_seed: int
+    quality: float = 1.0  # 0..1: how centred and firm the grasp is (what touch shows)
+    depth: float = 1.0  # pressing depth: scales the contact size, independent of the outcome
+    camera_shift: int = 0  # Kinect shift in pixels (camera pose)
+    noise: float = 3.0  # pixel noise sigma
+    session: Session = IDEAL_SESSION
 
 
-def draw_grasp(look: ObjectLook, rng: np.random.Generator) -> GraspDraw:
+def success_probability(quality: float, success_rate: float) -> float:
+    """Outcome model: a steep function of the grasp's quality, shifted by the object's rate."""
+    logit = 14.0 * (quality - 0.5) + np.log(success_rate / (1 - success_rate))
+    return float(1 / (1 + np.exp(-logit)))
+
+
+def draw_grasp(look: ObjectLook, rng: np.random.Generator, session: Session | None = None,
+               kinect_width: int = SMALL_KINECT[1]) -> GraspDraw:
+    """One grasp; ``session`` None = an ideal capture (no nuisance), whose contact shows the
+    outcome without ambiguity (quality 1 or 0)."""
+    success = bool(rng.random() < look.success_rate)
+    object_x = float(rng.uniform(0.3, 0.7))
+    slip_side = int(rng.choice([-1, 1]))
+    jitter = (float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.05, 0.05)))
+    noise_seed = int(rng.integers(2**31))
+    if session is None:
+        return GraspDraw(success, object_x, slip_side, jitter, noise_seed,
+                         quality=1.0 if success else 0.0)
+    quality = float(rng.random())
     return GraspDraw(
-        success=bool(rng.random() < look.success_rate),
-        object_x=float(rng.uniform(0.3, 0.7)),
-        slip_side=int(rng.choice([-1, 1])),
-        jitter=(float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.05, 0.05))),
-        noise_seed=int(rng.integers(2**31)),
-    )
+        success=bool(rng.random() < success_probability(quality, look.success_rate)),
+        object_x=object_x, slip_side=slip_side, jitter=jitter, noise_seed=noise_seed,
+        quality=quality, depth=float(rng.uniform(0.8, 1.2)),
+        camera_shift=int(round(rng.uniform(-0.04, 0.04) * kinect_width)),
+        noise=float(rng.uniform(2.0, 5.0)), session=session)
 
 
 def _noise(shape, seed: int, amplitude: float = 3.0) -> np.ndarray:
@@ -134,7 +182,11 @@ def kinect_image(look: ObjectLook, grasp: GraspDraw, phase: str, size: tuple[int
     for side in (-1, 1):
         x = gx + side * half_gap
         cv2.rectangle(image, (x - finger_w, bar_y), (x + finger_w, finger_bottom), GRIPPER_RGB, -1)
-    noisy = image.astype(np.float32) + _noise(image.shape, grasp.noise_seed + PHASES.index(phase))
+    if grasp.camera_shift:
+        image = np.roll(image, grasp.camera_shift, axis=1)
+    lit = image.astype(np.float32) * (np.array(grasp.session.light_cast, np.float32)
+                                      * grasp.session.light_gain)
+    noisy = lit + _noise(image.shape, grasp.noise_seed + PHASES.index(phase), grasp.noise)
     return np.clip(noisy, 0, 255).astype(np.uint8)
 
 
@@ -156,7 +208,7 @@ def gelsight_image(look: ObjectLook, grasp: GraspDraw, phase: str, finger: str,
     h, w = size
     yy, xx = np.meshgrid(np.linspace(0, 1, h, dtype=np.float32),
                          np.linspace(0, 1, w, dtype=np.float32) * (w / h), indexing="ij")
-    tint = np.array(GEL_TINT[finger], np.float32)
+    tint = np.array(GEL_TINT[finger], np.float32) + grasp.session.gel_drift(finger)
     shade = 0.85 + 0.3 * (xx / xx.max() if finger == "A" else 1 - yy)  # light from different sides
     image = shade[..., None] * tint
     rows, cols = GEL_MARKERS[finger]
@@ -167,12 +219,11 @@ def gelsight_image(look: ObjectLook, grasp: GraspDraw, phase: str, finger: str,
     in_contact = phase == "during" or (phase == "after" and grasp.success)
     if in_contact:
         mirror = 1 if finger == "A" else -1  # the right finger sees the object mirrored
-        if grasp.success:
-            radius, pressure = 0.34, 1.0 if phase == "during" else 0.8
-            centre = (0.5 + grasp.jitter[0], 0.5 + grasp.jitter[1])
-        else:
-            radius, pressure = 0.16, 0.45
-            centre = (0.5 + 0.32 * grasp.slip_side * mirror, 0.5 + grasp.jitter[1])
+        q = grasp.quality
+        radius = (0.16 + 0.18 * q) * grasp.depth
+        pressure = (0.45 + 0.55 * q) * (0.8 if phase == "after" else 1.0)
+        centre = (0.5 + grasp.jitter[0] + 0.32 * (1 - q) * grasp.slip_side * mirror,
+                  0.5 + grasp.jitter[1])
         if finger == "B":
             radius *= 0.85
         cx, cy = centre[0] * (w / h), centre[1]
@@ -182,5 +233,5 @@ def gelsight_image(look: ObjectLook, grasp: GraspDraw, phase: str, finger: str,
         lift = (patch * pressure * (0.4 + 0.6 * texture))[..., None]
         image = image * (1 - lift) + lift * np.array([235, 225, 215], np.float32)
     noisy = image + _noise(image.shape, grasp.noise_seed + 10 * PHASES.index(phase)
-                           + (1 if finger == "A" else 2))
+                           + (1 if finger == "A" else 2), grasp.noise)
     return np.clip(noisy, 0, 255).astype(np.uint8)

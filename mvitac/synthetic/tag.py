@@ -15,7 +15,8 @@ import numpy as np
 from tqdm import tqdm
 
 from .tag_plan import DEFAULT_MATERIALS, VideoPlan, plan_videos
-from .tag_render import tactile_frame, vision_frame
+from .tag_render import (FRONTAL_POSE, IDEAL_SESSION, draw_pose, draw_session, tactile_frame,
+                         vision_frame)
 
 # The category file exactly as shipped, typos included ("Wood: 3 ", "Metal:4", "Tile'", "Leather'",
 # "Ruber").
@@ -26,6 +27,7 @@ CATEGORY_REFERENCE = (
 )
 SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
 FPS = 30.0
+LABEL_NOISE = 0.05  # annotation mistakes per labelled frame (material and rough, each)
 
 
 def frame_name(frame: int) -> str:
@@ -48,7 +50,7 @@ def label_lines(plans: list[VideoPlan]) -> list[str]:
         for seg in plan.segments:
             conclusive = seg.labelled_frames()
             for frame in range(seg.contact_start, seg.contact_stop):
-                label = seg.material if frame in conclusive else -1
+                label = seg.labels(frame)[0] if frame in conclusive else -1
                 lines.append(split_line(plan.video_id, frame, label))
     return lines
 
@@ -59,35 +61,42 @@ def split_lines(plans: list[VideoPlan], seed: int) -> dict[str, list[str]]:
     for plan in plans:
         for seg in plan.segments:
             for frame in seg.labelled_frames():
+                material, rough = seg.labels(frame)
                 files[f"{seg.material_split}.txt"].append(
-                    split_line(plan.video_id, frame, seg.material))
+                    split_line(plan.video_id, frame, material))
                 if plan.rough_split is not None:
                     files[f"{plan.rough_split}_rough.txt"].append(
-                        split_line(plan.video_id, frame, int(seg.rough)))
+                        split_line(plan.video_id, frame, rough))
     rng = np.random.default_rng([seed, 1])
     return {name: [lines[i] for i in rng.permutation(len(lines))] for name, lines in files.items()}
 
 
-def render_video(plan: VideoPlan, width: int, height: int, seed: int, index: int):
-    """Yield (vision RGB or None, tactile RGB or None) per frame index up to the longer stream."""
+def render_video(plan: VideoPlan, width: int, height: int, seed: int, index: int,
+                 nuisance: bool = True):
+    """Yield (vision RGB or None, tactile RGB or None) per frame index up to the longer stream.
+    ``nuisance``: this video's capture conditions and each touch's pose vary (else ideal)."""
     rng = np.random.default_rng([seed, 2, index])
+    session = draw_session(np.random.default_rng([seed, 4, index])) if nuisance else IDEAL_SESSION
+    poses = {seg.start: draw_pose(np.random.default_rng([seed, 5, index, s])) if nuisance
+             else FRONTAL_POSE for s, seg in enumerate(plan.segments)}
     for frame in range(max(plan.vision_frames, plan.tactile_frames)):
         seg = plan.segment_at(frame)
+        look = dict(session=session, pose=poses[seg.start] if seg else FRONTAL_POSE)
         material = seg.material if seg else None
         rough = bool(seg and seg.rough)
         vision = tactile = None
         if frame < plan.vision_frames:
             t = (frame - seg.start) / FPS if seg else frame / FPS
-            vision = vision_frame(width, height, material, rough=rough, t=t, rng=rng)
+            vision = vision_frame(width, height, material, rough=rough, t=t, rng=rng, **look)
         if frame < plan.tactile_frames:
             pressure = seg.pressure(frame) if seg else 0.0
             tactile = tactile_frame(width, height, material, rough=rough, pressure=pressure,
-                                    rng=rng)
+                                    rng=rng, **look)
         yield vision, tactile
 
 
 def write_video(folder: Path, plan: VideoPlan, width: int, height: int, seed: int,
-                index: int) -> None:
+                index: int, nuisance: bool = True) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     fourcc = cv2.VideoWriter_fourcc(*"mp4v")
     writers = [cv2.VideoWriter(str(folder / name), fourcc, FPS, (width, height))
@@ -95,7 +104,7 @@ def write_video(folder: Path, plan: VideoPlan, width: int, height: int, seed: in
     if not all(w.isOpened() for w in writers):
         raise click.ClickException(f"OpenCV cannot write mp4v videos in {folder}")
     try:
-        for frames in render_video(plan, width, height, seed, index):
+        for frames in render_video(plan, width, height, seed, index, nuisance):
             for writer, rgb in zip(writers, frames):
                 if rgb is not None:
                     writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
@@ -130,14 +139,19 @@ def extract_video_frames(video: Path, frame_dir: Path) -> int:
 def generate_tag(out: Path, *, videos: int = 12, frames: int = 150, width: int = 128,
                  height: int = 96, seed: int = 0, extract_frames: bool = False,
                  materials: tuple[int, ...] = DEFAULT_MATERIALS,
+                 label_noise: float = LABEL_NOISE, nuisance: bool = True,
                  progress: bool = False) -> tuple[Path, Path]:
     """Write a synthetic raw Touch-and-Go tree; returns (``OUT/touch_and_go``, ``OUT/tag_splits``).
+
+    ``label_noise`` is the rate of annotation mistakes (see ``plan_videos``); ``nuisance=False``
+    renders every video under ideal, identical capture conditions (no lighting, pose, depth or
+    wear variation).
 
     Same arguments give the same split files and the same frame pixels (the mp4 bytes depend on
     the encoder build)."""
     out = Path(out)
     raw, split_dir = out / "touch_and_go", out / "tag_splits"
-    plans = plan_videos(videos, frames, seed=seed, materials=materials)
+    plans = plan_videos(videos, frames, seed=seed, materials=materials, label_noise=label_noise)
     (raw / "dataset").mkdir(parents=True, exist_ok=True)
     split_dir.mkdir(parents=True, exist_ok=True)
     (raw / "category_reference.txt").write_text(CATEGORY_REFERENCE)
@@ -147,7 +161,7 @@ def generate_tag(out: Path, *, videos: int = 12, frames: int = 150, width: int =
     for index, plan in enumerate(tqdm(plans, desc="synthetic TAG", unit="video",
                                       disable=not progress)):
         folder = raw / "dataset" / plan.video_id
-        write_video(folder, plan, width, height, seed, index)
+        write_video(folder, plan, width, height, seed, index, nuisance)
         if extract_frames:
             extract_video_frames(folder / "video.mp4", folder / "video_frame")
             extract_video_frames(folder / "gelsight.mp4", folder / "gelsight_frame")

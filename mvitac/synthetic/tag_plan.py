@@ -30,6 +30,15 @@ class Segment:
     contact_start: int
     contact_stop: int
     material_split: str  # "train" or "test" (the official material split is by touch)
+    # Annotation mistakes: (frame, material label, rough label) of frames labelled wrongly.
+    mislabelled: tuple[tuple[int, int, int], ...] = ()
+
+    def labels(self, frame: int) -> tuple[int, int]:
+        """(material, rough) as annotated for ``frame``: the truth, or the annotator's mistake."""
+        for wrong_frame, material, rough in self.mislabelled:
+            if wrong_frame == frame:
+                return material, rough
+        return self.material, int(self.rough)
 
     def labelled_frames(self) -> range:
         """Contact frames with a conclusive label (the ends are inconclusive, -1)."""
@@ -71,7 +80,8 @@ def video_ids(count: int, rng: np.random.Generator) -> list[str]:
 def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
                 materials: tuple[int, ...] = DEFAULT_MATERIALS,
                 rough_test_fraction: float = 0.25,
-                material_test_fraction: float = 0.25) -> list[VideoPlan]:
+                material_test_fraction: float = 0.25,
+                label_noise: float = 0.0) -> list[VideoPlan]:
     """Plan ``videos`` videos of about ``frames`` frames each.
 
     Materials are dealt to the touch segments from a seeded permutation, cycling, so every class
@@ -79,7 +89,9 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
     official-style material split assigns whole touches (not videos) to test, per class; the
     rough split takes every other video (all of them below 4 videos) and assigns whole videos,
     at least one to each side.
-    One video in three has fewer tactile than vision frames, one in three the reverse."""
+    One video in three has fewer tactile than vision frames, one in three the reverse.
+    ``label_noise``: the probability that a labelled frame's material (another class of the pool)
+    or its rough flag (flipped), each drawn on its own, is annotated wrongly."""
     if videos < 2:
         raise ValueError("need at least 2 videos")
     if frames < MIN_FRAMES * segments:
@@ -109,10 +121,15 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
             start, stop = int(bounds[s]), int(bounds[s + 1])
             span = stop - start
             material = int(deal[v * segments + s])
+            contact_start, contact_stop = start + span // 5, stop - span // 5
+            wrong = _mislabel(material, range(contact_start + INCONCLUSIVE_EDGE,
+                                              contact_stop - INCONCLUSIVE_EDGE),
+                              materials, label_noise, rng)
             segs.append(Segment(
                 material=material, rough=material in ROUGH_MATERIALS, start=start, stop=stop,
-                contact_start=start + span // 5, contact_stop=stop - span // 5,
-                material_split="test" if v * segments + s in test_slots else "train"))
+                contact_start=contact_start, contact_stop=contact_stop,
+                material_split="test" if v * segments + s in test_slots else "train",
+                mislabelled=wrong))
         rough_split = None
         if v in rough_videos:
             rough_split = "test" if v in rough_test else "train"
@@ -130,3 +147,19 @@ def _test_touches(deal: list[int], fraction: float, rng: np.random.Generator) ->
             n = max(1, round(fraction * len(slots)))
             test.update(rng.choice(slots, n, replace=False).tolist())
     return test
+
+
+def _mislabel(material: int, frames: range, pool: tuple[int, ...], noise: float,
+              rng: np.random.Generator) -> tuple[tuple[int, int, int], ...]:
+    """The frames of one touch that the annotator got wrong, with their wrong labels."""
+    if noise <= 0:
+        return ()
+    rough = int(material in ROUGH_MATERIALS)
+    others = [m for m in pool if m != material]
+    wrong = []
+    for frame in frames:
+        bad_material, bad_rough = rng.random(2) < noise
+        if bad_material or bad_rough:
+            label = int(rng.choice(others)) if bad_material and others else material
+            wrong.append((frame, label, 1 - rough if bad_rough else rough))
+    return tuple(wrong)

@@ -1,11 +1,17 @@
 """Pixels of the synthetic Touch-and-Go frames: what a camera and a GelSight sensor would see.
 
 The generative rule (documented in ``docs/synthetic-tag.md``): a material is a grating with its own
-orientation, spatial frequency and two-colour palette. The vision frame shows the material's grating
-over the whole scene (the camera looks at the surface); the tactile frame shows a grey-green gel
-whose contact blob carries the same grating. Softness widens and blurs the blob, roughness raises
-the grating's contrast and adds grain. Camera drift, pressure changes and sensor noise make every
-frame different. Patterns are large (a few cycles per frame) so they survive mp4 compression.
+orientation, spatial frequency and two-colour palette. The camera sees the coloured grating over
+the whole scene; the GelSight sees no colour, only the grating's relief inside a contact blob, lit
+by three coloured lights from different sides (as a real GelSight). Softness widens and blurs the
+blob, roughness raises the relief and adds grain.
+
+Nuisances like those of real captures, independent between the two sensors so that only the
+material links them: per video (``Session``) the room lighting (gain, colour cast, a light
+gradient), the gel's wear (tint drift, missing markers, a worn patch) and each sensor's noise level;
+per touch (``Pose``) the camera's angle and distance to the surface, the sensor's angle and where
+it presses, and the pressing depth. Patterns are large (a few cycles per frame) so they survive mp4
+compression.
 """
 
 from __future__ import annotations
@@ -21,7 +27,10 @@ import numpy as np
 from mvitac.shards.schema import TAG_SOFT_MATERIALS
 
 GEL_RGB = np.array([118, 140, 124], dtype=np.float32)  # the grey-green of an untouched gel
+# GelSight-style lighting: each colour channel is lit from its own side (unit x, y directions).
+GEL_LIGHTS = np.array([[1.0, 0.0], [-0.5, 0.87], [-0.5, -0.87]], dtype=np.float32)
 RENDER_WIDTH = 160  # larger frames are drawn at this width and scaled up (the patterns are coarse)
+MARKER_GRID = 8  # markers every 1/8 of the width
 
 
 @dataclass(frozen=True)
@@ -34,11 +43,63 @@ class Texture:
     colour_b: tuple[float, float, float]
 
 
+@dataclass(frozen=True)
+class Session:
+    """One video's capture conditions (the defaults are an ideal, nuisance-free capture)."""
+
+    light_gain: float = 1.0  # exposure of the camera
+    light_cast: tuple[float, float, float] = (1.0, 1.0, 1.0)  # colour of the room light
+    light_slope: tuple[float, float] = (0.0, 0.0)  # brightness gradient across the frame
+    vision_noise: float = 5.0  # camera pixel noise, sigma in grey levels
+    gel_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # tint drift of a worn gel
+    missing_markers: frozenset = frozenset()  # marker indices worn off the gel
+    wear: tuple[float, float, float] = (0.5, 0.5, 0.0)  # worn patch: centre x, y, strength
+    tactile_noise: float = 4.0
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One touch's geometry (the defaults: frontal camera, centred press, full depth)."""
+
+    camera_angle: float = 0.0  # radians added to the grating's orientation in the camera
+    camera_zoom: float = 1.0  # >1: the camera is farther away, more cycles in view
+    sensor_angle: float = 0.0  # radians added in the gel
+    sensor_offset: tuple[float, float] = (0.0, 0.0)  # press point, fraction of the frame
+    depth: float = 1.0  # pressing depth: scales the contact's size and strength
+
+
+IDEAL_SESSION, FRONTAL_POSE = Session(), Pose()
+
+
+def draw_session(rng: np.random.Generator) -> Session:
+    markers = MARKER_GRID * MARKER_GRID
+    return Session(
+        light_gain=float(rng.uniform(0.6, 1.3)),
+        light_cast=tuple(float(c) for c in rng.uniform(0.75, 1.25, 3)),
+        light_slope=tuple(float(s) for s in rng.uniform(-0.35, 0.35, 2)),
+        vision_noise=float(rng.uniform(3.0, 12.0)),
+        gel_offset=tuple(float(c) for c in rng.normal(0.0, 14.0, 3)),
+        missing_markers=frozenset(rng.choice(markers, int(rng.integers(0, markers // 4)),
+                                             replace=False).tolist()),
+        wear=(float(rng.uniform(0.2, 0.8)), float(rng.uniform(0.2, 0.8)),
+              float(rng.uniform(0.0, 0.6))),
+        tactile_noise=float(rng.uniform(2.0, 9.0)),
+    )
+
+
+def draw_pose(rng: np.random.Generator) -> Pose:
+    return Pose(camera_angle=float(rng.uniform(-0.35, 0.35)),
+                camera_zoom=float(rng.uniform(0.8, 1.25)),
+                sensor_angle=float(rng.uniform(-0.2, 0.2)),
+                sensor_offset=tuple(float(o) for o in rng.uniform(-0.15, 0.15, 2)),
+                depth=float(rng.uniform(0.6, 1.2)))
+
+
 def material_texture(material: int, num_materials: int = 20) -> Texture:
-    """The texture of material ``material``: orientation spread over half a turn, three spatial
+    """The texture of material ``material``: orientation spread over half a turn, four spatial
     frequencies and a hue per class, so that any two classes differ in at least two of them."""
     angle = math.pi * (material * 7 % num_materials) / num_materials
-    cycles = (2.5, 4.0, 6.0)[material % 3]
+    cycles = (2.5, 3.5, 6.5, 5.0)[material % 4]
     hue = material / num_materials
     colour_a = tuple(255 * c for c in colorsys.hsv_to_rgb(hue, 0.75, 0.9))
     colour_b = tuple(255 * c for c in colorsys.hsv_to_rgb((hue + 0.5) % 1, 0.35, 0.35))
@@ -55,11 +116,17 @@ def _grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     return y, x
 
 
-def _grating(width: int, height: int, texture: Texture, phase: float) -> np.ndarray:
-    """A sinusoidal grating in [0, 1], HxW float32."""
+def _phase(width: int, height: int, angle: float, cycles: float, phase: float) -> np.ndarray:
     y, x = _grid(width, height)
-    u = (x * math.cos(texture.angle) + y * math.sin(texture.angle)) / width
-    return 0.5 + 0.5 * np.sin(2 * math.pi * texture.cycles * u + phase)
+    u = (x * math.cos(angle) + y * math.sin(angle)) / width
+    return 2 * math.pi * cycles * u + phase
+
+
+def _grating(width: int, height: int, texture: Texture, phase: float, angle: float = 0.0,
+             zoom: float = 1.0) -> np.ndarray:
+    """A sinusoidal grating in [0, 1], HxW float32."""
+    theta = _phase(width, height, texture.angle + angle, texture.cycles * zoom, phase)
+    return 0.5 + 0.5 * np.sin(theta)
 
 
 def _paint(wave: np.ndarray, texture: Texture) -> np.ndarray:
@@ -84,57 +151,96 @@ def _finish(image: np.ndarray, size: tuple[int, int], rng: np.random.Generator,
     return np.clip(image, 0, 255).astype(np.uint8)
 
 
+def _grain(width: int, height: int, rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """Coarse random bumps (8 px cells), coarse enough to survive compression."""
+    grain = rng.normal(0.0, sigma, (max(1, height // 8), max(1, width // 8))).astype(np.float32)
+    return cv2.resize(grain, (width, height), interpolation=cv2.INTER_NEAREST)
+
+
+def _lighting(image: np.ndarray, session: Session) -> np.ndarray:
+    h, w = image.shape[:2]
+    y, x = _grid(w, h)
+    ramp = 1 + session.light_slope[0] * (x / w - 0.5) + session.light_slope[1] * (y / h - 0.5)
+    cast = np.array(session.light_cast, np.float32) * session.light_gain
+    return image * ramp[..., None] * cast
+
+
 def vision_frame(width: int, height: int, material: int | None, *, rough: bool, t: float,
-                 rng: np.random.Generator) -> np.ndarray:
+                 rng: np.random.Generator, session: Session = IDEAL_SESSION,
+                 pose: Pose = FRONTAL_POSE) -> np.ndarray:
     """RGB uint8 HxWx3 of the camera. ``material`` None = the camera is between surfaces (a neutral
     grey scene); ``t`` is time in the segment, which drifts the grating (camera motion)."""
     size, (w, h) = (width, height), render_size(width, height)
     if material is None:
         base = np.full((h, w, 3), 96.0, dtype=np.float32)
-        return _finish(base + 20 * _grating(w, h, Texture(0.3, 1.5, (1, 1, 1), (0, 0, 0)),
-                                            t)[..., None], size, rng, 6.0)
+        image = base + 20 * _grating(w, h, Texture(0.3, 1.5, (1, 1, 1), (0, 0, 0)), t)[..., None]
+        return _finish(_lighting(image, session), size, rng, session.vision_noise)
     texture = material_texture(material)
-    wave = _grating(w, h, texture, phase=0.8 * t + rng.uniform(-0.3, 0.3))
+    wave = _grating(w, h, texture, phase=0.8 * t + rng.uniform(-0.3, 0.3),
+                    angle=pose.camera_angle, zoom=pose.camera_zoom)
     contrast = 1.0 if rough else 0.7
     image = _paint(0.5 + contrast * (wave - 0.5), texture)
+    if rough:
+        image += _grain(w, h, rng, 18.0)[..., None]
     image *= rng.uniform(0.9, 1.1)  # exposure flicker
-    return _finish(image, size, rng, 10.0 if rough else 5.0)
+    return _finish(_lighting(image, session), size, rng, session.vision_noise)
+
+
+def _gel(width: int, height: int, session: Session) -> np.ndarray:
+    """The untouched gel: tint (drifting with wear), its marker grid and a worn, duller patch."""
+    image = np.broadcast_to(GEL_RGB + np.array(session.gel_offset, np.float32),
+                            (height, width, 3)).copy()
+    _markers(image, session.missing_markers)
+    wx, wy, strength = session.wear
+    if strength > 0:
+        y, x = _grid(width, height)
+        patch = np.exp(-(((x / width - wx) ** 2 + (y / height - wy) ** 2) / 0.03))
+        image += (strength * 45.0 * patch)[..., None]
+    return image
 
 
 def tactile_frame(width: int, height: int, material: int | None, *, rough: bool, pressure: float,
-                  rng: np.random.Generator) -> np.ndarray:
+                  rng: np.random.Generator, session: Session = IDEAL_SESSION,
+                  pose: Pose = FRONTAL_POSE) -> np.ndarray:
     """RGB uint8 HxWx3 of the GelSight. ``pressure`` in [0, 1] scales the contact blob; ``material``
     None or pressure 0 = no contact (the bare gel with its marker dots)."""
     size, (width, height) = (width, height), render_size(width, height)
-    image = np.broadcast_to(GEL_RGB, (height, width, 3)).copy()
-    _markers(image)
+    image = _gel(width, height, session)
     if material is not None and pressure > 0:
         texture = material_texture(material)
         soft = is_soft(material)
-        radius = min(width, height) * (0.42 if soft else 0.26) * (0.6 + 0.4 * pressure)
-        blur = radius * (0.45 if soft else 0.12)
-        cx = width / 2 + rng.uniform(-0.05, 0.05) * width
-        cy = height / 2 + rng.uniform(-0.05, 0.05) * height
+        depth = pose.depth * (0.6 + 0.4 * pressure)
+        radius = min(width, height) * (0.38 if soft else 0.27) * depth
+        blur = radius * (0.4 if soft else 0.12)
+        cx = width * (0.5 + pose.sensor_offset[0] + rng.uniform(-0.03, 0.03))
+        cy = height * (0.5 + pose.sensor_offset[1] + rng.uniform(-0.03, 0.03))
         y, x = _grid(width, height)
         distance = np.sqrt((x - cx) ** 2 + (y - cy) ** 2)
         mask = 1.0 / (1.0 + np.exp((distance - radius) / max(blur, 0.5)))  # soft-edged disc
+        # The gel sees relief, not colour: the grating as a height map, lit from three sides.
         amplitude = 1.0 if rough else 0.6
-        wave = _grating(width, height, texture, phase=rng.uniform(-0.3, 0.3))
-        contact = _paint(0.5 + amplitude * (wave - 0.5), texture)
-        if rough:  # grain: coarse random bumps, coarse enough to survive compression
-            grain = rng.normal(0.0, 40.0, (max(1, height // 8), max(1, width // 8)))
-            contact += cv2.resize(grain.astype(np.float32), (width, height),
-                                  interpolation=cv2.INTER_NEAREST)[..., None]
-        strength = (0.55 + 0.45 * pressure) * mask[..., None]
+        theta = _phase(width, height, texture.angle + pose.sensor_angle, texture.cycles,
+                       rng.uniform(-0.3, 0.3))
+        angle = texture.angle + pose.sensor_angle
+        slope = amplitude * np.cos(theta)  # derivative of the height along the grating
+        shading = slope[..., None] * (GEL_LIGHTS @ np.array([math.cos(angle), math.sin(angle)],
+                                                            np.float32))
+        if rough:
+            shading += _grain(width, height, rng, 0.5)[..., None]
+        contact = GEL_RGB * 1.25 * (1.0 + 0.55 * shading)
+        strength = min(1.0, 0.55 + 0.45 * depth) * mask[..., None]
         image = image * (1 - strength) + contact * strength
-    return _finish(image, size, rng, 4.0)
+    return _finish(image, size, rng, session.tactile_noise)
 
 
-def _markers(image: np.ndarray) -> None:
-    """The GelSight marker grid: dark dots every ~1/8 of the width."""
+def _markers(image: np.ndarray, missing: frozenset = frozenset()) -> None:
+    """The GelSight marker grid: dark dots every ~1/8 of the width, some worn off."""
     h, w = image.shape[:2]
-    step = max(4, w // 8)
+    step = max(4, w // MARKER_GRID)
     radius = max(1, w // 64)
+    index = 0
     for cy in range(step // 2, h, step):
         for cx in range(step // 2, w, step):
-            cv2.circle(image, (cx, cy), radius, (40.0, 40.0, 40.0), -1)
+            if index not in missing:
+                cv2.circle(image, (cx, cy), radius, (40.0, 40.0, 40.0), -1)
+            index += 1

@@ -114,7 +114,9 @@ def _check_init(value: str) -> str:
               help="resnet18 (the paper's); tiny is a small CNN for tests.")
 @click.option("--init", "init", default="imagenet", callback=lambda c, p, v: _check_init(v),
               help="imagenet | random | PATH of an encoders.pt.")
-@click.option("--sync-bn/--no-sync-bn", default=False, help="SyncBatchNorm across ranks.")
+@click.option("--sync-bn/--no-sync-bn", default=None,
+              help="SyncBatchNorm across ranks [default: on when more than one rank runs on "
+                   "CUDA; off, with a warning, on CPU/gloo].")
 @click.option("--lr", default=1e-3, help="Peak learning rate (Adam).")
 @click.option("--weight-decay", default=0.0)
 @click.option("--schedule", type=click.Choice(["cosine", "constant"]), default="cosine",

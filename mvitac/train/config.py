@@ -28,7 +28,9 @@ class ModelConfig:
     backbone: str = "resnet18"  # "tiny" only for fast tests
     init: str = "imagenet"  # imagenet | random | path of an encoders.pt
     projection_dim: int = 128
-    sync_bn: bool = False  # SyncBatchNorm across ranks under DDP
+    # SyncBatchNorm across ranks; None = on whenever world size > 1 on CUDA (the run records
+    # what it resolved to)
+    sync_bn: bool | None = None
 
 
 @dataclass

@@ -12,6 +12,7 @@ import contextlib
 import json
 import math
 import re
+import sys
 import tarfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,9 +22,11 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from .. import __version__
-from ..distributed import DistInfo, gather_keys, init_distributed, mean_across_ranks, shutdown
+from ..distributed import (DistInfo, gather_keys, init_distributed, mean_across_ranks,
+                           resolve_sync_bn, shutdown)
 from ..encoders import save_encoders
-from ..loss import mvitac_loss
+from ..loss import mvitac_loss, term_weights
+from ..provenance import dataset_of, split_names
 from ..model import MViTac, build_mvitac
 from ..momentum import momentum_at, update_momentum
 from ..shards import expand_urls
@@ -92,7 +95,8 @@ def _check(config: TrainConfig) -> None:
         raise ConfigError("--temperature must be positive")
     if not config.data.shards:
         raise ConfigError("no shards given")
-    if config.model.sync_bn and (config.run.device == "cpu" or not torch.cuda.is_available()):
+    if config.model.sync_bn is True and (config.run.device == "cpu"
+                                         or not torch.cuda.is_available()):
         raise ConfigError("--sync-bn needs CUDA (torch's SyncBatchNorm does not run on the CPU)")
     if config.run.device == "cuda" and not torch.cuda.is_available():
         raise ConfigError("--device cuda was asked for but CUDA is not available")
@@ -146,7 +150,7 @@ def _make_model(config: TrainConfig, tactile_channels: int, dist_info: DistInfo,
     torch.manual_seed(config.run.seed)  # the same initial weights on every rank
     model = build_mvitac(config.model.backbone, init, tactile_channels,
                          config.objective.objective, config.model.projection_dim)
-    if config.model.sync_bn and dist_info.distributed:
+    if config.model.sync_bn and dist_info.distributed:  # resolved by _train (auto → True/False)
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     model = model.to(dist_info.device).train()  # BatchNorm on batch statistics, both branches
     if dist_info.device.type == "cuda":
@@ -164,10 +168,12 @@ def _wrap(model: MViTac, config: TrainConfig, dist_info: DistInfo):
     return engine
 
 
-def _encoder_meta(config: TrainConfig, tactile_channels: int, step: int) -> dict:
+def _encoder_meta(config: TrainConfig, tactile_channels: int, step: int, urls: list[str]) -> dict:
+    """What the encoders come from (the probe and the report show it as provenance)."""
     return {"arch": config.model.backbone, "vision_channels": 3,
             "tactile_channels": tactile_channels, "image_size": config.data.image_size,
             "objective": config.objective.objective, "init": config.model.init, "step": step,
+            "seed": config.run.seed, "pretrain_splits": split_names(urls),
             "tool_version": __version__}
 
 
@@ -197,6 +203,12 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     dataset_samples = count_samples(urls)
     steps = total_steps(config, dataset_samples, dist_info.world_size)
     device = dist_info.device
+    try:
+        config.model.sync_bn, warning = resolve_sync_bn(config.model.sync_bn, dist_info)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if warning and dist_info.is_main:
+        print(warning, file=sys.stderr)
 
     # a resumed run takes every weight from its checkpoint: no need for the original init file
     model = _make_model(config, tactile_channels, dist_info,
@@ -294,7 +306,10 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     encoders_path, curve_path = run_dir / ENCODERS, run_dir / LOSS_CURVE
     if dist_info.is_main:
         save_encoders(encoders_path, model.vision.backbone, model.tactile.backbone,
-                      _encoder_meta(config, tactile_channels, steps))
-        plot_loss_curve(metrics_path, curve_path)
+                      _encoder_meta(config, tactile_channels, steps, urls))
+        plot_loss_curve(metrics_path, curve_path, dataset=dataset_of(urls) or "?",
+                        objective=config.objective.objective,
+                        weights=term_weights(config.objective.objective,
+                                             config.objective.lambda_inter))
     return RunResult(run_dir, steps, final_loss, checkpoint_path, encoders_path, metrics_path,
                      curve_path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -67,8 +68,11 @@ def read_metrics(path: Path) -> list[dict]:
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
-def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
-    """Total loss and every logged term against the step."""
+def plot_loss_curve(metrics_path: Path, png_path: Path, *, dataset: str = "?",
+                    objective: str = "mvitac", weights: dict[str, float] | None = None) -> Path:
+    """Total loss and every logged term against the step, titled by dataset and objective, with
+    each InfoNCE term's value at chance, ln N (N = keys per term = the global batch), and the
+    total's, sum of the term weights × ln N."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -76,6 +80,7 @@ def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
 
     records = read_metrics(metrics_path)
     terms = sorted({k for r in records for k in r if k.startswith("loss_")})
+    keys = round(records[-1]["samples_seen"] / records[-1]["step"]) if records else None
     fig, (total_ax, terms_ax) = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
     for ax, names, title in ((total_ax, ["loss"], "total loss"), (terms_ax, terms, "terms")):
         for name in names:
@@ -83,13 +88,23 @@ def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
             if points:
                 steps, values = zip(*points)
                 ax.plot(steps, values, label=TERM_LABELS.get(name, name))
+        if keys and keys > 1:
+            chance = math.log(keys)
+            if ax is total_ax:
+                scale = sum((weights or {}).get(t[len("loss_"):], 1.0) for t in terms) or 1.0
+                ax.axhline(scale * chance, color="grey", linestyle="--",
+                           label=f"chance: {scale:g} × ln {keys} = {scale * chance:.2f}")
+            else:
+                ax.axhline(chance, color="grey", linestyle="--",
+                           label=f"chance per term: ln {keys} = {chance:.2f}")
         ax.set_xlabel("step")
         ax.set_ylabel("InfoNCE loss")
         ax.set_title(title)
         ax.grid(alpha=0.3)
         if names and records:
-            ax.legend()
-    fig.suptitle("mvitac-train")
+            ax.legend(fontsize=8)
+    fig.suptitle(f"pre-training loss: {dataset}, objective {objective}"
+                 + (f", N = {keys} keys per term" if keys else ""))
     fig.tight_layout()
     png_path = Path(png_path)
     with atomic_path(png_path) as tmp:
