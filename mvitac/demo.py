@@ -48,6 +48,7 @@ PROBES = [
 PRETRAIN = {"tag": ["official/material_train"],
             "calandra": [f"mvitac-40/train_{phase}" for phase in schema.CALANDRA_PHASES]}
 MODALITIES = ("tactile", "tactile+vision")
+ABLATION_OBJECTIVES = ("inter", "intra")  # inter-modal only (SSVTP-style), intra-modal only
 
 
 def _stage(title: str) -> float:
@@ -108,45 +109,53 @@ def check(shards: Path, out: Path) -> None:
         click.echo(f"contact sheet: {sheet}")
 
 
-def pretrain(shards: Path, runs: Path, size: DemoSize) -> dict[str, Path]:
-    from .train import DataConfig, ModelConfig, RunConfig, TrainConfig, train
+def pretrain(shards: Path, runs: Path, size: DemoSize,
+             objectives: tuple[str, ...] = ("mvitac",)) -> dict[tuple[str, str], Path]:
+    """Encoders per (dataset, objective), each from random init with the same seed and budget."""
+    from .train import DataConfig, ModelConfig, ObjectiveConfig, RunConfig, TrainConfig, train
 
     encoders = {}
-    for dataset, specs in PRETRAIN.items():
-        urls = [u for spec in specs for u in split_urls(shards, dataset, spec)]
-        config = TrainConfig(
-            data=DataConfig(shards=urls, image_size=size.image_size, batch_size=size.batch_size,
-                            shuffle_buffer=500, workers=1),
-            model=ModelConfig(init="random"),
-            run=RunConfig(out=str(runs / f"{dataset}_mvitac"), steps=size.train_steps,
-                          checkpoint_every=size.train_steps, log_every=10, seed=0),
-        )
-        result = train(config)
-        click.echo(f"{dataset}: {result.steps} steps, final loss {result.final_loss:.3f}, "
-                   f"encoders {result.encoders}")
-        encoders[dataset] = result.encoders
+    for objective in objectives:
+        for dataset, specs in PRETRAIN.items():
+            urls = [u for spec in specs for u in split_urls(shards, dataset, spec)]
+            config = TrainConfig(
+                data=DataConfig(shards=urls, image_size=size.image_size,
+                                batch_size=size.batch_size, shuffle_buffer=500, workers=1),
+                model=ModelConfig(init="random"),
+                objective=ObjectiveConfig(objective=objective),
+                run=RunConfig(out=str(runs / f"{dataset}_{objective}"), steps=size.train_steps,
+                              checkpoint_every=size.train_steps, log_every=10, seed=0),
+            )
+            result = train(config)
+            click.echo(f"{dataset} ({objective}): {result.steps} steps, final loss "
+                       f"{result.final_loss:.3f}, encoders {result.encoders}")
+            encoders[(dataset, objective)] = result.encoders
     return encoders
 
 
-def probe_all(shards: Path, encoders: dict[str, Path], probes: Path, size: DemoSize,
+def probe_all(shards: Path, encoders: dict[tuple[str, str], Path], probes: Path, size: DemoSize,
               cache: Path) -> list[Path]:
+    """Every task × modality for each pre-trained encoder pair and for random init; the row
+    names come from the encoders (their objective), as ``mvitac-probe`` derives them."""
     from .probe import ProbeConfig, probe
 
     results = []
     for dataset, task, train_spec, test_spec in PROBES:
+        specs = [(objective, str(path)) for (d, objective), path in encoders.items()
+                 if d == dataset] + [("random", "random")]
         for modality in MODALITIES:
-            for method, spec in (("MViTac", str(encoders[dataset])), ("random init", "random")):
-                name = f"{task}-{modality.replace('+', '_')}-{method.split()[0].lower()}"
+            for slug, spec in specs:
+                name = f"{task}-{modality.replace('+', '_')}-{slug}"
                 config = ProbeConfig(
                     encoders=spec, train=split_urls(shards, dataset, train_spec),
                     test=split_urls(shards, dataset, test_spec), task=task, modality=modality,
                     out=str(probes / name), epochs=size.probe_epochs,
-                    image_size=size.image_size, method=method, cache_dir=str(cache), workers=1,
-                    progress=False)
+                    image_size=None if slug != "random" else size.image_size,
+                    cache_dir=str(cache), workers=1, progress=False)
                 result = probe(config)
                 acc = result["accuracy"]["mean"]
-                click.echo(f"  {task:<13} {modality:<15} {method:<12} top-1 {100 * acc:5.1f} %  "
-                           f"(chance {100 * result['chance']['rate']:.1f} %)")
+                click.echo(f"  {task:<13} {modality:<15} {result['method']:<31} top-1 "
+                           f"{100 * acc:5.1f} %  (chance {100 * result['chance']['rate']:.1f} %)")
                 results.append(probes / name)
     return results
 
@@ -166,8 +175,9 @@ def _fresh_folder(out: Path) -> None:
     (out / MARKER).write_text("written by mvitac demo; the next demo run may delete this folder\n")
 
 
-def run_demo(out: Path, size: DemoSize = FULL) -> dict:
-    """Run every stage into ``out``; returns the merged tables (as ``mvitac report`` writes them)."""
+def run_demo(out: Path, size: DemoSize = FULL, ablation: bool = False) -> dict:
+    """Run every stage into ``out``; returns the merged tables (as ``mvitac report`` writes them).
+    ``ablation`` adds the inter-modal-only (SSVTP-style) and intra-modal-only objectives."""
     from .report import build_tables, write_tables
 
     out = Path(out)
@@ -182,14 +192,16 @@ def run_demo(out: Path, size: DemoSize = FULL) -> dict:
     t = _stage("3/5 validate and inspect")
     check(out / "shards", out)
     _done(t)
-    t = _stage(f"4/5 pre-train MViTac ({size.train_steps} steps per dataset, "
+    objectives = ("mvitac",) + (ABLATION_OBJECTIVES if ablation else ())
+    t = _stage(f"4/5 pre-train {', '.join(objectives)} ({size.train_steps} steps per dataset, "
                f"{size.image_size} px, random init)")
-    encoders = pretrain(out / "shards", out / "runs", size)
-    for dataset in encoders:
-        shutil.copy(out / "runs" / f"{dataset}_mvitac" / "loss_curve.png",
-                    out / f"loss_curve_{dataset}.png")
+    encoders = pretrain(out / "shards", out / "runs", size, objectives)
+    for dataset, objective in encoders:
+        suffix = "" if objective == "mvitac" else f"_{objective}"
+        shutil.copy(out / "runs" / f"{dataset}_{objective}" / "loss_curve.png",
+                    out / f"loss_curve_{dataset}{suffix}.png")
     _done(t)
-    t = _stage("5/5 linear probes: MViTac vs random init, tactile and tactile+vision")
+    t = _stage("5/5 linear probes: pre-trained vs random init, tactile and tactile+vision")
     runs = probe_all(out / "shards", encoders, out / "probes", size, out / "feature_cache")
     tables = build_tables(runs)
     write_tables(tables, out)
@@ -202,12 +214,15 @@ def run_demo(out: Path, size: DemoSize = FULL) -> dict:
 @click.command("demo")
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
 @click.option("--quick", is_flag=True, help="The reduced version the tests run (about a minute).")
-def demo_command(out: Path, quick: bool) -> None:
+@click.option("--ablation", is_flag=True,
+              help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
+                   "objectives (about three times the pre-training time).")
+def demo_command(out: Path, quick: bool, ablation: bool) -> None:
     """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
     replaced):
     synthetic raw data → shards → validation → MViTac pre-training → linear probes against
     random init → results.md with the paper's table layout, loss curves and contact sheets."""
-    run_demo(out, QUICK if quick else FULL)
+    run_demo(out, QUICK if quick else FULL, ablation)
 
 
 if __name__ == "__main__":

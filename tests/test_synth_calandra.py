@@ -97,8 +97,15 @@ def object_rows(kinect: np.ndarray, color) -> np.ndarray:
     return np.nonzero(close.any(1))[0]
 
 
-def test_outcome_is_visible_in_touch_and_in_the_after_frame(raw):
-    _, paths = raw
+@pytest.fixture(scope="module")
+def ideal(tmp_path_factory):
+    """Nuisance-free captures: the contact shows the outcome without ambiguity."""
+    return generate_calandra(tmp_path_factory.mktemp("ideal"), files=2, grasps_per_file=14, seed=3,
+                             nuisance=False)
+
+
+def test_outcome_is_visible_in_touch_and_in_the_after_frame(ideal):
+    paths = ideal
     seen = {True: 0, False: 0}
     for path in paths:
         for _, arrays, attrs in grasps(path):
@@ -118,6 +125,28 @@ def test_outcome_is_visible_in_touch_and_in_the_after_frame(raw):
             assert rows_before.min() > 0.5 * h  # on the table
             assert (rows_after.mean() < 0.5 * h) == success  # lifted only when it succeeded
     assert seen[True] and seen[False]
+
+
+def test_with_nuisances_touch_predicts_the_outcome_well_not_perfectly(raw):
+    """Default data: contact size follows the grasp quality, which sets the outcome's odds; the
+    `after` frame still shows the outcome (contact only when the object was lifted)."""
+    _, paths = raw
+    during, after = {True: [], False: []}, {True: [], False: []}
+    for path in paths:
+        for _, arrays, attrs in grasps(path):
+            success = bool(attrs["is_gripping"])
+            before = arrays["gelsightA_before"]
+            during[success].append(contact_fraction(arrays["gelsightA_during"], before))
+            after[success].append(contact_fraction(arrays["gelsightA_after"], before))
+    assert np.mean(during[True]) > 1.5 * np.mean(during[False])
+    assert min(after[True]) > 0.01 and max(after[False]) < 0.01
+    # the best threshold on the contact size misclassifies some grasps: not a trivial task
+    values = sorted(during[True] + during[False])
+    errors = min(sum(v <= t for v in during[True]) + sum(v > t for v in during[False])
+                 for t in values)
+    assert errors >= 1
+    assert scene.success_probability(0.5, 0.5) == pytest.approx(0.5)
+    assert scene.success_probability(0.9, 0.5) > 0.95 and scene.success_probability(0.1, 0.5) < 0.05
 
 
 def test_colours_are_channel_and_finger_asymmetric(raw):

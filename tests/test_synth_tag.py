@@ -22,6 +22,13 @@ def tree(tmp_path_factory):
     return generate_tag(tmp_path_factory.mktemp("synth"), seed=3, extract_frames=True, **SMALL)
 
 
+@pytest.fixture(scope="module")
+def ideal(tmp_path_factory):
+    """The same plan without capture nuisances or annotation mistakes: the bare generative rule."""
+    return generate_tag(tmp_path_factory.mktemp("ideal"), seed=3, nuisance=False, label_noise=0.0,
+                        **SMALL)
+
+
 def test_layout(tree):
     raw, split_dir = tree
     assert raw.name == "touch_and_go" and split_dir.name == "tag_splits"
@@ -92,9 +99,11 @@ def test_extracted_frames_are_the_decoded_video(tree):
     raw, _ = tree
     folder = sorted((raw / "dataset").iterdir())[0]
     frames = decode_all(folder / "gelsight.mp4")
-    for i in (0, len(frames) // 2, len(frames) - 1):
-        jpg = jpeg_rgb((folder / "gelsight_frame" / f"{i:010d}.jpg").read_bytes())
-        assert np.abs(jpg.astype(int) - frames[i]).mean() < 3
+    for i in (1, len(frames) // 2, len(frames) - 2):
+        jpg = jpeg_rgb((folder / "gelsight_frame" / f"{i:010d}.jpg").read_bytes()).astype(int)
+        error = np.abs(jpg - frames[i]).mean()
+        assert error < 4  # JPEG loss only
+        assert all(error < np.abs(jpg - frames[j]).mean() for j in (i - 1, i + 1))  # this frame
 
 
 def test_splits_are_official_style(tree):
@@ -141,6 +150,24 @@ def _features(raw, lines, stream):
     return np.array(x), np.array(y)
 
 
+def _spectra(raw, lines, stream):
+    """Phase-free features: log magnitude of the low spatial frequencies of each colour channel
+    (a grating's orientation and frequency, wherever its stripes fall)."""
+    by_video = defaultdict(list)
+    for v, f, c in lines:
+        by_video[v].append((f, c))
+    x, y = [], []
+    for v, items in sorted(by_video.items()):
+        frames = decode_all(raw / "dataset" / v / stream)
+        for f, c in items:
+            small = cv2.resize(frames[f], (32, 24), interpolation=cv2.INTER_AREA).astype(float)
+            spectrum = np.abs(np.fft.fft2(small - small.mean((0, 1)), axes=(0, 1)))
+            low = np.concatenate([spectrum[:6, :8], spectrum[-5:, :8]], axis=0)
+            x.append(np.log1p(low).ravel())
+            y.append(c)
+    return np.array(x), np.array(y)
+
+
 def _nearest_centroid_accuracy(train, test) -> float:
     (xtr, ytr), (xte, yte) = train, test
     classes = np.unique(ytr)
@@ -150,16 +177,16 @@ def _nearest_centroid_accuracy(train, test) -> float:
 
 
 @pytest.mark.parametrize("stream", ["video.mp4", "gelsight.mp4"])
-def test_material_is_learnable_from_each_modality(tree, stream):
-    raw, split_dir = tree
-    train = _features(raw, read_list(split_dir / "train.txt"), stream)
-    test = _features(raw, read_list(split_dir / "test.txt"), stream)
+def test_material_is_learnable_from_each_modality(ideal, stream):
+    raw, split_dir = ideal
+    train = _spectra(raw, read_list(split_dir / "train.txt"), stream)
+    test = _spectra(raw, read_list(split_dir / "test.txt"), stream)
     chance = 1 / len(SMALL["materials"])
     assert _nearest_centroid_accuracy(train, test) > 2 * chance
 
 
-def test_hardness_is_visible_in_touch(tree):
-    raw, split_dir = tree
+def test_hardness_is_visible_in_touch(ideal):
+    raw, split_dir = ideal
     def soft(data):
         x, materials = data
         return x, np.array([int(c in SOFT) for c in materials])
@@ -177,3 +204,22 @@ def test_cli(tmp_path):
     bad = CliRunner().invoke(tag_command, [str(tmp_path / "p"), "--size", "big"])
     assert bad.exit_code == 2 and "WIDTHxHEIGHT" in bad.output and "Traceback" not in bad.output
     assert CATEGORY_REFERENCE.count("\n") == 21
+
+
+def test_nuisances_vary_between_videos_and_labels_are_sometimes_wrong(tree, ideal):
+    """Lighting, wear and pose differ between videos (not in the ideal set), and about
+    LABEL_NOISE of the labelled frames carry a wrong material (the ideal set's labels are the
+    truth, for the same plan)."""
+    from mvitac.synthetic.tag import LABEL_NOISE
+
+    def brightness(root):
+        return [decode_all(v / "video.mp4")[0].mean() for v in sorted((root / "dataset").iterdir())]
+
+    assert np.std(brightness(tree[0])) > 3 * np.std(brightness(ideal[0])) + 1
+    truth = {(v, f): c for name in ("train.txt", "test.txt")
+             for v, f, c in read_list(ideal[1] / name)}
+    noisy = {(v, f): c for name in ("train.txt", "test.txt")
+             for v, f, c in read_list(tree[1] / name)}
+    assert noisy.keys() == truth.keys()
+    wrong = sum(noisy[k] != truth[k] for k in truth) / len(truth)
+    assert 0.4 * LABEL_NOISE < wrong < 2 * LABEL_NOISE

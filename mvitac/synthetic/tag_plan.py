@@ -109,6 +109,7 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
     rough_videos = list(range(0, videos, 2)) if videos >= 4 else list(range(videos))
     n_test = min(len(rough_videos) - 1, max(1, round(rough_test_fraction * len(rough_videos))))
     rough_test = set(rng.choice(rough_videos, n_test, replace=False).tolist())
+    annotator = np.random.default_rng([seed, 6])  # its own stream: the plan ignores label_noise
     plans = []
     for v, video_id in enumerate(ids):
         drop = int(rng.integers(2, 8))
@@ -124,7 +125,7 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
             contact_start, contact_stop = start + span // 5, stop - span // 5
             wrong = _mislabel(material, range(contact_start + INCONCLUSIVE_EDGE,
                                               contact_stop - INCONCLUSIVE_EDGE),
-                              materials, label_noise, rng)
+                              materials, label_noise, annotator)
             segs.append(Segment(
                 material=material, rough=material in ROUGH_MATERIALS, start=start, stop=stop,
                 contact_start=contact_start, contact_stop=contact_stop,

@@ -68,6 +68,19 @@ def read_metrics(path: Path) -> list[dict]:
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
+def chance_levels(records: list[dict], weights: dict[str, float] | None = None
+                  ) -> tuple[int, float, float] | None:
+    """(N, ln N, total at chance) for the logged run: N = keys per InfoNCE term = the global batch
+    (samples_seen / step), an InfoNCE term at chance is ln N, the total is the weighted sum of the
+    logged terms. None without records."""
+    if not records or not records[-1].get("step"):
+        return None
+    keys = round(records[-1]["samples_seen"] / records[-1]["step"])
+    terms = {k[len("loss_"):] for r in records for k in r if k.startswith("loss_")}
+    scale = sum((weights or {}).get(t, 1.0) for t in terms) or 1.0
+    return keys, math.log(keys), scale * math.log(keys)
+
+
 def plot_loss_curve(metrics_path: Path, png_path: Path, *, dataset: str = "?",
                     objective: str = "mvitac", weights: dict[str, float] | None = None) -> Path:
     """Total loss and every logged term against the step, titled by dataset and objective, with
@@ -80,7 +93,8 @@ def plot_loss_curve(metrics_path: Path, png_path: Path, *, dataset: str = "?",
 
     records = read_metrics(metrics_path)
     terms = sorted({k for r in records for k in r if k.startswith("loss_")})
-    keys = round(records[-1]["samples_seen"] / records[-1]["step"]) if records else None
+    chance = chance_levels(records, weights)
+    keys = chance[0] if chance else None
     fig, (total_ax, terms_ax) = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
     for ax, names, title in ((total_ax, ["loss"], "total loss"), (terms_ax, terms, "terms")):
         for name in names:
@@ -89,14 +103,13 @@ def plot_loss_curve(metrics_path: Path, png_path: Path, *, dataset: str = "?",
                 steps, values = zip(*points)
                 ax.plot(steps, values, label=TERM_LABELS.get(name, name))
         if keys and keys > 1:
-            chance = math.log(keys)
+            _, per_term, total = chance
             if ax is total_ax:
-                scale = sum((weights or {}).get(t[len("loss_"):], 1.0) for t in terms) or 1.0
-                ax.axhline(scale * chance, color="grey", linestyle="--",
-                           label=f"chance: {scale:g} × ln {keys} = {scale * chance:.2f}")
+                ax.axhline(total, color="grey", linestyle="--",
+                           label=f"chance: {total / per_term:g} × ln {keys} = {total:.2f}")
             else:
-                ax.axhline(chance, color="grey", linestyle="--",
-                           label=f"chance per term: ln {keys} = {chance:.2f}")
+                ax.axhline(per_term, color="grey", linestyle="--",
+                           label=f"chance per term: ln {keys} = {per_term:.2f}")
         ax.set_xlabel("step")
         ax.set_ylabel("InfoNCE loss")
         ax.set_title(title)
