@@ -213,7 +213,7 @@ def run_demo(out: Path, size: DemoSize = FULL, ablation: bool = False) -> dict:
 
 @click.command("demo")
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
-@click.option("--quick", is_flag=True, help="The reduced version the tests run (about a minute).")
+@click.option("--quick", is_flag=True, help="The reduced version the tests run (40 pre-training steps; a few minutes).")
 @click.option("--ablation", is_flag=True,
               help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
                    "objectives (about three times the pre-training time).")

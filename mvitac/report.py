@@ -174,7 +174,7 @@ def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) ->
                          "cells": {t: None for t in tasks}, "paper": values})
     for row in rows:
         if row["kind"] == "ours":
-            row["paper_ordering"] = ordering.note(row, rows, tasks)
+            row["paper_ordering"] = ordering.note(row, rows, tasks, name)
     return {"title": spec["title"], "tasks": tasks, "columns": spec["tasks"], "rows": rows}
 
 

@@ -45,8 +45,9 @@ def _verdict(wins: int, total: int, published: bool = True) -> str:
     return (yes if wins == total else no) + f" ({wins} of {total} cells)"
 
 
-def note(row: dict, rows: list[dict], tasks) -> str | None:
-    """One sentence on ``row``'s ordering against the paper (None when there is nothing to say)."""
+def note(row: dict, rows: list[dict], tasks, table: str = "table1") -> str | None:
+    """One sentence on ``row``'s ordering against the paper (None when there is nothing to say).
+    The published orderings are Table I's; in Table II they are the paper's argument only."""
     ours = [r for r in rows if r["kind"] == "ours"]
     method = row["objective_method"]
     if method == "MViTac":
@@ -54,8 +55,8 @@ def note(row: dict, rows: list[dict], tasks) -> str | None:
             return None
         touch = [r for r in ours if r["objective_method"] == "MViTac"
                  and r["modality"] == "tactile" and r["provenance"] == row["provenance"]]
-        if not touch:
-            return None
+        if not touch or not touch[0]["paper"] or not row["paper"]:
+            return None  # the paper publishes both modalities for MViTac in Table I only
         wins, total = _above(row, touch[0], tasks)
         return ("the paper: tactile+vision above tactile for MViTac in every cell; ours: "
                 + _verdict(wins, total))
@@ -65,5 +66,8 @@ def note(row: dict, rows: list[dict], tasks) -> str | None:
     if not mvitac:
         return ABLATIONS[method] + "; no comparable MViTac row here"
     wins, total = _above(mvitac[0], row, tasks)
-    published = method in PUBLISHED
-    return f"{ABLATIONS[method]}; ours, MViTac above this row: {_verdict(wins, total, published)}"
+    published = method in PUBLISHED and table == "table1"
+    claim = ABLATIONS[method]
+    if method in PUBLISHED and not published:
+        claim = "the paper has no SSVTP grasp number (its Table I ranks MViTac above SSVTP)"
+    return f"{claim}; ours, MViTac above this row: {_verdict(wins, total, published)}"

@@ -92,7 +92,7 @@ def draw_pose(rng: np.random.Generator) -> Pose:
                 camera_zoom=float(rng.uniform(0.8, 1.25)),
                 sensor_angle=float(rng.uniform(-0.2, 0.2)),
                 sensor_offset=tuple(float(o) for o in rng.uniform(-0.15, 0.15, 2)),
-                depth=float(rng.uniform(0.6, 1.2)))
+                depth=float(rng.uniform(0.5, 1.3)))
 
 
 def material_texture(material: int, num_materials: int = 20) -> Texture:
@@ -227,6 +227,9 @@ def tactile_frame(width: int, height: int, material: int | None, *, rough: bool,
                                                             np.float32))
         if rough:
             shading += _grain(width, height, rng, 0.5)[..., None]
+        if soft:  # a soft surface yields: a shallow, smoothed imprint instead of crisp relief
+            sigma = max(1.0, width / 40)
+            shading = 0.7 * cv2.GaussianBlur(shading.astype(np.float32), (0, 0), sigma)
         contact = GEL_RGB * 1.25 * (1.0 + 0.55 * shading)
         strength = min(1.0, 0.55 + 0.45 * depth) * mask[..., None]
         image = image * (1 - strength) + contact * strength
