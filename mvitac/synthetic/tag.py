@@ -27,7 +27,7 @@ CATEGORY_REFERENCE = (
 )
 SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
 FPS = 30.0
-LABEL_NOISE = 0.08  # annotation mistakes per labelled frame (material and rough, each)
+LABEL_NOISE = 0.10  # annotation mistakes per labelled frame (material and rough, each)
 
 
 def frame_name(frame: int) -> str:
