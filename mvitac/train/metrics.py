@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -67,8 +68,24 @@ def read_metrics(path: Path) -> list[dict]:
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
-def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
-    """Total loss and every logged term against the step."""
+def chance_levels(records: list[dict], weights: dict[str, float] | None = None
+                  ) -> tuple[int, float, float] | None:
+    """(N, ln N, total at chance) for the logged run: N = keys per InfoNCE term = the global batch
+    (samples_seen / step), an InfoNCE term at chance is ln N, the total is the weighted sum of the
+    logged terms. None without records."""
+    if not records or not records[-1].get("step"):
+        return None
+    keys = round(records[-1]["samples_seen"] / records[-1]["step"])
+    terms = {k[len("loss_"):] for r in records for k in r if k.startswith("loss_")}
+    scale = sum((weights or {}).get(t, 1.0) for t in terms) or 1.0
+    return keys, math.log(keys), scale * math.log(keys)
+
+
+def plot_loss_curve(metrics_path: Path, png_path: Path, *, dataset: str = "?",
+                    objective: str = "mvitac", weights: dict[str, float] | None = None) -> Path:
+    """Total loss and every logged term against the step, titled by dataset and objective, with
+    each InfoNCE term's value at chance, ln N (N = keys per term = the global batch), and the
+    total's, sum of the term weights × ln N."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -76,6 +93,8 @@ def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
 
     records = read_metrics(metrics_path)
     terms = sorted({k for r in records for k in r if k.startswith("loss_")})
+    chance = chance_levels(records, weights)
+    keys = chance[0] if chance else None
     fig, (total_ax, terms_ax) = plt.subplots(1, 2, figsize=(10, 4), dpi=100)
     for ax, names, title in ((total_ax, ["loss"], "total loss"), (terms_ax, terms, "terms")):
         for name in names:
@@ -83,13 +102,22 @@ def plot_loss_curve(metrics_path: Path, png_path: Path) -> Path:
             if points:
                 steps, values = zip(*points)
                 ax.plot(steps, values, label=TERM_LABELS.get(name, name))
+        if keys and keys > 1:
+            _, per_term, total = chance
+            if ax is total_ax:
+                ax.axhline(total, color="grey", linestyle="--",
+                           label=f"chance: {total / per_term:g} × ln {keys} = {total:.2f}")
+            else:
+                ax.axhline(per_term, color="grey", linestyle="--",
+                           label=f"chance per term: ln {keys} = {per_term:.2f}")
         ax.set_xlabel("step")
         ax.set_ylabel("InfoNCE loss")
         ax.set_title(title)
         ax.grid(alpha=0.3)
         if names and records:
-            ax.legend()
-    fig.suptitle("mvitac-train")
+            ax.legend(fontsize=8)
+    fig.suptitle(f"pre-training loss: {dataset}, objective {objective}"
+                 + (f", N = {keys} keys per term" if keys else ""))
     fig.tight_layout()
     png_path = Path(png_path)
     with atomic_path(png_path) as tmp:
