@@ -189,7 +189,7 @@ def test_deterministic_across_runs_and_workers(tree, from_video, tmp_path):
 
 def _interrupt(tree, out, monkeypatch) -> None:
     """Run a conversion that dies in the middle of its third video."""
-    real = tag_convert.read_video_pairs
+    real = tag_convert.read_pairs
     calls = []
 
     def dies_in_third_video(*args, **kwargs):
@@ -199,10 +199,10 @@ def _interrupt(tree, out, monkeypatch) -> None:
                 raise RuntimeError("power cut")
             yield item
 
-    monkeypatch.setattr(tag_convert, "read_video_pairs", dies_in_third_video)
+    monkeypatch.setattr(tag_convert, "read_pairs", dies_in_third_video)
     with pytest.raises(RuntimeError, match="power cut"):
         tag_convert.convert_tag(tree[0], out, tree[1], source="video", opts=ConvertOptions())
-    monkeypatch.setattr(tag_convert, "read_video_pairs", real)
+    monkeypatch.setattr(tag_convert, "read_pairs", real)
 
 
 def test_interrupted_run_resumes(tree, from_video, tmp_path, monkeypatch):
@@ -350,7 +350,7 @@ def test_a_failing_by_video_split_fails_before_any_decoding(tree, tmp_path, monk
         decoded.append(video_dir)
         yield from ()
     monkeypatch.setattr(tag_convert, "assign_videos", no_split)
-    monkeypatch.setattr(tag_convert, "read_video_pairs", spy)
+    monkeypatch.setattr(tag_convert, "read_pairs", spy)
     result, manifest = convert(*tree, tmp_path / "out", "--source", "video")
     assert result.exit_code == 1 and manifest is None and decoded == []
     assert "by-video split of the given split files: class 7 is on one side only" in result.output

@@ -7,6 +7,7 @@ names are staged once, then every split set selects from the staged samples.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Iterator
 
@@ -20,8 +21,7 @@ from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 from .. import engine
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
 from .by_video import RULE, assign_videos, profile_videos
-from .frames import (TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files,
-                     read_video_pairs)
+from .frames import TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files, read_pairs
 from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
 
@@ -76,31 +76,30 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
         ticked += n
         tick(n)
 
-    def encode_bgr(bgr) -> bytes:
-        rgb = resize_short_side(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), resize)
-        return encode_jpeg(rgb, quality)
+    def encode_rgb(rgb) -> bytes:
+        return encode_jpeg(resize_short_side(rgb, resize), quality)
 
     if source == "frames":
         lacking: dict[int, str] = {}
         lack = (lambda f, reason: lacking.__setitem__(f, reason)) if fallback else skip
         for frame, vision, tactile in read_frame_files(video_dir, wanted, lack, count):
             if resize is not None:  # re-encoding only when asked to change the pixels
-                vision, tactile = (encode_bgr(cv2.imdecode(_buffer(b), cv2.IMREAD_COLOR))
-                                   for b in (vision, tactile))
+                vision, tactile = (encode_rgb(_decode_rgb(b)) for b in (vision, tactile))
             yield _sample(video_id, frame, vision, tactile, metas[frame])
         if lacking:
             yield from _frames_from_video(video_id, video_dir, lacking, metas, skip, skips.extra,
-                                          encode_bgr)
+                                          encode_rgb, payload.get("threads", 1))
     else:
         facts: dict = {}
         skips.extra["streams"] = facts
-        for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, count, facts):
-            yield _sample(video_id, frame, encode_bgr(vision), encode_bgr(tactile), metas[frame])
+        for frame, vision, tactile in read_pairs(video_dir, wanted, skip, count, facts, encode_rgb,
+                                                 payload.get("threads", 1)):
+            yield _sample(video_id, frame, vision, tactile, metas[frame])
     tick(max(0, wanted[-1] + 1 - ticked))  # frames a broken video never reached
 
 
 def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], metas: dict,
-                       skip, extra: dict, encode_bgr) -> Iterator:
+                       skip, extra: dict, encode_rgb, threads: int) -> Iterator:
     """``--source auto``: frames missing (or corrupt) in the extracted folders are decoded from
     the video's mp4 files instead of being lost; a frame the mp4 lacks too is skipped with the
     folder's reason."""
@@ -111,16 +110,17 @@ def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], 
     facts: dict = {}
     extra["streams"] = facts
     from_video = []
-    for frame, vision, tactile in read_video_pairs(video_dir, sorted(lacking),
-                                                   lambda f, _: skip(f, lacking[f]),
-                                                   lambda n: None, facts):
+    for frame, vision, tactile in read_pairs(video_dir, sorted(lacking),
+                                             lambda f, _: skip(f, lacking[f]), lambda n: None,
+                                             facts, encode_rgb, threads):
         from_video.append(frame)
-        yield _sample(video_id, frame, encode_bgr(vision), encode_bgr(tactile), metas[frame])
+        yield _sample(video_id, frame, vision, tactile, metas[frame])
     extra["frames_from_video"] = from_video
 
 
-def _buffer(data: bytes) -> np.ndarray:
-    return np.frombuffer(data, np.uint8)
+def _decode_rgb(data: bytes) -> np.ndarray:
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+                        cv2.COLOR_BGR2RGB)
 
 
 def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict):
@@ -131,11 +131,18 @@ def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict
 # --- the whole conversion ----------------------------------------------------------------------
 
 
+def decoder_threads(workers: int) -> int:
+    """Decoder threads per worker process: workers x threads fill the usable cores, no more."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, (cores or 1) // workers)
+
+
 def video_jobs(inputs: TagInputs, videos: list[str], *, source: str,
                opts: ConvertOptions) -> list[tuple[str, dict]]:
     by_video = inputs.frames_by_video()
+    threads = decoder_threads(opts.workers)
     return [(v, {"video_id": v, "dir": str(inputs.raw_root / DATASET_DIR / v), "source": source,
-                 "resize": opts.resize, "quality": opts.quality,
+                 "resize": opts.resize, "quality": opts.quality, "threads": threads,
                  "metas": [frame_meta(f, inputs.names) for f in by_video[v]]})
             for v in videos]
 
@@ -206,6 +213,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         report["by_video"] = used
     facts = ("source", "streams", "frames_from_video")
     report["videos"] = {v: {k: extras[v].get(k) for k in facts} for v in videos}
+    for v in videos:  # which reader decoded the video (None: it came from the frame folders)
+        report["videos"][v]["reader"] = (extras[v].get("streams") or {}).get("reader")
 
     manifest = new_manifest(DATASET, options=options, sources=inputs.sources,
                                    fields=[schema.VISION, schema.TACTILE, schema.META],

@@ -1,10 +1,14 @@
 """Frame sources of one Touch-and-Go video: the two mp4 streams, or the extracted JPEG folders.
 
-Both yield only the frames asked for, in frame order, and report every frame they cannot deliver
-through ``skip(frame, reason)``. Video decoding is one sequential pass over both streams in
-lockstep (frame i of video.mp4 pairs with frame i of gelsight.mp4), skipping unwanted frames with
-``grab`` (no colour conversion) and stopping after the last wanted frame: memory stays bounded by
-one frame pair whatever the video length.
+All yield only the frames asked for, in frame order, and report every frame they cannot deliver
+through ``skip(frame, reason)``; frame i of video.mp4 pairs with frame i of gelsight.mp4.
+
+Videos are read by ``read_pairs``: where both streams can be indexed (``packet_index``) only the
+listed frames are decoded, by seeking (``seek_reader``); otherwise, and always when
+``FORCE_SEQUENTIAL`` is set (the benchmark's "today's converter"), by the sequential fallback
+``read_video_pairs``: one OpenCV pass over both streams in lockstep, skipping unwanted frames with
+``grab`` (no colour conversion) and stopping after the last wanted frame. Memory stays bounded
+whatever the video length.
 """
 
 from __future__ import annotations
@@ -12,14 +16,23 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
+import av
 import cv2
 import numpy as np
+
+from .packet_index import IndexUnavailable, StreamIndex, build_index
+from .seek_reader import StreamReader
 
 VISION_VIDEO, TACTILE_VIDEO = "video.mp4", "gelsight.mp4"
 VISION_FRAMES, TACTILE_FRAMES = "video_frame", "gelsight_frame"
 
 Skip = Callable[[int, str], None]
 Tick = Callable[[int], None]
+Convert = Callable[[np.ndarray], bytes]  # RGB array -> what a sample stores
+
+READER_INDEXED = "index+seek (PyAV)"
+READER_SEQUENTIAL = "sequential (OpenCV)"
+FORCE_SEQUENTIAL = False  # set by the benchmark to time the sequential reader on indexable files
 
 
 def frame_file(frame: int) -> str:
@@ -90,6 +103,63 @@ def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: T
     finally:
         for c in captures:
             c.release()
+
+
+def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, facts: dict,
+               convert: Convert, threads: int = 1) -> Iterator[tuple[int, bytes, bytes]]:
+    """Yield ``(frame, convert(vision RGB), convert(tactile RGB))`` for the ``wanted`` frames
+    (sorted, distinct); ``facts`` records which reader read the video and what it found."""
+    paths = [video_dir / VISION_VIDEO, video_dir / TACTILE_VIDEO]
+    indexes, why = None, "FORCE_SEQUENTIAL" if FORCE_SEQUENTIAL else None
+    if all(p.is_file() for p in paths) and not FORCE_SEQUENTIAL:
+        try:
+            indexes = [build_index(p) for p in paths]
+        except (IndexUnavailable, av.FFmpegError) as e:
+            why = f"no packet index: {e}"
+    if indexes is None:
+        facts["reader"] = READER_SEQUENTIAL
+        if why:
+            facts["index_unavailable"] = why
+        for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, tick, facts):
+            yield (frame, convert(cv2.cvtColor(vision, cv2.COLOR_BGR2RGB)),
+                   convert(cv2.cvtColor(tactile, cv2.COLOR_BGR2RGB)))
+        return
+    facts.update(reader=READER_INDEXED, vision_frames=indexes[0].frames,
+                 tactile_frames=indexes[1].frames, decoder_threads=threads,
+                 index={"vision": indexes[0].facts(), "tactile": indexes[1].facts()})
+    yield from _indexed_pairs(paths, indexes, list(wanted), skip, tick, facts, convert, threads)
+
+
+def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[int], skip: Skip,
+                   tick: Tick, facts: dict, convert: Convert, threads: int) -> Iterator:
+    paired = min(ix.frames for ix in indexes)
+    decodable = [f for f in wanted if f < paired]
+    readers = [StreamReader(p, ix, threads) for p, ix in zip(paths, indexes)]
+    previous = -1
+    try:
+        streams = [r.read(decodable, convert) for r in readers]
+        for (frame, vision), (_, tactile) in zip(*streams):
+            tick(frame - previous)
+            previous = frame
+            if vision is None or tactile is None:
+                skip(frame, "undecodable_frame")
+            else:
+                yield frame, vision, tactile
+        facts["decoding"] = {"vision": readers[0].stats, "tactile": readers[1].stats}
+    finally:
+        for r in readers:
+            r.close()
+    for frame in wanted[len(decodable):]:
+        skip(frame, _reason_past_index(frame, indexes))
+
+
+def _reason_past_index(frame: int, indexes: list[StreamIndex]) -> str:
+    """Why a frame at or past the shorter stream's end is missing: a header promised it in both
+    streams (truncated), it exists in one stream only (unpaired), or in neither."""
+    promised = [max(ix.frames, ix.header_frames or 0) for ix in indexes]
+    if frame < min(promised):
+        return "truncated_video"
+    return "frame_past_shorter_stream" if frame < max(promised) else "frame_past_end"
 
 
 def _is_jpeg(data: bytes) -> bool:
