@@ -26,11 +26,46 @@ def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
     assert "python -m bench.run_all --smoke" in doc
     # every target of issue 7 is in the summary; the GPU one is not measured on a CPU machine
     summary = doc.split("## Targets", 1)[1].split("\n## ", 1)[0]
-    assert summary.count("converter vs baseline") == 1 and summary.count("converter vs floor") == 2
+    rows = [line.split("|")[2].strip() for line in summary.splitlines()[2:]]
+    for encoding in ("", ", H.264 GOP 30", ", H.264 GOP 250 (B-frames)"):  # GOP 12 unsuffixed
+        for name in ("converter vs baseline", "converter vs floor",
+                     "converter vs decode-what-is-needed floor", "converter vs today's converter"):
+            assert f"{name}, 1 worker(s){encoding}" in rows
+    assert sum("loader vs per-file baseline over HTTP" in r for r in rows) == 2  # 1 worker
     assert "peak RSS, 250-grasp file" in summary and "accuracy difference" in summary
     gpu_row = next(line for line in summary.splitlines() if "end-to-end vs model-only" in line)
     if not torch.cuda.is_available():
         assert "not measured" in gpu_row
+
+
+def test_tag_trees_list_runs_at_the_density_and_the_needed_floor_encodes_them(tmp_path):
+    from bench.convert_tag import _needed_stream
+
+    raw, splits = tag_data.write_tree(tmp_path, "H.264 GOP 250 (B-frames)", videos=1, frames=300,
+                                      width=64, height=48, density=0.1, run=10)
+    listed = tag_data.listed_frames(splits)
+    (video, frames), = listed.items()
+    assert frames == {f for f in range(300) if f % 100 < 10}  # period run / density = 100
+    stats = _needed_stream(raw / "dataset" / video / "video.mp4", sorted(frames), threads=1)
+    # one keyframe below 250: each run is decoded from frame 0 to its last frame
+    assert stats == {"encoded": 30, "decoded": 10 + 110 + 210}
+
+
+def test_latency_server_serves_the_folder_on_loopback_and_stops_by_itself(tmp_path):
+    import time
+    import urllib.error
+    import urllib.request
+
+    from bench.http_store import LatencyServer
+
+    (tmp_path / "a.bin").write_bytes(b"shard bytes")
+    with LatencyServer(tmp_path, latency=0.02, lifetime=1.0) as server:
+        url = server.url(tmp_path / "a.bin")
+        assert url.startswith("http://127.0.0.1:")
+        assert urllib.request.urlopen(url, timeout=5).read() == b"shard bytes"
+        time.sleep(1.5)  # past its lifetime: it has shut down
+        with pytest.raises((urllib.error.URLError, ConnectionError, TimeoutError)):
+            urllib.request.urlopen(url, timeout=2).read()
 
 
 def test_thinning_keeps_runs_at_the_asked_density(tmp_path):
