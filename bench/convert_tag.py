@@ -33,8 +33,9 @@ from pathlib import Path
 
 from mvitac import __version__
 
-from .common import Scratch, Section, Target, bench_main, cached, fmt, interleaved, median, run_child
-from .tag_analysis import extrapolate_notes, seek_cost
+from .common import (Scratch, Section, Target, bench_main, cached, fmt, interleaved, median,
+                     run_child)
+from .tag_analysis import extrapolate_notes
 from .tag_data import (ENCODINGS, SPLIT_FILES, first_frame_only, listed_frames, real_density,
                        write_tree)
 
@@ -138,15 +139,21 @@ def _floor_video(video_dir: str, wanted: list[int]) -> dict:
     import cv2
 
     caps = [cv2.VideoCapture(str(Path(video_dir) / n)) for n in ("video.mp4", "gelsight.mp4")]
-    wanted_set, stats = set(wanted), {"decoded_pairs": 0, "encoded_images": 0}
+    wanted_set = set(wanted)
+    stats = {"decoded_pairs": 0, "encoded_images": 0, "decode_s": 0.0, "encode_s": 0.0}
     for frame in range(max(wanted) + 1):
-        if not all(c.grab() for c in caps):
+        t0 = time.perf_counter()
+        ok = all(c.grab() for c in caps)
+        images = [c.retrieve()[1] for c in caps] if ok and frame in wanted_set else []
+        t1 = time.perf_counter()
+        stats["decode_s"] += t1 - t0
+        if not ok:
             break
         stats["decoded_pairs"] += 1
-        if frame in wanted_set:
-            for c in caps:
-                cv2.imencode(".jpg", c.retrieve()[1], [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
-                stats["encoded_images"] += 1
+        for image in images:
+            cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+            stats["encoded_images"] += 1
+        stats["encode_s"] += time.perf_counter() - t1
     for c in caps:
         c.release()
     return stats
@@ -324,6 +331,17 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
         readers = m["values"][("converter", 1)]["readers"]
         today = m["values"][("today", 1)]["readers"]
         needed = m["values"][("needed", 1)]
+        floor = m["values"][("floor", 1)]
+        decode_ms = 1000 * floor["decode_s"] / floor["decoded_pairs"]
+        encode_ms = 2000 * floor["encode_s"] / floor["encoded_images"]  # per frame pair
+        share = floor["encoded_images"] / 2 / floor["decoded_pairs"]
+        bound = (decode_ms + share * encode_ms) / (share * (decode_ms + encode_ms))
+        notes.append(
+            f"{encoding}, where the time goes (the decode-everything floor, timed inside): "
+            f"decoding a frame pair costs {decode_ms:.2f} ms, JPEG-encoding a pair "
+            f"{encode_ms:.2f} ms; {100 * share:.1f} % of the pairs are listed, so even a "
+            "converter that decoded only the listed frames and did nothing else could be at most "
+            f"{bound:.2f}× faster than this floor (encoding the listed frames is work both do).")
         notes.append(
             f"{encoding}: the converter read every video with {', '.join(readers)} (today's: "
             f"{', '.join(today)}); the needed-frames floor decoded {needed['decoded']:,} frames "

@@ -30,7 +30,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from mvitac.augment import GRAYSCALE_P, resize_transform, train_transform
 from mvitac.shards import shard_pipeline
-from mvitac.train.data import IMAGE_FIELDS, Resized, TwoViews, collate_views, train_loader
+from mvitac.train.data import IMAGE_FIELDS, Resized, TwoViews, train_loader
 
 from .common import Scratch, Section, Target, bench_main, fmt, interleaved, median
 from .data import write_frame_set
@@ -251,7 +251,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
     files_ms = 2 * costs["decode (PIL, per-file)"] + 4 * costs[
         "one view from the PIL image (per-file)"]
     section.notes.append(
-        f"local disk, warm page cache: both sides decode and augment the same JPEGs, so the "
+        "local disk, warm page cache: both sides decode and augment the same JPEGs, so the "
         "format alone cannot make a large difference there; per-sample work in-process on one "
         "thread (best of 3): " + ", ".join(f"{name} {ms:.2f} ms" for name, ms in costs.items())
         + f"; two decodes + four views = {shards_ms:.1f} ms from shards vs {files_ms:.1f} ms "

@@ -1,18 +1,14 @@
 """Synthetic Touch-and-Go raw data at the real split-line density, for the TAG conversion
-benchmark: the density of the real split files, ``mvitac synth tag`` runs merged into one tree,
-split files thinned to that density, and split files for a fixed-cost run."""
+benchmark: the density and run length of the real split files, raw trees of realistic length at
+three keyframe intervals listing runs at that density, and split files for a fixed-cost run."""
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from .common import REPO
 
 SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
 REFERENCE = Path("/work/shared/reference/tag")
@@ -54,45 +50,7 @@ def real_density(reference: Path = REFERENCE) -> tuple[float, float, str]:
             f"{span:,} frames up to each video's last listed frame, {runs:,} runs")
 
 
-# --- synthetic raw data at that density ----------------------------------------------------------
-
-
-def generate(root: Path, *, generators: int, frames: int, width: int,
-             height: int) -> tuple[Path, Path]:
-    """Run ``mvitac synth tag --videos 2`` ``generators`` times in parallel (seeds 0, 1, ...)
-    and merge the trees into ``root/touch_and_go`` and ``root/tag_splits``."""
-    procs = []
-    for seed in range(generators):
-        cmd = [sys.executable, "-m", "mvitac.cli", "synth", "tag", str(root / f"gen{seed}"),
-               "--videos", "2", "--frames", str(frames),
-               "--size", f"{width}x{height}", "--seed", str(seed)]
-        procs.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.PIPE, text=True))
-    for p in procs:
-        _, err = p.communicate()
-        if p.returncode:
-            raise RuntimeError(f"mvitac synth tag failed:\n{err[-2000:]}")
-    raw, splits = root / "touch_and_go", root / "tag_splits"
-    (raw / "dataset").mkdir(parents=True)
-    splits.mkdir()
-    texts: dict[str, list[str]] = defaultdict(list)
-    for seed in range(generators):
-        gen = root / f"gen{seed}"
-        for video in sorted((gen / "touch_and_go" / "dataset").iterdir()):
-            target = raw / "dataset" / video.name
-            if target.exists():
-                raise RuntimeError(f"two generators made video {video.name}")
-            video.rename(target)
-        for name in SPLIT_FILES:
-            texts[name].append((gen / "tag_splits" / name).read_text())
-        texts["label.txt"].append((gen / "touch_and_go" / "label.txt").read_text())
-        shutil.copy(gen / "touch_and_go" / "category_reference.txt", raw)
-        shutil.rmtree(gen)
-    join = lambda parts: "\n".join(p for p in parts if p)  # noqa: E731  (no trailing newline)
-    (raw / "label.txt").write_text(join(texts.pop("label.txt")))
-    for name, parts in texts.items():
-        (splits / name).write_text(join(parts))
-    return raw, splits
+# --- split files at that density ---------------------------------------------------------------
 
 
 def thin_split_files(split_dir: Path, total_frames: int, density: float, run: int) -> dict:

@@ -26,7 +26,7 @@ def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
     assert "python -m bench.run_all --smoke" in doc
     # every target of issue 7 is in the summary; the GPU one is not measured on a CPU machine
     summary = doc.split("## Targets", 1)[1].split("\n## ", 1)[0]
-    rows = [line.split("|")[2].strip() for line in summary.splitlines()[2:]]
+    rows = [line.split("|")[2].strip() for line in summary.splitlines() if line.startswith("|")]
     for encoding in ("", ", H.264 GOP 30", ", H.264 GOP 250 (B-frames)"):  # GOP 12 unsuffixed
         for name in ("converter vs baseline", "converter vs floor",
                      "converter vs decode-what-is-needed floor", "converter vs today's converter"):

@@ -139,7 +139,8 @@ def _corrupt_packet(path: Path, frame: int) -> None:
         victim = packets[frame]
         pos, size = victim.pos, victim.size
     data = bytearray(path.read_bytes())
-    data[pos + 4:pos + size] = np.random.default_rng(0).integers(0, 256, size - 4, np.uint8).tobytes()
+    garbage = np.random.default_rng(0).integers(0, 256, size - 4, np.uint8)
+    data[pos + 4:pos + size] = garbage.tobytes()
     path.write_bytes(bytes(data))
 
 

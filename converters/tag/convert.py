@@ -21,7 +21,8 @@ from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 from .. import engine
 from ..options import ConvertOptions, encode_jpeg, resize_short_side
 from .by_video import RULE, assign_videos, profile_videos
-from .frames import TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files, read_pairs
+from .frames import (TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files,
+                     read_pairs)
 from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
 

@@ -13,6 +13,8 @@ whatever the video length.
 
 from __future__ import annotations
 
+import functools
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
@@ -132,19 +134,23 @@ def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, f
 
 def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[int], skip: Skip,
                    tick: Tick, facts: dict, convert: Convert, threads: int) -> Iterator:
+    """Pairs from the seeking readers; the listed frames are encoded by ``threads`` threads while
+    decoding goes on (OpenCV's encoder releases the GIL), in order."""
     paired = min(ix.frames for ix in indexes)
     decodable = [f for f in wanted if f < paired]
     readers = [StreamReader(p, ix, threads) for p, ix in zip(paths, indexes)]
     previous = -1
     try:
-        streams = [r.read(decodable, convert) for r in readers]
-        for (frame, vision), (_, tactile) in zip(*streams):
-            tick(frame - previous)
-            previous = frame
-            if vision is None or tactile is None:
-                skip(frame, "undecodable_frame")
-            else:
-                yield frame, vision, tactile
+        with ThreadPoolExecutor(max(1, threads)) as pool:
+            encode = functools.partial(pool.submit, convert)
+            streams = [r.read(decodable, encode) for r in readers]
+            for (frame, vision), (_, tactile) in zip(*streams):
+                tick(frame - previous)
+                previous = frame
+                if vision is None or tactile is None:
+                    skip(frame, "undecodable_frame")
+                else:
+                    yield frame, vision.result(), tactile.result()
         facts["decoding"] = {"vision": readers[0].stats, "tactile": readers[1].stats}
     finally:
         for r in readers:
