@@ -265,17 +265,19 @@ class Target:
 
     name: str
     measured: float | None  # None: not measured (e.g. no GPU)
-    goal: float
+    goal: float | None  # None: reported, no goal set
     unit: str = "×"
     higher_is_better: bool = True
 
     @property
     def met(self) -> bool | None:
-        if self.measured is None:
+        if self.measured is None or self.goal is None:
             return None
         return self.measured >= self.goal if self.higher_is_better else self.measured <= self.goal
 
     def verdict(self) -> str:
+        if self.goal is None:
+            return "reported (no goal)"
         if self.met is None:
             return "not measured"
         if self.met:
@@ -288,7 +290,8 @@ class Target:
     def row(self) -> list[str]:
         sign = "≥" if self.higher_is_better else "≤"
         measured = "—" if self.measured is None else f"{fmt(self.measured)} {self.unit}".strip()
-        return [self.name, measured, f"{sign} {fmt(self.goal)} {self.unit}".strip(), self.verdict()]
+        goal = "—" if self.goal is None else f"{sign} {fmt(self.goal)} {self.unit}".strip()
+        return [self.name, measured, goal, self.verdict()]
 
 
 @dataclass

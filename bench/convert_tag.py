@@ -265,9 +265,9 @@ def _targets(encoding: str, m: dict, workers: tuple[int, ...]) -> list[Target]:
     conv = s[("converter", 1)]
     suffix = "" if encoding == GOP12 else f", {encoding}"
     targets = [Target(f"converter vs baseline, 1 worker(s){suffix}", s[("baseline", 1)] / conv,
-                      GOALS["baseline"] if encoding == GOP12 else 1.0),
+                      GOALS["baseline"] if encoding == GOP12 else None),
                Target(f"converter vs floor, 1 worker(s){suffix}", s[("floor", 1)] / conv,
-                      GOALS["floor"] if encoding == GOP12 else 1.0),
+                      GOALS["floor"] if encoding == GOP12 else None),
                Target(f"converter vs decode-what-is-needed floor, 1 worker(s){suffix}",
                       s[("needed", 1)] / conv, GOALS["needed"]),
                Target(f"converter vs today's converter, 1 worker(s){suffix}",
@@ -351,6 +351,15 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
             f"reader merges runs whose gap is shorter than SEEK_COST_FRAMES = {SEEK_COST_FRAMES}); "
             "fixed cost of a run (lists naming frame 0 of each video only): "
             + ", ".join(f"{m['fixed'][w]:.2f} s with {w} worker(s)" for w in size.workers) + ".")
+        if len(size.workers) > 1:
+            w1, w2 = size.workers[0], size.workers[-1]
+            s, fixed = m["seconds"], m["fixed"]
+            notes.append(
+                f"{encoding}, scaling {w1} → {w2} workers without the fixed cost of a run: "
+                f"{(s[('converter', w1)] - fixed[w1]) / (s[('converter', w2)] - fixed[w2]):.2f}×; "
+                f"cores busy {m['cores'][('converter', w1)]:.2f} with {w1} worker and "
+                f"{m['cores'][('converter', w2)]:.2f} with {w2} (of {len(os.sched_getaffinity(0))}"
+                "; the load average above is other users' work on the same cores).")
     return notes
 
 

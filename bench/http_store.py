@@ -15,7 +15,10 @@ from pathlib import Path
 class _Handler(SimpleHTTPRequestHandler):
     def do_GET(self) -> None:
         time.sleep(self.server.latency)
-        super().do_GET()
+        try:
+            super().do_GET()
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the loader stopped reading a shard when the timed batches were done
 
     def log_message(self, *args) -> None:  # no per-request lines on the bench's output
         pass

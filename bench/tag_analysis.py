@@ -59,7 +59,9 @@ def extrapolate_notes(measured: dict, size) -> list[str]:
         w2 = max(size.workers)
         real = {w: REAL_SPAN * index_s / w + REAL_LISTED * per_listed[w] + m["fixed"][w]
                 for w in size.workers}
-        sixteen = (real[w2] - m["fixed"][w2]) * w2 / 16 + m["fixed"][w2]
+        best = min(size.workers, key=lambda w: real[w])  # the faster setting on these cores
+        sixteen = (real[best] - m["fixed"][best]) * len(os.sched_getaffinity(0)) / 16 \
+            + m["fixed"][best]
         baseline = REAL_SPAN * s[("baseline", 1)] / (size.videos * size.frames)
         today = REAL_SPAN * s[("today", 1)] / (size.videos * size.frames)
         out.append(
@@ -67,7 +69,8 @@ def extrapolate_notes(measured: dict, size) -> list[str]:
             f"videos, ≥ {REAL_SPAN:,} frame pairs) at these measured costs (index pass "
             f"{1000 * index_s:.3f} ms per frame pair, {1000 * per_listed[1]:.1f} ms per listed "
             f"frame with 1 worker, {1000 * per_listed[w2]:.1f} ms per worker with {w2}): "
-            f"{_hours(real[w2])} on {w2} cores (this machine, {w2} workers), "
+            f"{_hours(real[best])} on {len(os.sched_getaffinity(0))} cores (this machine, its "
+            f"faster setting: {best} worker(s)), "
             f"{_hours(sixteen)} on 16 cores (assuming 16 workers scale linearly: 126 videos keep "
             f"them busy; not measured), vs today's converter {_hours(today)} and the baseline "
             f"{_hours(baseline)} on 2 cores (1 process each, their decoders' own threads).")

@@ -97,9 +97,12 @@ class StreamReader:
             self.stats["segments"] += 1
             try:
                 results = self._segment(segment, convert, from_start=False)
-            except _SeekMissed:  # the container seeked past the keyframe: read from the start
+            except (_SeekMissed, av.FFmpegError):  # the seek missed the keyframe or failed
                 self.stats["seeks_from_start"] += 1
-                results = self._segment(segment, convert, from_start=True)
+                try:
+                    results = self._segment(segment, convert, from_start=True)
+                except av.FFmpegError:  # not even the start can be read: nothing decodes
+                    results = {}
             for frame in segment.frames:
                 yield frame, results.get(frame)
 
@@ -129,8 +132,8 @@ class StreamReader:
                 pos = index.pos_of_pts.get(packet.pts)
                 if pos is None or pos < segment.start:
                     continue  # landed before the keyframe: demuxing on is cheap
-                if not fed and pos != segment.start:
-                    raise _SeekMissed
+                if not fed and pos != segment.start and not from_start:
+                    raise _SeekMissed  # from the start, a missing keyframe is damage instead
                 fed.append(pos)
                 take(_decode(ctx, packet))
                 if pos >= segment.end:
