@@ -22,7 +22,7 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest
 
-# The benchmarks (~15 minutes on 2 cores): prints the tables and rewrites docs/performance.md.
+# The benchmarks (~20 minutes on 2 cores; first run writes the synthetic videos, ~2.5 min): prints the tables and rewrites docs/performance.md.
 bench: $(VENV)/.installed
 	$(PY) -m bench.run_all
 
