@@ -78,6 +78,23 @@ def test_index_numbers_frames_as_sequential_decoding_and_seeking_is_exact(kind, 
     assert reader.stats["decoded_packets"] < FRAMES or kind.endswith("gop250_vfr")
 
 
+def test_an_edit_list_cuts_frames_off_the_numbering_as_decoding_does(tmp_path):
+    path = tmp_path / "v.mp4"
+    write_video(path, 120, gop=30, bframes=2, lead_in=5)
+    sequential = decode_sequential(path)
+    assert [read_number(f) for f in sequential] == list(range(5, 120))  # 5 frames cut off
+    index = build_index(path)
+    assert (index.frames, index.discarded, index.header_frames) == (115, 5, 120)
+    wanted = [0, 1, 2, 40, 41, 114]
+    reader = StreamReader(path, index, threads=1)
+    got = dict(reader.read(wanted, lambda rgb: rgb))
+    reader.close()
+    for f in wanted:
+        assert read_number(got[f]) == f + 5 and np.array_equal(got[f], sequential[f]), f
+    # the header's 120 samples include the 5 cut off: frame 115 is past the end, not truncated
+    assert tag_frames._reason_past_index(115, [index, index]) == "frame_past_end"
+
+
 def test_plan_merges_runs_closer_than_a_seek_and_starts_at_the_keyframe(tmp_path):
     path = tmp_path / "v.mp4"
     write_video(path, 120, gop=30)  # keyframes 0, 30, 60, 90; no B-frames

@@ -41,12 +41,15 @@ def read_number(rgb: np.ndarray, invert: bool = False) -> int:
 
 def write_video(path: Path, frames: int, *, codec: str = "libx264", gop: int = 30,
                 bframes: int = 0, vfr: bool = False, width: int = 64, height: int = 48,
-                invert: bool = False, seed: int = 0) -> list[int]:
+                invert: bool = False, seed: int = 0, lead_in: int = 0) -> list[int]:
     """Write frames 0 ... frames-1; returns their pts (time base 1/1000). ``vfr``: the gaps
-    between frames vary between 20 and 60 ms (a capture that drops frames)."""
+    between frames vary between 20 and 60 ms (a capture that drops frames). ``lead_in``: the
+    first frames get negative pts, which the mp4 muxer cuts off with an edit list (decoded as
+    references, never shown: frame 0 of the file then shows number ``lead_in``)."""
     rng = np.random.default_rng(seed)
     gaps = rng.integers(20, 61, frames) if vfr else np.full(frames, 33)
     pts = [int(p) for p in np.concatenate([[0], np.cumsum(gaps[:-1])])]
+    pts = [p - pts[lead_in] for p in pts]
     with av.open(str(path), "w") as container:
         stream = container.add_stream(codec, rate=30)
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"

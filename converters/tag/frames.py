@@ -162,7 +162,8 @@ def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[i
 def _reason_past_index(frame: int, indexes: list[StreamIndex]) -> str:
     """Why a frame at or past the shorter stream's end is missing: a header promised it in both
     streams (truncated), it exists in one stream only (unpaired), or in neither."""
-    promised = [max(ix.frames, ix.header_frames or 0) for ix in indexes]
+    # the header counts the packets an edit list discards too: they are never frames
+    promised = [max(ix.frames, (ix.header_frames or 0) - ix.discarded) for ix in indexes]
     if frame < min(promised):
         return "truncated_video"
     return "frame_past_shorter_stream" if frame < max(promised) else "frame_past_end"
