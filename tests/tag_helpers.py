@@ -88,6 +88,17 @@ def rename_videos(raw: Path, split_dir: Path, mapping: dict[str, str]) -> None:
         path.write_text(text)
 
 
+def complete_frames(video: Path) -> int:
+    """Frames of a (possibly cut) mp4 whose data is all there, counted from the demuxer's packets
+    with PyAV, no decoding: a sequential OpenCV decode also returns the last, partly missing
+    packet as a (damaged) picture, which the converter must not pass off as a frame."""
+    import av
+
+    with av.open(str(video)) as container:
+        return sum(1 for packet in container.demux(video=0)
+                   if packet.size and not packet.is_corrupt)
+
+
 def faststart_truncated(video: Path, keep: float) -> None:
     """Rewrite an OpenCV mp4 with its index (moov) first, then cut off the end of the data: the
     container still promises every frame, but the stream stops early (a broken download)."""

@@ -18,8 +18,9 @@ from converters.tag.cli import tag_command
 from mvitac.published_splits import load_split
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.tag import generate_tag
-from tag_helpers import (SMALL, SOFT, SPLIT_OF_FILE, append_lines, copy_tree, decode_all,
-                         faststart_truncated, jpeg_rgb, read_list, read_shards, rename_videos)
+from tag_helpers import (SMALL, SOFT, SPLIT_OF_FILE, append_lines, complete_frames, copy_tree,
+                         decode_all, faststart_truncated, jpeg_rgb, read_list, read_shards,
+                         rename_videos)
 
 NAMES = ["concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
          "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",
@@ -254,7 +255,8 @@ def test_bad_inputs_are_counted(tree, lists, tmp_path):
     (raw / "dataset" / gone / "gelsight.mp4").unlink()
     (raw / "dataset" / garbage / "video.mp4").write_bytes(b"not a video")
     faststart_truncated(raw / "dataset" / cut / "video.mp4", keep=0.5)
-    decoded_cut = len(decode_all(raw / "dataset" / cut / "video.mp4"))
+    decoded_cut = complete_frames(raw / "dataset" / cut / "video.mp4")
+    assert decoded_cut <= len(decode_all(raw / "dataset" / cut / "video.mp4"))
     n_vision = len(decode_all(raw / "dataset" / uneven / "video.mp4"))
     n_tactile = len(decode_all(raw / "dataset" / uneven / "gelsight.mp4"))
     assert n_tactile < n_vision

@@ -136,35 +136,36 @@ def test_deterministic(tree, tmp_path):
     assert (split_dir / "train.txt").read_bytes() != (other_splits / "train.txt").read_bytes()
 
 
-def _features(raw, lines, stream):
-    """Tiny, blurred thumbnails of the listed frames, decoded from the mp4 files."""
+def _listed_images(raw, lines, stream):
+    """(decoded frame, class) of every listed frame, decoded from the mp4 files, video by video."""
     by_video = defaultdict(list)
     for v, f, c in lines:
         by_video[v].append((f, c))
-    x, y = [], []
     for v, items in sorted(by_video.items()):
         frames = decode_all(raw / "dataset" / v / stream)
         for f, c in items:
-            x.append(cv2.resize(frames[f], (8, 6), interpolation=cv2.INTER_AREA).ravel() / 255.0)
-            y.append(c)
+            yield frames[f], c
+
+
+def _features(raw, lines, stream):
+    """Tiny, blurred thumbnails of the listed frames."""
+    x, y = [], []
+    for frame, c in _listed_images(raw, lines, stream):
+        x.append(cv2.resize(frame, (8, 6), interpolation=cv2.INTER_AREA).ravel() / 255.0)
+        y.append(c)
     return np.array(x), np.array(y)
 
 
 def _spectra(raw, lines, stream):
     """Phase-free features: log magnitude of the low spatial frequencies of each colour channel
     (a grating's orientation and frequency, wherever its stripes fall)."""
-    by_video = defaultdict(list)
-    for v, f, c in lines:
-        by_video[v].append((f, c))
     x, y = [], []
-    for v, items in sorted(by_video.items()):
-        frames = decode_all(raw / "dataset" / v / stream)
-        for f, c in items:
-            small = cv2.resize(frames[f], (32, 24), interpolation=cv2.INTER_AREA).astype(float)
-            spectrum = np.abs(np.fft.fft2(small - small.mean((0, 1)), axes=(0, 1)))
-            low = np.concatenate([spectrum[:6, :8], spectrum[-5:, :8]], axis=0)
-            x.append(np.log1p(low).ravel())
-            y.append(c)
+    for frame, c in _listed_images(raw, lines, stream):
+        small = cv2.resize(frame, (32, 24), interpolation=cv2.INTER_AREA).astype(float)
+        spectrum = np.abs(np.fft.fft2(small - small.mean((0, 1)), axes=(0, 1)))
+        low = np.concatenate([spectrum[:6, :8], spectrum[-5:, :8]], axis=0)
+        x.append(np.log1p(low).ravel())
+        y.append(c)
     return np.array(x), np.array(y)
 
 
