@@ -11,7 +11,8 @@ from mvitac.shards import SkipLog
 
 from .calandra.cli import calandra_command
 from .calandra.convert import merge_extras as calandra_merge_extras
-from .engine import merge_parts, print_summary
+from .engine import print_summary
+from .merge import merge_parts
 from .tag.cli import tag_command
 
 

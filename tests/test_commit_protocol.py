@@ -65,7 +65,7 @@ def test_crash_during_reconversion_never_exposes_mixed_shards(tmp_path, monkeypa
 
             def no_manifest(*args, **kwargs):
                 raise Crash("killed before the manifest")
-            m.setattr(engine, "_commit_manifest", no_manifest)
+            m.setattr(engine, "commit_manifest", no_manifest)
         else:
             crash_after_shards(m, crash_at)
         with pytest.raises(Crash):
@@ -109,7 +109,7 @@ def test_crash_before_packing_keeps_the_old_dataset_readable(tmp_path, monkeypat
 
 
 def test_a_rerun_part_retracts_the_merged_manifest_until_the_next_merge(tmp_path):
-    from converters.engine import merge_parts
+    from converters.merge import merge_parts
 
     out = tmp_path / "parts"
     for p in range(2):

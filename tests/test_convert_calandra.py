@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from converters.calandra.convert import convert_calandra
-from converters.engine import merge_parts
+from converters.merge import merge_parts
 from converters.options import ConvertOptions
 from mvitac.shards import read_split, tactile_image
 from mvitac.shards.validate import validate_dataset

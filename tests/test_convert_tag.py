@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 import converters.tag.convert as tag_convert
-from converters.engine import merge_parts
+from converters.merge import merge_parts
 from converters.options import ConvertOptions
 from converters.tag.cli import tag_command
 from mvitac.published_splits import load_split

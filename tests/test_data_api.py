@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader
 
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
 from converters.calandra.cli import calandra_command
-from converters.engine import merge_parts
+from converters.merge import merge_parts
 from mvitac.cli import main
 from mvitac.data import UnknownSplitError, load_split
 

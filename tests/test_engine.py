@@ -6,8 +6,9 @@ import json
 
 import pytest
 
-from converters.engine import (BadInputError, already_complete, merge_parts, select_part, stage,
+from converters.engine import (BadInputError, already_complete, select_part, stage,
                                unit_reports, write_dataset)
+from converters.merge import merge_parts
 from converters.options import ConvertOptions
 from mvitac.shards import new_manifest, read_manifest
 from mvitac.shards.validate import validate_dataset

@@ -1,0 +1,98 @@
+"""Merging the part manifests of a job-array conversion (``--num-parts N``) into ``manifest.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Callable
+
+import click
+
+from mvitac.shards import SkipLog, schema
+from mvitac.shards.manifest import write_card
+from mvitac.shards.wids_index import write_wids_indexes
+
+from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
+
+
+MergeExtras = Callable[[list[dict]], dict]
+
+
+def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None = None,
+                allow_empty_splits: bool = False) -> dict:
+    """Merge ``manifest.part-III-of-NNN.json`` files into ``manifest.json`` (and the card).
+
+    Top-level keys that a converter adds to its manifest (reports, exclusions) are merged by
+    ``merge_extras[dataset](parts) -> {key: merged value}`` where the converter knows how; any other
+    such key is kept as is when every part agrees, else as ``{"parts": [value of each part]}``."""
+    dataset_dir = Path(dataset_dir)
+    found = {}
+    for p in dataset_dir.glob("manifest.part-*-of-*.json"):
+        m = PART_MANIFEST_RE.match(p.name)
+        if m:
+            found[(int(m[1]), int(m[2]))] = p
+    if not found:
+        raise click.ClickException(f"no part manifests (manifest.part-III-of-NNN.json) in "
+                                   f"{dataset_dir}")
+    totals = {n for _, n in found}
+    if len(totals) != 1:
+        raise click.ClickException(f"part manifests disagree on the number of parts: "
+                                   f"{sorted(totals)}")
+    (num_parts,) = totals
+    missing = sorted(set(range(num_parts)) - {i for i, _ in found})
+    if missing:
+        raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
+    parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
+    merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
+    check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
+                     for n, e in merged["split_sets"].items()}, merged["skipped"],
+                    allow_empty_splits)
+    write_card(dataset_dir, merged)
+    write_wids_indexes(dataset_dir, merged)
+    commit_manifest(dataset_dir, merged, schema.MANIFEST)
+    return merged
+
+
+ENGINE_KEYS = {"format_version", "tool", "tool_version", "dataset", "options", "sources", "fields",
+               "labels", "split_sets", "skipped", "notes", "parts"}
+
+
+def _merge_manifests(parts: list[dict], merge_extras: MergeExtras | None = None) -> dict:
+    def same(manifest: dict) -> dict:  # what every part must share; options differ by 'part'
+        options = {k: v for k, v in manifest["options"].items() if k != "part"}
+        return {"options": options, **{f: manifest[f] for f in
+                                       ("dataset", "format_version", "fields", "labels")}}
+
+    first = parts[0]
+    for other in parts[1:]:
+        for field, value in same(other).items():
+            if value != same(first)[field]:
+                raise click.ClickException(f"part manifests differ in {field!r}; convert all "
+                                           "parts with the same options")
+    merged = {k: first[k] for k in ("format_version", "tool", "tool_version", "dataset", "fields",
+                                    "labels") if k in first}
+    merged["options"] = same(first)["options"]
+    for key in sorted({k for p in parts for k in p} - ENGINE_KEYS):
+        values = [p.get(key) for p in parts]
+        merged[key] = values[0] if all(v == values[0] for v in values) else {"parts": values}
+    if merge_extras is not None:
+        merged.update(merge_extras(parts))
+    merged["split_sets"], skips, sources, notes = {}, SkipLog(), [], []
+    for part in parts:
+        skips.merge(part["skipped"])
+        sources += [s for s in part["sources"] if s not in sources]
+        notes += [n for n in part.get("notes", []) if n not in notes]
+        for set_name, entry in part["split_sets"].items():
+            target = merged["split_sets"].setdefault(set_name, {"disjoint": entry["disjoint"],
+                                                                "splits": {}})
+            for split, info in entry["splits"].items():
+                t = target["splits"].setdefault(split, {"shards": [], "episode_ids": []})
+                t["shards"] += info["shards"]
+                t["episode_ids"] = sorted(set(t["episode_ids"]) | set(info["episode_ids"]))
+    for entry in merged["split_sets"].values():
+        for info in entry["splits"].values():
+            info["count"] = sum(s["count"] for s in info["shards"])
+            info["episodes"] = len(info["episode_ids"])
+    merged.update(skipped=skips.to_json(), sources=sources, notes=notes,
+                  parts={"num_parts": len(parts), "part": None, "merged": True})
+    return merged
