@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml setup.py
 venv: $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(PY) -m mvitac.demo $(DEMO_OUT)
+	$(VENV)/bin/mvitac demo $(DEMO_OUT)
 
 test: $(VENV)/.installed
 	$(PY) -m pytest

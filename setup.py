@@ -1,11 +1,16 @@
-"""Package discovery. ``splits/`` (published split files, data) installs as the package
-``mvitac_splits`` so that a non-editable install finds them through importlib.resources."""
+"""Package layout. Everything installs under the name ``mvitac``: the repository's ``converters/``
+folder becomes ``mvitac.converters`` and ``splits/`` (the published split files, data) becomes
+``mvitac.splits``, so that a non-editable install finds them through importlib.resources."""
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, find_packages, setup
+
+CONVERTERS = ["mvitac.converters"] + [f"mvitac.converters.{p}" for p in find_packages("converters")]
+# The split folders hold data (json, md) and their generating scripts, not modules.
+SPLITS = ["mvitac.splits"] + [f"mvitac.splits.{p}" for p in
+                              find_namespace_packages("splits", exclude=["*__pycache__*"])]
 
 setup(
-    packages=find_packages(include=["mvitac", "mvitac.*", "converters", "converters.*"])
-    + ["mvitac_splits"],
-    package_dir={"mvitac_splits": "splits"},
-    package_data={"mvitac_splits": ["*.md", "*.json", "*/*.json", "*/*.md", "*/*.py", "*.py"]},
+    packages=find_packages(include=["mvitac", "mvitac.*"]) + CONVERTERS + SPLITS,
+    package_dir={"mvitac.converters": "converters", "mvitac.splits": "splits"},
+    package_data={package: ["*.md", "*.json", "*.py"] for package in SPLITS},
 )

@@ -35,7 +35,7 @@ RSS_TARGET_GB = 1.0
 FLOOR_TARGET = 0.8
 QUALITY = 95
 BUDGET_S = 60.0
-PRELOAD = {"converter": ("converters.cli",), "baseline": ("cv2", "h5py"),
+PRELOAD = {"converter": ("mvitac.converters.cli",), "baseline": ("cv2", "h5py"),
            "floor": ("cv2", "h5py")}
 
 
@@ -72,7 +72,7 @@ def generate(root: Path, size: CalandraSize) -> dict[int, Path]:
 
 
 def run_converter(raw: str, out: str) -> dict:
-    from converters.cli import main
+    from mvitac.converters.cli import main
 
     shutil.rmtree(out, ignore_errors=True)
     # one small file holds few objects: a side of the split may be empty

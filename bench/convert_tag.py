@@ -8,7 +8,7 @@ B-frames): the real captures' GOP is unknown and what seeking gains depends on i
   entry point in a fresh interpreter): packet index, seek per run of listed frames, decode from the
   keyframe, JPEG-encode the listed frames, stage, pack the four official splits, manifest.
 - today's converter: the same command with the sequential OpenCV reader forced
-  (``converters.tag.frames.FORCE_SEQUENTIAL``): every frame decoded up to the last listed one.
+  (``mvitac.converters.tag.frames.FORCE_SEQUENTIAL``): every frame decoded up to the last listed one.
 - baseline: step 1 extracts every frame of both videos to JPEG files with OpenCV
   (``VideoCapture.read`` + ``imwrite``, as the authors' extraction script does); step 2 reads the
   frame files each official split file lists and packs them into one tar per split.
@@ -42,7 +42,7 @@ from .tag_data import (ENCODINGS, SPLIT_FILES, first_frame_only, listed_frames, 
 QUALITY = 95
 GOP12 = "MPEG-4 GOP 12"
 GOALS = {"baseline": 6.0, "floor": 3.0, "needed": 0.8, "today": 1.0, "scaling": 1.6}
-PRELOAD = {"converter": ("converters.cli",), "today": ("converters.cli",), "baseline": ("cv2",),
+PRELOAD = {"converter": ("mvitac.converters.cli",), "today": ("mvitac.converters.cli",), "baseline": ("cv2",),
            "floor": ("cv2",), "needed": ("av", "cv2")}
 LABELS = {"converter": "mvitac-convert tag (index + seek)",
           "today": "today's converter (sequential decode)",
@@ -69,8 +69,8 @@ SMOKE = TagSize(videos=2, frames=90, width=64, height=48, workers=(1,), repeats=
 
 
 def run_converter(raw: str, splits: str, out: str, workers: int, sequential: bool = False) -> dict:
-    from converters.cli import main
-    from converters.tag import frames
+    from mvitac.converters.cli import main
+    from mvitac.converters.tag import frames
 
     frames.FORCE_SEQUENTIAL = sequential  # in-process only: "today" runs with 1 worker
     shutil.rmtree(out, ignore_errors=True)
@@ -324,7 +324,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
 
 
 def _notes(measured: dict, size: TagSize) -> list[str]:
-    from converters.tag.seek_reader import SEEK_COST_FRAMES
+    from mvitac.converters.tag.seek_reader import SEEK_COST_FRAMES
 
     notes = []
     for encoding, m in measured.items():

@@ -52,7 +52,7 @@ def write_frame_set(root: Path, *, samples: int, width: int, height: int, videos
     episode unit), as folders and as ``shards`` shards (samples dealt round robin). With
     ``resized_short_side``, also shards of the frames resized as ``mvitac-convert --resize``
     does (the converter's own resize and JPEG functions)."""
-    from converters.options import encode_jpeg, resize_short_side
+    from mvitac.converters.images import encode_jpeg, resize_short_side
 
     root = Path(root)
     rng = np.random.default_rng(seed)

@@ -16,7 +16,7 @@ def seek_cost(video: str, seeks: int = 12, frames: int = 150) -> dict:
     of a 1-worker run; also the demux-only index pass per frame."""
     import av
 
-    from converters.tag.packet_index import build_index
+    from mvitac.converters.tag.packet_index import build_index
 
     start = time.perf_counter()
     index = build_index(Path(video))

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import click
 
-from mvitac.errors import describe_os_error
 from mvitac.shards import SkipLog
 
 from .calandra.cli import calandra_command
 from .calandra.convert import merge_extras as calandra_merge_extras
+from .cli_support import user_errors
 from .engine import print_summary
 from .merge import merge_parts
 from .tag.cli import tag_command
@@ -30,20 +30,17 @@ main.add_command(tag_command)
 main.add_command(calandra_command)
 
 
-@main.command("merge")
+@main.command("merge", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("dataset_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--allow-empty-splits", is_flag=True,
               help="Write the merged manifest even when a split has no sample.")
+@user_errors
 def merge_command(dataset_dir: Path, allow_empty_splits: bool) -> None:
     """Merge the part manifests of a job-array conversion (--num-parts N) into manifest.json.
 
     DATASET_DIR is OUT/<dataset>, where every part wrote manifest.part-III-of-NNN.json."""
     if not dataset_dir.is_dir():
         raise click.ClickException(f"{dataset_dir} is not a folder")
-    try:
-        merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras},
-                             allow_empty_splits)
-    except OSError as e:
-        raise click.ClickException(describe_os_error(e)) from None
+    merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras}, allow_empty_splits)
     click.echo(f"merged {merged['parts']['num_parts']} parts into {dataset_dir / 'manifest.json'}")
-    print_summary(merged, SkipLog.from_json(merged["skipped"]))
+    print_summary(merged, SkipLog.from_json(merged["skipped"]), click.echo)

@@ -19,27 +19,21 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-import click
-from tqdm import tqdm
-
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
 from mvitac.shards.manifest import retract_manifest, retracted_path, write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
 
+from .errors import BadInputError, ConversionError
 from .options import ConvertOptions
+from .reporter import SILENT, Reporter
 
 Convert = Callable[[object, SkipLog, Callable[[int], None]], Iterable[Sample]]
 PART_MANIFEST_RE = re.compile(r"^manifest\.part-(\d{3})-of-(\d{3})\.json$")
 
 
-class BadInputError(click.ClickException):
-    """A bad input under ``--strict``: the run stops and names it."""
-
-
-class ConversionError(click.ClickException):
-    """A conversion that cannot give a usable dataset (e.g. no sample at all); nothing is written."""
+__all__ = ["BadInputError", "ConversionError", "UnitLog", "stage", "write_dataset"]
 
 
 class UnitLog(SkipLog):
@@ -55,10 +49,6 @@ class UnitLog(SkipLog):
         if self.strict:
             raise BadInputError(f"{reason}: {example} (--strict)")
         super().add(reason, example, n)
-
-
-def skip_log(strict: bool) -> UnitLog:
-    return UnitLog(strict)
 
 
 def select_part(units: Sequence[str], num_parts: int, part: int) -> list[str]:
@@ -128,7 +118,8 @@ def _worker(dataset_dir, staging, name, payload, convert, strict) -> int:
 
 
 def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Convert, *,
-          opts: ConvertOptions, desc: str, unit: str, total: int | None = None) -> FragmentStore:
+          opts: ConvertOptions, desc: str, unit: str, total: int | None = None,
+          reporter: Reporter = SILENT) -> FragmentStore:
     """Make a fragment for every ``(unit_name, payload)`` job not already staged.
 
     ``convert(payload, skips, tick)`` must be a module-level function (it runs in worker processes
@@ -139,8 +130,8 @@ def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Conver
     _remove_temporaries(store.root)
     todo = [(name, payload) for name, payload in jobs if not store.done(name)]
     if len(todo) < len(jobs):
-        click.echo(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} units already staged")
-    with tqdm(total=total, desc=desc, unit=unit, unit_scale=True, dynamic_ncols=True) as bar:
+        reporter.echo(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} units already staged")
+    with reporter.bar(total=total, desc=desc, unit=unit) as bar:
         if opts.workers == 1 or len(todo) <= 1:
             for name, payload in todo:
                 _stage_unit(dataset_dir, staging_name(opts), name, payload, convert, opts.strict,
@@ -241,7 +232,7 @@ def _previous_shards(dataset_dir: Path, opts: ConvertOptions) -> dict:
 
 
 def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, split_sets: dict,
-                  opts: ConvertOptions) -> dict:
+                  opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
     """Pack every split and write the manifest (and the card, for a whole dataset).
 
     ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
@@ -261,8 +252,7 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
         _remove_dropped_splits(schema.shard_set_dir(dataset_dir, set_name), set(spec["splits"]),
                                part)
     total = sum(len(e) for spec in split_sets.values() for e in spec["splits"].values())
-    with tqdm(total=total, desc="packing shards", unit="samples", unit_scale=True,
-              dynamic_ncols=True) as bar:
+    with reporter.bar(total=total, desc="packing shards", unit="samples") as bar:
         for set_name, spec in split_sets.items():
             directory = schema.shard_set_dir(dataset_dir, set_name)
             _remove_temporaries(directory, part, shards_only=True)
@@ -341,15 +331,15 @@ def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions
     return manifest
 
 
-def print_summary(manifest: dict, skips: SkipLog) -> None:
+def print_summary(manifest: dict, skips: SkipLog, echo) -> None:
     """End-of-run summary: samples per split and every skip reason with its count."""
     for set_name, entry in sorted(manifest["split_sets"].items()):
         for split, info in sorted(entry["splits"].items()):
-            click.echo(f"  {set_name}/{split}: {info['count']:,} samples, {info['episodes']} "
+            echo(f"  {set_name}/{split}: {info['count']:,} samples, {info['episodes']} "
                        f"episodes, {len(info['shards'])} shards")
     if skips.total():
-        click.echo(f"skipped {skips.total():,} inputs (see manifest.json 'skipped'):")
+        echo(f"skipped {skips.total():,} inputs (see manifest.json 'skipped'):")
         for line in skips.summary_lines():
-            click.echo(line)
+            echo(line)
     else:
-        click.echo("skipped nothing")
+        echo("skipped nothing")

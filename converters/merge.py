@@ -6,13 +6,12 @@ import json
 from pathlib import Path
 from typing import Callable
 
-import click
-
 from mvitac.shards import SkipLog, schema
 from mvitac.shards.manifest import write_card
 from mvitac.shards.wids_index import write_wids_indexes
 
 from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
+from .errors import ConversionError
 
 
 MergeExtras = Callable[[list[dict]], dict]
@@ -32,16 +31,16 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
         if m:
             found[(int(m[1]), int(m[2]))] = p
     if not found:
-        raise click.ClickException(f"no part manifests (manifest.part-III-of-NNN.json) in "
+        raise ConversionError(f"no part manifests (manifest.part-III-of-NNN.json) in "
                                    f"{dataset_dir}")
     totals = {n for _, n in found}
     if len(totals) != 1:
-        raise click.ClickException(f"part manifests disagree on the number of parts: "
+        raise ConversionError(f"part manifests disagree on the number of parts: "
                                    f"{sorted(totals)}")
     (num_parts,) = totals
     missing = sorted(set(range(num_parts)) - {i for i, _ in found})
     if missing:
-        raise click.ClickException(f"missing parts {missing} of {num_parts} in {dataset_dir}")
+        raise ConversionError(f"missing parts {missing} of {num_parts} in {dataset_dir}")
     parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
     merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
     check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
@@ -67,7 +66,7 @@ def _merge_manifests(parts: list[dict], merge_extras: MergeExtras | None = None)
     for other in parts[1:]:
         for field, value in same(other).items():
             if value != same(first)[field]:
-                raise click.ClickException(f"part manifests differ in {field!r}; convert all "
+                raise ConversionError(f"part manifests differ in {field!r}; convert all "
                                            "parts with the same options")
     merged = {k: first[k] for k in ("format_version", "tool", "tool_version", "dataset", "fields",
                                     "labels") if k in first}

@@ -6,13 +6,10 @@ from pathlib import Path
 
 import click
 
-from .demo import demo_command
-from .report import report_command
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.resolve import UnknownSplitError, resolve_split, split_set_name
-from .synthetic.calandra import calandra_command
-from .synthetic.tag import tag_command
+from .synthetic.cli import calandra_command, tag_command
 
 
 OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
@@ -154,8 +151,44 @@ def index_command(directory: Path) -> None:
         click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
 
 
-main.add_command(demo_command)
-main.add_command(report_command)
+@main.command("report", context_settings={"help_option_names": ["-h", "--help"]})
+@click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Write report.md and report.json here (the markdown is printed either way).")
+@click.option("--no-paper", is_flag=True, help="Leave out the paper's published numbers.")
+def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> None:
+    """Merge probe results (RUN = a results.json or a folder searched for them) into the shape
+    of the paper's Table I (material, hard/soft, rough/smooth) and Table II (grasp)."""
+    from .report import ReportError, build_report, collect_results, render_markdown, write_tables
+
+    try:
+        report = build_report(collect_results(list(runs)), paper=not no_paper)
+    except ReportError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(render_markdown(report), nl=False)
+    if out is not None:
+        md, js = write_tables(report, out, name="report")
+        click.echo(f"\nwritten: {md}, {js}")
+
+
+@main.command("demo", context_settings={"help_option_names": ["-h", "--help"]})
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
+@click.option("--quick", is_flag=True,
+              help="The reduced version the tests run (40 pre-training steps; a few minutes).")
+@click.option("--ablation", is_flag=True,
+              help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
+                   "objectives (about three times the pre-training time).")
+def demo_command(out: Path, quick: bool, ablation: bool) -> None:
+    """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
+    replaced):
+    synthetic raw data → shards → validation → MViTac pre-training → linear probes against
+    random init → results.md with the paper's table layout, loss curves and contact sheets."""
+    from .demo import FULL, QUICK, DemoError, run_demo
+
+    try:
+        run_demo(out, QUICK if quick else FULL, ablation)
+    except DemoError as e:
+        raise click.ClickException(str(e)) from None
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import click
 
 
 def _commands():
-    from converters.cli import main as convert
+    from mvitac.converters.cli import main as convert
     from mvitac.cli import main as mvitac
     from mvitac.probe.cli import main as probe
     from mvitac.train.cli import command as train

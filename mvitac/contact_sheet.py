@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from .shards import schema
-from .shards.manifest import shard_paths
+from .shards.resolve import shard_paths
 from .shards.reader import decode_sample
 from .shards.tario import iter_tar_samples
 

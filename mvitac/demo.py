@@ -1,7 +1,7 @@
 """The embedded default, end to end: synthetic raw Touch-and-Go and Calandra data → shards →
 validation → MViTac pre-training → linear probes against random init → the paper's tables.
 
-``python -m mvitac.demo OUT`` (what ``make demo`` runs) or ``mvitac demo OUT``. Everything lands in
+``mvitac demo OUT`` (what ``make demo`` runs) or ``run_demo(OUT)`` from Python. Everything lands in
 OUT: raw data, shards, runs, probe results, ``results.md``/``results.json``, loss curves and contact
 sheets. ``DemoSize`` sets how much data and training; ``quick`` is the reduced version the tests run.
 """
@@ -13,10 +13,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import click
-
 from .shards import schema
-from .shards.manifest import read_manifest, shard_paths
+from .shards.manifest import read_manifest
+from .shards.resolve import shard_paths
 
 
 @dataclass(frozen=True)
@@ -51,13 +50,17 @@ MODALITIES = ("tactile", "tactile+vision")
 ABLATION_OBJECTIVES = ("inter", "intra")  # inter-modal only (SSVTP-style), intra-modal only
 
 
+class DemoError(RuntimeError):
+    """The demo cannot run (its output folder is someone else's) or its data failed a check."""
+
+
 def _stage(title: str) -> float:
-    click.secho(f"\n== {title}", bold=True)
+    print(f"\n== {title}", flush=True)
     return time.monotonic()
 
 
 def _done(start: float) -> None:
-    click.echo(f"   ({time.monotonic() - start:.1f} s)")
+    print(f"   ({time.monotonic() - start:.1f} s)", flush=True)
 
 
 def split_urls(shards: Path, dataset: str, spec: str) -> list[str]:
@@ -81,12 +84,17 @@ def make_raw(raw: Path, size: DemoSize) -> tuple[Path, Path, Path]:
 
 
 def convert(tag_root: Path, tag_splits: Path, calandra_dir: Path, shards: Path) -> None:
-    from converters.cli import main as convert_main
+    """Both conversions with the default options, as ``mvitac-convert tag`` / ``calandra``."""
+    from .converters.calandra.convert import convert_calandra
+    from .converters.options import ConvertOptions
+    from .converters.reporter import Reporter
+    from .converters.tag.convert import convert_tag
+    from .shards.schema import CALANDRA_PHASES
 
-    convert_main.main(["tag", str(tag_root), str(shards), "--splits", str(tag_splits)],
-                      standalone_mode=False)
-    convert_main.main(["calandra", str(calandra_dir), str(shards), "--split", "mvitac-40"],
-                      standalone_mode=False)
+    reporter = Reporter.console()
+    convert_tag(tag_root, shards, tag_splits, opts=ConvertOptions(), reporter=reporter)
+    convert_calandra(calandra_dir, shards, split="mvitac-40", phases=CALANDRA_PHASES,
+                     opts=ConvertOptions(), reporter=reporter)
 
 
 def check(shards: Path, out: Path) -> None:
@@ -98,15 +106,15 @@ def check(shards: Path, out: Path) -> None:
         dataset_dir = schema.dataset_dir(shards, dataset)
         problems = validate_dataset(dataset_dir, progress=False)
         if problems:
-            raise click.ClickException(f"{dataset_dir} failed validation: {problems[0]} "
+            raise DemoError(f"{dataset_dir} failed validation: {problems[0]} "
                                        f"(+{len(problems) - 1} more)")
         manifest = read_manifest(dataset_dir)
-        click.echo(f"{dataset}: valid")
-        click.echo(format_summary(dataset_dir, manifest))
+        print(f"{dataset}: valid")
+        print(format_summary(dataset_dir, manifest))
         split_set, split = PROBES[0][2].split("/") if dataset == "tag" else PROBES[3][2].split("/")
         sheet = contact_sheet(dataset_dir, manifest, split_set, split, 12,
                               out / f"contact_sheet_{dataset}.png")
-        click.echo(f"contact sheet: {sheet}")
+        print(f"contact sheet: {sheet}")
 
 
 def pretrain(shards: Path, runs: Path, size: DemoSize,
@@ -127,7 +135,7 @@ def pretrain(shards: Path, runs: Path, size: DemoSize,
                               checkpoint_every=size.train_steps, log_every=10, seed=0),
             )
             result = train(config)
-            click.echo(f"{dataset} ({objective}): {result.steps} steps, final loss "
+            print(f"{dataset} ({objective}): {result.steps} steps, final loss "
                        f"{result.final_loss:.3f}, encoders {result.encoders}")
             encoders[(dataset, objective)] = result.encoders
     return encoders
@@ -154,7 +162,7 @@ def probe_all(shards: Path, encoders: dict[tuple[str, str], Path], probes: Path,
                     cache_dir=str(cache), workers=1, progress=False)
                 result = probe(config)
                 acc = result["accuracy"]["mean"]
-                click.echo(f"  {task:<13} {modality:<15} {result['method']:<31} top-1 "
+                print(f"  {task:<13} {modality:<15} {result['method']:<31} top-1 "
                            f"{100 * acc:5.1f} %  (chance {100 * result['chance']['rate']:.1f} %)")
                 results.append(probes / name)
     return results
@@ -168,7 +176,7 @@ def _fresh_folder(out: Path) -> None:
     never delete a folder the demo did not make."""
     if out.exists() and any(out.iterdir()):
         if not (out / MARKER).is_file():
-            raise click.ClickException(f"{out} exists and is not a demo output folder; choose "
+            raise DemoError(f"{out} exists and is not a demo output folder; choose "
                                        "another OUT or remove it")
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -206,24 +214,6 @@ def run_demo(out: Path, size: DemoSize = FULL, ablation: bool = False) -> dict:
     tables = build_tables(runs)
     write_tables(tables, out)
     _done(t)
-    click.echo("\n" + (out / "results.md").read_text())
-    click.echo(f"demo finished in {time.monotonic() - begin:.0f} s; everything is in {out}")
+    print("\n" + (out / "results.md").read_text())
+    print(f"demo finished in {time.monotonic() - begin:.0f} s; everything is in {out}")
     return tables
-
-
-@click.command("demo")
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
-@click.option("--quick", is_flag=True, help="The reduced version the tests run (40 pre-training steps; a few minutes).")
-@click.option("--ablation", is_flag=True,
-              help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
-                   "objectives (about three times the pre-training time).")
-def demo_command(out: Path, quick: bool, ablation: bool) -> None:
-    """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
-    replaced):
-    synthetic raw data → shards → validation → MViTac pre-training → linear probes against
-    random init → results.md with the paper's table layout, loss curves and contact sheets."""
-    run_demo(out, QUICK if quick else FULL, ablation)
-
-
-if __name__ == "__main__":
-    demo_command()

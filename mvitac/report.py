@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import click
 
 from . import provenance
 from . import report_ordering as ordering
@@ -254,21 +253,3 @@ def write_tables(report: dict, out: Path, name: str = "results") -> tuple[Path, 
     write_bytes_atomic(md, render_markdown(report).encode())
     write_bytes_atomic(js, (json.dumps(report, indent=2) + "\n").encode())
     return md, js
-
-
-@click.command("report")
-@click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Write report.md and report.json here (the markdown is printed either way).")
-@click.option("--no-paper", is_flag=True, help="Leave out the paper's published numbers.")
-def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> None:
-    """Merge probe results (RUN = a results.json or a folder searched for them) into the shape
-    of the paper's Table I (material, hard/soft, rough/smooth) and Table II (grasp)."""
-    try:
-        report = build_report(collect_results(list(runs)), paper=not no_paper)
-    except ReportError as exc:
-        raise click.ClickException(str(exc)) from None
-    click.echo(render_markdown(report), nl=False)
-    if out is not None:
-        md, js = write_tables(report, out, name="report")
-        click.echo(f"\nwritten: {md}, {js}")

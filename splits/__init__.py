@@ -1,1 +1,1 @@
-"""Published split files (data, versioned). Installed as the package ``mvitac_splits``."""
+"""Published split files (data, versioned). Installed as the package ``mvitac.splits``."""

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from converters.calandra.cli import calandra_command
-from converters.tag.cli import tag_command
+from mvitac.converters.calandra.cli import calandra_command
+from mvitac.converters.tag.cli import tag_command
 from mvitac.synthetic.calandra import generate_calandra
 from mvitac.synthetic.tag import generate_tag
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 import h5py
 import pytest
 
-import converters.calandra.h5read as h5read
-from converters.calandra.convert import convert_calandra
-from converters.engine import ConversionError
-from converters.options import ConvertOptions
+import mvitac.converters.calandra.h5read as h5read
+from mvitac.converters.calandra.convert import convert_calandra
+from mvitac.converters.engine import ConversionError
+from mvitac.converters.options import ConvertOptions
 from mvitac.synthetic.calandra import COMPRESSIONS, generate_calandra
 
 from calandra_helpers import shard_hashes

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 import mvitac.shards.writer as writer
-from converters.options import ConvertOptions
+from mvitac.converters.options import ConvertOptions
 from mvitac.cli import main as mvitac_main
 from mvitac.shards import read_manifest
 from mvitac.shards.reader import read_split
@@ -61,7 +61,7 @@ def test_crash_during_reconversion_never_exposes_mixed_shards(tmp_path, monkeypa
     convert(out, old_opts)
     with monkeypatch.context() as m:
         if crash_at == "before-manifest":
-            import converters.engine as engine
+            import mvitac.converters.engine as engine
 
             def no_manifest(*args, **kwargs):
                 raise Crash("killed before the manifest")
@@ -109,7 +109,7 @@ def test_crash_before_packing_keeps_the_old_dataset_readable(tmp_path, monkeypat
 
 
 def test_a_rerun_part_retracts_the_merged_manifest_until_the_next_merge(tmp_path):
-    from converters.merge import merge_parts
+    from mvitac.converters.merge import merge_parts
 
     out = tmp_path / "parts"
     for p in range(2):

@@ -15,9 +15,9 @@ import h5py
 import numpy as np
 import pytest
 
-from converters.calandra.convert import convert_calandra
-from converters.merge import merge_parts
-from converters.options import ConvertOptions
+from mvitac.converters.calandra.convert import convert_calandra
+from mvitac.converters.merge import merge_parts
+from mvitac.converters.options import ConvertOptions
 from mvitac.shards import read_split, tactile_image
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.calandra import generate_calandra
@@ -182,7 +182,7 @@ def test_parts_merge_to_the_whole(raw, converted, tmp_path):
     for part in (0, 1):
         run(raw, tmp_path, "--split", "mvitac-40", "--shard-max-count", "10", "--num-parts", "2",
             "--part", str(part))
-    from converters.calandra.convert import merge_extras
+    from mvitac.converters.calandra.convert import merge_extras
 
     merged = merge_parts(tmp_path / "calandra", {"calandra": merge_extras})
     whole = json.loads((out / "calandra" / "manifest.json").read_text())
@@ -318,8 +318,8 @@ def test_real_size_file_converts_in_bounded_memory(tmp_path):
 RSS_PROBE = """
 import sys
 from pathlib import Path
-from converters.calandra.convert import convert_calandra
-from converters.options import ConvertOptions
+from mvitac.converters.calandra.convert import convert_calandra
+from mvitac.converters.options import ConvertOptions
 convert_calandra(Path(sys.argv[1]), Path(sys.argv[2]), split="mvitac-40",
                  phases=("before", "during", "after"), opts=ConvertOptions())
 # VmHWM: this process's own peak RSS (ru_maxrss would include the forking parent's peak)

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import converters.tag.convert as tag_convert
-from converters.merge import merge_parts
-from converters.options import ConvertOptions
-from converters.tag.cli import tag_command
+import mvitac.converters.tag.convert as tag_convert
+from mvitac.converters.merge import merge_parts
+from mvitac.converters.options import ConvertOptions
+from mvitac.converters.tag.cli import tag_command
 from mvitac.published_splits import load_split
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.tag import generate_tag

@@ -12,8 +12,8 @@ from click.testing import CliRunner
 from torch.utils.data import DataLoader
 
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
-from converters.calandra.cli import calandra_command
-from converters.merge import merge_parts
+from mvitac.converters.calandra.cli import calandra_command
+from mvitac.converters.merge import merge_parts
 from mvitac.cli import main
 from mvitac.data import UnknownSplitError, load_split
 
@@ -181,8 +181,8 @@ def test_index_command_rewrites_the_reader_files_of_an_older_folder(folders, tmp
 
 
 def test_card_and_indexes_come_before_the_manifest_and_after_a_merge(tmp_path, monkeypatch):
-    import converters.engine as engine
-    from converters.calandra.convert import merge_extras
+    import mvitac.converters.engine as engine
+    from mvitac.converters.calandra.convert import merge_extras
 
     seen = []
     real = engine.write_manifest

@@ -7,8 +7,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from click.testing import CliRunner
 
-from mvitac.demo import MODALITIES, PROBES, QUICK, run_demo
+from mvitac.cli import main
+from mvitac.demo import MODALITIES, PROBES, QUICK, DemoError, run_demo
 
 MARGIN = 0.10  # MViTac must beat random init by at least 10 points on the cells below
 # (task, modality) cells where the reduced demo's 40 steps already give a wide margin (measured:
@@ -73,9 +75,10 @@ def test_random_init_is_not_trivially_good(demo):
 
 
 def test_refuses_to_delete_a_foreign_folder(tmp_path):
-    import click
-
     (tmp_path / "precious.txt").write_text("keep me")
-    with pytest.raises(click.ClickException, match="not a demo output folder"):
+    with pytest.raises(DemoError, match="not a demo output folder"):
         run_demo(tmp_path, QUICK)
+    result = CliRunner().invoke(main, ["demo", str(tmp_path), "--quick"])
+    assert result.exit_code == 1 and "not a demo output folder" in result.output
+    assert "Traceback" not in result.output
     assert (tmp_path / "precious.txt").read_text() == "keep me"

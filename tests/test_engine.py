@@ -6,10 +6,12 @@ import json
 
 import pytest
 
-from converters.engine import (BadInputError, already_complete, select_part, stage,
+from mvitac.converters.errors import ConversionError, OptionError
+from mvitac.converters.engine import (BadInputError, already_complete, select_part, stage,
                                unit_reports, write_dataset)
-from converters.merge import merge_parts
-from converters.options import ConvertOptions
+from mvitac.converters.merge import merge_parts
+from mvitac.converters.options import ConvertOptions
+from mvitac.converters.reporter import Reporter
 from mvitac.shards import new_manifest, read_manifest
 from mvitac.shards.validate import validate_dataset
 
@@ -23,7 +25,8 @@ def convert(out, opts, jobs=JOBS):
     dataset_dir = out / "tag"
     units = select_part([name for name, _ in jobs], opts.num_parts, opts.part)
     mine = [j for j in jobs if j[0] in units]
-    store = stage(dataset_dir, mine, convert_video, opts=opts, desc="test", unit="frames")
+    store = stage(dataset_dir, mine, convert_video, opts=opts, desc="test", unit="frames",
+                  reporter=Reporter(echo=print))
     skips, _ = unit_reports(store, units, opts.strict)
     manifest = new_manifest("tag", options=opts.output_options(), sources=[],
                             fields=["json", "tactile.jpg", "vision.jpg"], labels={})
@@ -107,21 +110,17 @@ def test_parts_cover_all_units_and_merge(tmp_path):
 
 
 def test_merge_refuses_missing_part(tmp_path):
-    import click
-
     convert(tmp_path, ConvertOptions(num_parts=2, part=0))
-    with pytest.raises(click.ClickException, match=r"missing parts \[1\]"):
+    with pytest.raises(ConversionError, match=r"missing parts \[1\]"):
         merge_parts(tmp_path / "tag")
 
 
 def test_options_are_checked():
-    import click
-
-    with pytest.raises(click.BadParameter):
+    with pytest.raises(OptionError, match="--part must be in 0..1"):
         ConvertOptions(num_parts=2, part=2)
-    with pytest.raises(click.BadParameter):
+    with pytest.raises(OptionError, match="--workers"):
         ConvertOptions(workers=0)
-    with pytest.raises(click.BadParameter, match="shard-max"):
+    with pytest.raises(OptionError, match="shard-max"):
         ConvertOptions(max_count=0)
 
 
@@ -133,7 +132,7 @@ def test_parts_sharing_out_keep_each_others_staging(tmp_path):
     stage(tmp_path / "tag", [j for j in JOBS if j[0] in units1], convert_video, opts=opts1,
           desc="part 1", unit="frames")
     convert(tmp_path, ConvertOptions(num_parts=2, part=0))
-    from converters.engine import staging_store
+    from mvitac.converters.engine import staging_store
 
     store1 = staging_store(tmp_path / "tag", opts1)
     assert all(store1.done(u) for u in units1)

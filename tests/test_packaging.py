@@ -1,29 +1,83 @@
-"""A built wheel ships both packages and every published split file."""
+"""The built wheel installs everything under the one name ``mvitac`` and works on its own."""
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_wheel_contains_packages_and_split_files(tmp_path):
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    # Built from a copy: a build/ folder left in the checkout by an older layout would leak into it.
+    source = tmp_path_factory.mktemp("source") / "mvitac"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "dist", "*.egg-info", "demo-out", "out", "__pycache__"))
+    out = tmp_path_factory.mktemp("wheel")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(tmp_path), str(ROOT)], check=True, capture_output=True)
-    (wheel,) = tmp_path.glob("mvitac-*.whl")
+                    "-q", "-w", str(out), str(source)], check=True, capture_output=True)
+    (path,) = out.glob("mvitac-*.whl")
+    return path
+
+
+def test_wheel_installs_only_the_mvitac_name_with_every_split_file(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
+    top_level = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
+    assert top_level == {"mvitac"}
     split_files = [p.relative_to(ROOT / "splits") for p in (ROOT / "splits").rglob("*")
                    if p.suffix in (".json", ".md") and "__pycache__" not in p.parts]
+    assert len(split_files) >= 6
     for rel in split_files:
-        assert f"mvitac_splits/{rel.as_posix()}" in names
-    for module in ("mvitac/shards/schema.py", "mvitac/cli.py", "converters/engine.py"):
+        assert f"mvitac/splits/{rel.as_posix()}" in names
+    for module in ("mvitac/shards/schema.py", "mvitac/cli.py", "mvitac/converters/engine.py",
+                   "mvitac/converters/tag/seek_reader.py", "mvitac/converters/calandra/h5read.py"):
         assert module in names
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
-    assert "mvitac = mvitac.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+    text = zipfile.ZipFile(wheel).read(entry_points).decode()
+    assert "mvitac = mvitac.cli:main" in text
+    assert "mvitac-convert = mvitac.converters.cli:main" in text
+
+
+@pytest.mark.slow
+def test_wheel_in_a_fresh_venv_converts_outside_the_repository(wheel, tmp_path):
+    """Install the wheel (no editable finder, no repository on the path) and run a conversion.
+    The dependencies come from this environment's site-packages through a .pth line (no network);
+    a .pth line only adds a path, so this environment's editable-install hook stays inactive."""
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
+                   check=True, capture_output=True)
+    fresh_site = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                                check=True, capture_output=True, text=True).stdout.strip()
+    Path(fresh_site, "dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    work = tmp_path / "work"
+    work.mkdir()
+
+    def run(*argv):
+        result = subprocess.run([str(venv / "bin" / argv[0]), *argv[1:]], cwd=work, env=env,
+                                capture_output=True, text=True)
+        assert result.returncode == 0, result.stdout + result.stderr
+        return result.stdout
+
+    where = run("python", "-c", "import mvitac, mvitac.converters.engine, mvitac.splits; "
+                "print(mvitac.__file__); print(mvitac.converters.engine.__file__)")
+    assert all(line.startswith(fresh_site) for line in where.split()), where
+    run("mvitac", "synth", "tag", "raw", "--videos", "4", "--frames", "60", "--size", "32x24")
+    run("mvitac-convert", "tag", "raw/touch_and_go", "out", "--splits", "raw/tag_splits")
+    run("mvitac", "validate", "out/tag")
+    # the published by_video split came from the installed package data
+    assert (work / "out" / "tag" / "manifest.json").is_file()
 
 
 def test_splits_readme_repeats_the_generated_readmes():

@@ -5,8 +5,8 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from mvitac.report import (PAPER, ReportError, build_report, collect_results, render_markdown,
-                           report_command)
+from mvitac.cli import report_command
+from mvitac.report import PAPER, ReportError, build_report, collect_results, render_markdown
 
 TEST_SHARDS = {"material": "m", "hard_soft": "m", "rough_smooth": "r", "grasp": "g"}
 

@@ -1,4 +1,4 @@
-"""Helpful one-line errors and one spelling of split-set names on the command line (issue 11)."""
+"""Helpful one-line errors and one spelling of split-set names on the command line."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from converted_helpers import convert_calandra, convert_tag
-from converters.tag.cli import tag_command
+from mvitac.converters.tag.cli import tag_command
 from mvitac.cli import main
 from mvitac.probe.cli import main as probe_main
 from mvitac.synthetic.tag import generate_tag

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from mvitac.synthetic.tag import CATEGORY_REFERENCE, generate_tag, tag_command
+from mvitac.synthetic.cli import tag_command
+from mvitac.synthetic.tag import CATEGORY_REFERENCE, generate_tag
 from tag_helpers import REFERENCE, SMALL, SOFT, decode_all, jpeg_rgb, read_list
 
 LINE = re.compile(r"^\d{8}_\d{6}/\d{10}\.jpg,-?\d+$")

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from converters.tag.by_video import VideoProfile, assign_videos, profile_videos, \
+from mvitac.converters.tag.by_video import VideoProfile, assign_videos, profile_videos, \
     unstratified_classes
-from converters.tag.labels import (OFFICIAL_FILES, SplitLine, clean_category_name, find_split_files,
+from mvitac.converters.tag.labels import (OFFICIAL_FILES, SplitLine, clean_category_name, find_split_files,
                                    hard_soft, parse_categories, parse_lines, read_lines)
 from mvitac.synthetic.tag import CATEGORY_REFERENCE
 from tag_helpers import REFERENCE, SOFT

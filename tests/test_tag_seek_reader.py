@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from converters.tag import frames as tag_frames
-from converters.tag.cli import tag_command
-from converters.tag.packet_index import IndexUnavailable, build_index
-from converters.tag.seek_reader import StreamReader, plan
+from mvitac.converters.tag import frames as tag_frames
+from mvitac.converters.tag.cli import tag_command
+from mvitac.converters.tag.packet_index import IndexUnavailable, build_index
+from mvitac.converters.tag.seek_reader import StreamReader, plan
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import REFERENCE, SPLIT_OF_FILE, faststart_truncated, jpeg_rgb, read_shards
 from video_helpers import decode_sequential, read_number, write_video

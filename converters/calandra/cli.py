@@ -8,7 +8,8 @@ import click
 
 from mvitac.shards.schema import CALANDRA_PHASES
 
-from ..options import ConvertOptions, common_options
+from ..cli_support import common_options, console
+from ..options import ConvertOptions
 from .convert import convert_calandra
 from .splits import SPLIT_NAMES
 
@@ -41,4 +42,4 @@ def calandra_command(raw_dir: Path, out: Path, split: str, phases: tuple[str, ..
     One sample per grasp and phase: vision.jpg (kinectA_rgb), tactile_left.jpg (gelsightA),
     tactile_right.jpg (gelsightB) and a json with object, success, file, index and phase.
     Shards: OUT/calandra/<split>/<train|test>_<phase>-NNNNNN.tar."""
-    convert_calandra(raw_dir, out, split=split, phases=phases, opts=opts)
+    convert_calandra(raw_dir, out, split=split, phases=phases, opts=opts, reporter=console())

@@ -15,14 +15,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
 
-import click
 import h5py
 
 from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
 
 from ..engine import (already_complete, manifest_name, print_summary, select_part, stage,
                       unit_reports, write_dataset)
-from ..options import ConvertOptions, encode_jpeg, resize_short_side
+from ..errors import ConverterError
+from ..images import encode_jpeg, resize_short_side
+from ..options import ConvertOptions
+from ..reporter import SILENT, Reporter
 from . import h5read
 from .report import completeness, merge_completeness, report_lines
 from .splits import CalandraSplit, load_calandra_split, published_objects, published_totals
@@ -116,12 +118,12 @@ def _grasp_samples(h5, path: Path, index: int, name: str, job: FileJob, skips: S
 def find_files(raw_dir: Path) -> list[Path]:
     files = sorted(p for p in Path(raw_dir).glob("*.h5") if p.is_file())
     if not files:
-        raise click.ClickException(f"no .h5 files in {raw_dir} (expected calandra_corl2017_NNN.h5)")
+        raise ConverterError(f"no .h5 files in {raw_dir} (expected calandra_corl2017_NNN.h5)")
     for p in files:
         try:
             schema.calandra_key(p.stem, 0, "during")
         except ValueError:
-            raise click.ClickException(f"file name {p.name!r} cannot be part of a sample key: "
+            raise ConverterError(f"file name {p.name!r} cannot be part of a sample key: "
                                        "rename it using letters, digits, '_' and '-'") from None
     return files
 
@@ -164,7 +166,7 @@ def check_output(dataset_dir: Path, split: str, opts: ConvertOptions) -> None:
     except json.JSONDecodeError:
         return
     if sets and sets != {split}:
-        raise click.ClickException(
+        raise ConverterError(
             f"{dataset_dir} already holds the split set(s) {', '.join(sorted(sets))}; convert "
             f"--split {split} into another OUT (or remove {dataset_dir})")
 
@@ -209,9 +211,10 @@ def calandra_manifest(chosen: CalandraSplit, phases: Sequence[str], options_json
 
 
 def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[str],
-                     opts: ConvertOptions) -> dict:
+                     opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
     """Convert every ``*.h5`` in ``raw_dir`` (this part's share of them) into
-    ``out/calandra``; returns the manifest. Prints the summary and the completeness report."""
+    ``out/calandra``; returns the manifest. Reports the summary and the completeness report.
+    Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
     files = find_files(raw_dir)
     chosen = load_calandra_split(split)
     published = published_objects()
@@ -225,8 +228,9 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     sources = [{"file": p.name, "bytes": p.stat().st_size} for p in mine]
     done = already_complete(dataset_dir, options_json, opts)
     if done is not None and done.get("sources") == sources:
-        click.echo(f"{dataset_dir} is already complete with these options and files; nothing to do")
-        _echo_report(done, published, part_label)
+        reporter.echo(f"{dataset_dir} is already complete with these options and files; "
+                      "nothing to do")
+        _report(done, published, part_label, reporter.echo)
         return done
 
     shaping = {k: options_json[k] for k in ("split", "phases", "resize", "quality")}
@@ -235,23 +239,23 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     jobs = [(u, FileJob(str(by_unit[u]), split, chosen.split_of, frozenset(published), phases,
                         opts.resize, opts.quality)) for u in units]
     store = stage(dataset_dir, jobs, convert_file, opts=opts, desc="calandra", unit="grasps",
-                  total=sum(count_grasps(by_unit[u]) for u in units))
+                  total=sum(count_grasps(by_unit[u]) for u in units), reporter=reporter)
     skips, extras = unit_reports(store, units, opts.strict)
 
     manifest = calandra_manifest(chosen, phases, options_json, sources, skips, extras, published)
     splits = phase_splits(chosen, phases, extras)
     manifest = write_dataset(dataset_dir, store, manifest=manifest, opts=opts, split_sets={
-        split: {"disjoint": chosen.disjoint_pairs(phases), "splits": splits}})
-    print_summary(manifest, skips)
-    _echo_report(manifest, published, part_label)
+        split: {"disjoint": chosen.disjoint_pairs(phases), "splits": splits}}, reporter=reporter)
+    print_summary(manifest, skips, reporter.echo)
+    _report(manifest, published, part_label, reporter.echo)
     return manifest
 
 
-def _echo_report(manifest: dict, published: dict, part_label: str | None) -> None:
+def _report(manifest: dict, published: dict, part_label: str | None, echo) -> None:
     excluded = manifest["excluded"]
     if excluded["grasps"]:
-        click.echo(f"excluded {excluded['grasps']:,} grasps of {len(excluded['objects'])} objects "
+        echo(f"excluded {excluded['grasps']:,} grasps of {len(excluded['objects'])} objects "
                    f"outside the split (manifest.json 'excluded')")
     for line in report_lines(manifest["completeness"], published, part_label):
-        click.echo(line)
+        echo(line)
 

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from ..options import ConvertOptions, common_options
+from ..cli_support import common_options, console
+from ..options import ConvertOptions
 from .convert import SOURCES, SPLIT_SETS, convert_tag
 
 
@@ -35,4 +36,5 @@ class SplitSetChoice(click.Choice):
 def tag_command(raw_root: Path, out: Path, split_dir: Path, source: str, split_set: str,
                 opts: ConvertOptions) -> None:
     """Convert the raw Touch-and-Go folder RAW_ROOT (touch_and_go/) into shards under OUT/tag/."""
-    convert_tag(raw_root, out, split_dir, source=source, split_set=split_set, opts=opts)
+    convert_tag(raw_root, out, split_dir, source=source, split_set=split_set, opts=opts,
+                reporter=console())

@@ -11,7 +11,6 @@ import os
 from pathlib import Path
 from typing import Iterator
 
-import click
 import cv2
 import numpy as np
 
@@ -19,7 +18,10 @@ from mvitac.published_splits import load_split
 from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 
 from .. import engine
-from ..options import ConvertOptions, encode_jpeg, resize_short_side
+from ..errors import ConversionError, OptionError
+from ..images import encode_jpeg, resize_short_side
+from ..options import ConvertOptions
+from ..reporter import SILENT, Reporter
 from .by_video import RULE, assign_videos, profile_videos
 from .frames import (TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files,
                      read_pairs)
@@ -161,21 +163,23 @@ def by_video_assignment(inputs: TagInputs, videos: list[str]) -> tuple[dict[str,
     try:
         assignment = assign_videos(profile_videos(material, rough))
     except ValueError as e:
-        raise click.ClickException(f"by-video split of the given split files: {e}") from None
+        raise ConversionError(f"by-video split of the given split files: {e}") from None
     return assignment, {"assignment": "computed from the given split files",
                         "rule": " ".join(RULE.split()), "videos_not_covered": []}
 
 
 def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "auto",
-                split_set: str = "all", opts: ConvertOptions = ConvertOptions()) -> dict:
-    """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/)."""
+                split_set: str = "all", opts: ConvertOptions = ConvertOptions(),
+                reporter: Reporter = SILENT) -> dict:
+    """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/).
+    Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
     if source not in SOURCES:
-        raise click.BadParameter(f"--source must be one of {', '.join(SOURCES)}")
+        raise OptionError(f"--source must be one of {', '.join(SOURCES)}")
     split_set = split_set.replace("-", "_")  # by-video is by_video, the folder's name
     if split_set not in SPLIT_SETS:
-        raise click.BadParameter(f"--split-set must be one of {', '.join(SPLIT_SETS)}")
+        raise OptionError(f"--split-set must be one of {', '.join(SPLIT_SETS)}")
     dataset_dir = schema.dataset_dir(out, DATASET)
-    line_skips = engine.skip_log(opts.strict)
+    line_skips = engine.UnitLog(opts.strict)
     inputs = read_inputs(raw_root, split_dir, line_skips)
     all_videos = sorted(inputs.frames_by_video())
     videos = engine.select_part(all_videos, opts.num_parts, opts.part)
@@ -184,8 +188,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
                "videos_fingerprint": videos_fingerprint(inputs.raw_root, all_videos)}
     done = engine.already_complete(dataset_dir, options, opts)
     if done is not None:
-        click.echo(f"{dataset_dir} is already complete with these options and inputs")
-        engine.print_summary(done, SkipLog.from_json(done["skipped"]))
+        reporter.echo(f"{dataset_dir} is already complete with these options and inputs")
+        engine.print_summary(done, SkipLog.from_json(done["skipped"]), reporter.echo)
         return done
 
     wanted = SPLIT_SETS[split_set]
@@ -195,11 +199,11 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         if unassigned and opts.strict:
             raise engine.BadInputError(f"video_not_in_by_video_split: {unassigned[0]} (--strict)")
 
-    _reset_stale_staging(dataset_dir, options, opts)
+    _reset_stale_staging(dataset_dir, options, opts, reporter)
     jobs = video_jobs(inputs, videos, source=source, opts=opts)
     total = sum(max(m["frame"] for m in p["metas"]) + 1 for _, p in jobs)
     store = engine.stage(dataset_dir, jobs, convert_video, opts=opts, desc="TAG videos",
-                         unit="frames", total=total)
+                         unit="frames", total=total, reporter=reporter)
     skips, extras = engine.unit_reports(store, videos, opts.strict)
     if opts.part == 0:  # line-level skips are counted once, in part 0
         skips.merge(line_skips)
@@ -227,12 +231,13 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     manifest["notes"] = _notes(inputs, split_sets, report)
     manifest["tag"] = report
     manifest = engine.write_dataset(dataset_dir, store, manifest=manifest, split_sets=split_sets,
-                                    opts=opts)
-    engine.print_summary(manifest, skips)
+                                    opts=opts, reporter=reporter)
+    engine.print_summary(manifest, skips, reporter.echo)
     return manifest
 
 
-def _reset_stale_staging(dataset_dir: Path, options: dict, opts: ConvertOptions) -> None:
+def _reset_stale_staging(dataset_dir: Path, options: dict, opts: ConvertOptions,
+                         reporter: Reporter) -> None:
     """Fragments left by an interrupted run are reused only if they were made from the same
     inputs with the same pixel options; otherwise they are made again."""
     relevant = {k: options[k] for k in STAGING_OPTIONS}
@@ -240,7 +245,7 @@ def _reset_stale_staging(dataset_dir: Path, options: dict, opts: ConvertOptions)
     marker = store.root / STAGING_MARKER
     text = json.dumps(relevant, sort_keys=True)
     if marker.is_file() and marker.read_text() != text:
-        click.echo("staged videos were made from other inputs or options: staging them again")
+        reporter.echo("staged videos were made from other inputs or options: staging them again")
         store.remove()
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(text)

@@ -11,10 +11,10 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import click
 
 from mvitac.shards import SkipLog
 
+from ..errors import ConverterError, InputLayoutError
 from .labels import (INCONCLUSIVE, OFFICIAL_FILES, SplitLine, find_split_files, parse_categories,
                      read_lines, valid_label)
 
@@ -72,19 +72,19 @@ def check_layout(raw_root: Path, split_dir: Path) -> dict[str, Path]:
     """One-line errors for user mistakes; returns the split files found."""
     raw_root, split_dir = Path(raw_root), Path(split_dir)
     if not raw_root.is_dir():
-        raise click.UsageError(f"RAW_ROOT {raw_root} is not a folder")
+        raise InputLayoutError(f"RAW_ROOT {raw_root} is not a folder")
     missing = [n for n in (LABELS_FILE, CATEGORY_FILE) if not (raw_root / n).is_file()]
     missing += [f"{DATASET_DIR}/"] if not (raw_root / DATASET_DIR).is_dir() else []
     if missing:
         hint = (f" (did you mean {raw_root / 'touch_and_go'}?)"
                 if (raw_root / "touch_and_go").is_dir() else "")
-        raise click.UsageError(f"RAW_ROOT {raw_root} is not a Touch-and-Go folder: missing "
+        raise InputLayoutError(f"RAW_ROOT {raw_root} is not a Touch-and-Go folder: missing "
                                f"{', '.join(missing)}{hint}")
     if not split_dir.is_dir():
-        raise click.UsageError(f"--splits {split_dir} is not a folder")
+        raise InputLayoutError(f"--splits {split_dir} is not a folder")
     found, missing_files = find_split_files(split_dir)
     if missing_files:
-        raise click.UsageError(f"--splits {split_dir}: missing official split files "
+        raise InputLayoutError(f"--splits {split_dir}: missing official split files "
                                f"{', '.join(missing_files)}")
     return found
 
@@ -95,7 +95,7 @@ def read_inputs(raw_root: Path, split_dir: Path, skips: SkipLog) -> TagInputs:
     try:
         names = parse_categories((raw_root / CATEGORY_FILE).read_text(errors="replace"))
     except ValueError as e:
-        raise click.ClickException(str(e)) from None
+        raise ConverterError(str(e)) from None
     known_videos = {p.name for p in (raw_root / DATASET_DIR).iterdir() if p.is_dir()}
     frames: dict[str, Frame] = {}
     official: dict[str, list[str]] = {}

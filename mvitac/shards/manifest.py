@@ -21,7 +21,6 @@ from pathlib import Path
 from .. import __version__
 from . import schema
 from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
-from .resolve import resolve_split
 from .tario import write_bytes_atomic
 
 MAX_SKIP_EXAMPLES = 20
@@ -146,9 +145,3 @@ def read_manifest(dataset_dir: Path) -> dict:
         raise ValueError(f"{path}: format_version {version!r}, this mvitac reads "
                          f"{schema.FORMAT_VERSION}")
     return manifest
-
-
-def shard_paths(dataset_dir: Path, manifest: dict, split_set: str, split: str) -> list[Path]:
-    """Paths of one split's shards, in manifest order (``resolve.resolve_split`` gives counts and
-    sha256 too; a wrong name is an ``UnknownSplitError`` listing the valid ones)."""
-    return resolve_split(dataset_dir, split_set, split, manifest).paths

@@ -95,6 +95,12 @@ def resolve_split(dataset_dir: Path, split_set: str, split: str, manifest: dict 
     return Split(dataset_dir, manifest["dataset"], set_name, split, shards, info.get("episodes", 0))
 
 
+def shard_paths(dataset_dir: Path, manifest: dict, split_set: str, split: str) -> list[Path]:
+    """Paths of one split's shards, in manifest order (``resolve_split`` gives counts and sha256
+    too; a wrong name is an ``UnknownSplitError`` listing the valid ones)."""
+    return resolve_split(dataset_dir, split_set, split, manifest).paths
+
+
 def resolve_splits(dataset_dir: Path, manifest: dict) -> Iterator[Split]:
     """Every split of the dataset, sorted by split set and split."""
     for set_name, entry in sorted(manifest["split_sets"].items()):

@@ -15,7 +15,6 @@ import hashlib
 from pathlib import Path
 from typing import Sequence
 
-import click
 import numpy as np
 import tables
 from tqdm import tqdm
@@ -136,22 +135,3 @@ def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, r
         paths.append(path)
     bar.close()
     return paths
-
-
-@click.command("calandra", context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--files", default=3, show_default=True, type=click.IntRange(1, 999),
-              help="Number of calandra_corl2017_NNN.h5 files.")
-@click.option("--grasps", "grasps_per_file", default=14, show_default=True,
-              type=click.IntRange(1, 255), help="Grasps per file (deepdish stores <256 as groups).")
-@click.option("--real-size", is_flag=True,
-              help="Real image sizes (GelSight 960x1280, Kinect 293x807) instead of small ones.")
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--compression", type=click.Choice(COMPRESSIONS), default="zlib", show_default=True,
-              help="HDF5 compression as deepdish writes it (blosc was deepdish's old default).")
-def calandra_command(out: Path, files: int, grasps_per_file: int, real_size: bool, seed: int,
-                     compression: str) -> None:
-    """Write synthetic raw Calandra grasping files into OUT."""
-    paths = generate_calandra(out, files=files, grasps_per_file=grasps_per_file,
-                              real_size=real_size, seed=seed, compression=compression)
-    click.echo(f"wrote {len(paths)} files, {files * grasps_per_file} grasps, into {out}")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import click
 import cv2
 import numpy as np
 from tqdm import tqdm
@@ -95,6 +94,10 @@ def render_video(plan: VideoPlan, width: int, height: int, seed: int, index: int
         yield vision, tactile
 
 
+class VideoWriteError(RuntimeError):
+    """OpenCV could not open an mp4v writer (a codec missing from its build, an unwritable folder)."""
+
+
 def write_video(folder: Path, plan: VideoPlan, width: int, height: int, seed: int,
                 index: int, nuisance: bool = True) -> None:
     folder.mkdir(parents=True, exist_ok=True)
@@ -102,7 +105,7 @@ def write_video(folder: Path, plan: VideoPlan, width: int, height: int, seed: in
     writers = [cv2.VideoWriter(str(folder / name), fourcc, FPS, (width, height))
                for name in ("video.mp4", "gelsight.mp4")]
     if not all(w.isOpened() for w in writers):
-        raise click.ClickException(f"OpenCV cannot write mp4v videos in {folder}")
+        raise VideoWriteError(f"OpenCV cannot write mp4v videos in {folder}")
     try:
         for frames in render_video(plan, width, height, seed, index, nuisance):
             for writer, rgb in zip(writers, frames):
@@ -166,35 +169,3 @@ def generate_tag(out: Path, *, videos: int = 12, frames: int = 150, width: int =
             extract_video_frames(folder / "video.mp4", folder / "video_frame")
             extract_video_frames(folder / "gelsight.mp4", folder / "gelsight_frame")
     return raw, split_dir
-
-
-def _parse_size(ctx, param, value: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not WIDTHxHEIGHT, e.g. 128x96") from None
-    if width < 16 or height < 16:
-        raise click.BadParameter("width and height must be at least 16 pixels")
-    return width, height
-
-
-@click.command("tag", context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--videos", type=click.IntRange(min=2), default=12, show_default=True,
-              help="Number of videos (scenes).")
-@click.option("--frames", type=click.IntRange(min=60), default=150, show_default=True,
-              help="Frames per video (some streams are a few frames shorter).")
-@click.option("--size", callback=_parse_size, default="128x96", show_default=True,
-              help="Frame size WIDTHxHEIGHT (the real data is 640x480).")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--extract-frames", is_flag=True,
-              help="Also write video_frame/ and gelsight_frame/ JPEGs, as the authors' "
-                   "extraction script would.")
-def tag_command(out: Path, videos: int, frames: int, size: tuple[int, int], seed: int,
-                extract_frames: bool) -> None:
-    """Write a synthetic raw Touch-and-Go tree to OUT/touch_and_go and its official-format split
-    files to OUT/tag_splits."""
-    width, height = size
-    raw, split_dir = generate_tag(out, videos=videos, frames=frames, width=width, height=height,
-                                  seed=seed, extract_frames=extract_frames, progress=True)
-    click.echo(f"raw Touch-and-Go: {raw}\nsplit files:      {split_dir}")

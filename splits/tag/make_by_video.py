@@ -15,9 +15,9 @@ import json
 import sys
 from pathlib import Path
 
-from converters.tag.by_video import (RULE, SEED, TEST_FRACTION, assign_videos, profile_videos,
+from mvitac.converters.tag.by_video import (RULE, SEED, TEST_FRACTION, assign_videos, profile_videos,
                                      split_document)
-from converters.tag.labels import OFFICIAL_FILES, parse_categories, read_lines
+from mvitac.converters.tag.labels import OFFICIAL_FILES, parse_categories, read_lines
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_REFERENCE = HERE.parents[2] / "shared" / "reference" / "tag"

@@ -1,0 +1,64 @@
+"""What the converter commands share on the command line: the common flags (built from
+``ConvertOptions``' fields), the console reporter and the one-line report of a user's mistake."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import MISSING, fields
+
+import click
+
+from mvitac.errors import describe_os_error
+
+from .errors import ConverterError, InputLayoutError, OptionError
+from .options import ConvertOptions
+from .reporter import Reporter
+
+
+def console() -> Reporter:
+    return Reporter.console(click.echo)
+
+
+def user_errors(fn):
+    """A converter's errors and OS errors (disk full, not writable) become one line, no traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except OptionError as e:
+            raise click.BadParameter(str(e)) from None
+        except InputLayoutError as e:
+            raise click.UsageError(str(e)) from None
+        except ConverterError as e:
+            raise click.ClickException(str(e)) from None
+        except OSError as e:
+            raise click.ClickException(describe_os_error(e)) from None
+
+    return wrapper
+
+
+def _click_option(f) -> click.Option:
+    meta = f.metadata
+    if f.type in (bool, "bool"):
+        return click.Option([meta["flag"], f.name], is_flag=True, help=meta["help"])
+    kind = click.IntRange(min=1) if f.name in ("max_count", "max_bytes") else int
+    return click.Option([meta["flag"], f.name], type=kind, default=f.default, help=meta["help"],
+                        metavar=meta["metavar"], show_default=f.default is not None)
+
+
+def common_options(fn):
+    """Add the shared converter flags to a click command; it receives them as ``opts``
+    (a ``ConvertOptions``), and its errors as one line (``user_errors``)."""
+    names = [f.name for f in fields(ConvertOptions)]
+
+    @functools.wraps(fn)
+    @user_errors
+    def wrapper(*args, **kwargs):
+        opts = ConvertOptions(**{name: kwargs.pop(name) for name in names})
+        return fn(*args, opts=opts, **kwargs)
+
+    for f in reversed(fields(ConvertOptions)):
+        assert f.default is not MISSING, f.name
+        wrapper.__click_params__ = getattr(wrapper, "__click_params__", []) + [_click_option(f)]
+    return wrapper
