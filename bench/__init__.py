@@ -2,3 +2,7 @@
 floor (the unavoidable work). ``python -m bench.run_all`` runs them all, prints one table and
 writes ``docs/performance.md``; each ``bench/<name>.py`` also runs on its own
 (``python -m bench.loader --help``)."""
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent

@@ -27,8 +27,11 @@ from pathlib import Path
 
 from mvitac import __version__
 
-from .common import (MIB, REPO, Scratch, Section, Target, bench_main, cached, fmt, interleaved,
-                     median, run_child)
+from . import REPO
+from .child import MIB, run_child
+from .harness import Scratch, bench_main, cached
+from .report import Section, Target, fmt
+from .timing import interleaved, median
 
 REAL_GRASPS = 250  # grasps in each real file but the last
 RSS_TARGET_GB = 1.0

@@ -33,11 +33,13 @@ from pathlib import Path
 
 from mvitac import __version__
 
-from .common import (Scratch, Section, Target, bench_main, cached, fmt, interleaved, median,
-                     run_child)
+from .child import run_child
+from .harness import Scratch, bench_main, cached
+from .report import Section, Target, fmt
 from .tag_analysis import extrapolate_notes
 from .tag_data import (ENCODINGS, SPLIT_FILES, first_frame_only, listed_frames, real_density,
                        write_tree)
+from .timing import interleaved, median
 
 QUALITY = 95
 GOP12 = "MPEG-4 GOP 12"

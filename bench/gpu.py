@@ -8,8 +8,8 @@ one CUDA GPU (named in the output). A few minutes in all.
   channels-last, bf16 autocast) on a batch that already sits on the GPU.
 - end-to-end: the loader feeding the step, as ``mvitac-train`` runs it.
 
-Target (issue 7): end-to-end ≥ 0.9 × model-only. Run: ``python -m bench.gpu [--workers N]``;
-without CUDA it stops with a one-line message.
+Target: end-to-end ≥ 0.9 × model-only (the loader keeps the GPU busy).
+Run: ``python -m bench.gpu [--workers N]``; without CUDA it stops with a one-line message.
 """
 
 from __future__ import annotations
@@ -20,7 +20,9 @@ import time
 from itertools import islice
 from pathlib import Path
 
-from .common import Scratch, Section, Target, bench_argv, fmt, machine, print_section
+from .harness import Scratch, bench_argv
+from .machine import machine
+from .report import Section, Target, fmt, print_section
 
 END_TO_END_TARGET = 0.9
 IMAGE, BATCH = 224, 256

@@ -32,11 +32,13 @@ from mvitac.augment import GRAYSCALE_P, resize_transform, train_transform
 from mvitac.shards import shard_pipeline
 from mvitac.train.data import IMAGE_FIELDS, Resized, TwoViews, train_loader
 
-from .common import Scratch, Section, Target, bench_main, fmt, interleaved, median
 from .data import write_frame_set
+from .harness import Scratch, bench_main
 from .http_store import LatencyServer
+from .report import Section, Target, fmt
+from .timing import interleaved, median
 
-HTTP_TARGET = 5.0  # issue 15: ≥ 5× the per-file baseline per worker over object-storage latency
+HTTP_TARGET = 5.0  # ≥ 5× the per-file baseline per worker over object-storage latency
 LATENCY = 0.020  # seconds to first byte per request
 
 

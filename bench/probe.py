@@ -26,10 +26,12 @@ from mvitac.probe.features import extract_features
 from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, predict
 from mvitac.probe.tasks import task_labels
 
-from .common import (Scratch, Section, Target, bench_main, fmt, interleaved, median, one_thread)
 from .data import write_frame_set
+from .harness import Scratch, bench_main
+from .report import Section, Target, fmt
+from .timing import interleaved, median, one_thread, timed
 
-SPEEDUP_TARGET = 10.0  # issue 7: ≥ 10× faster
+SPEEDUP_TARGET = 10.0  # cached features: ≥ 10× faster than re-encoding every epoch
 ACCURACY_TARGET = 1.0  # and ≤ 1 point apart
 
 
@@ -117,7 +119,7 @@ def _run(size: ProbeSize, repeats: int | None, workdir: str | None) -> Section:
 
         def measure(name, fn):
             def once(r):
-                seconds, acc = _timed(fn, r)
+                seconds, acc = timed(fn, r)
                 accuracy[name] = acc
                 return seconds
             return once
@@ -129,7 +131,7 @@ def _run(size: ProbeSize, repeats: int | None, workdir: str | None) -> Section:
                                                                root / f"cache-{r}", size)),
             "reencode": measure("reencode", lambda r: reencoding_probe(train_dir, test_dir, size)),
         }, repeats)
-        warm, warm_acc = _timed(
+        warm, warm_acc = timed(
             lambda r: cached_probe(train_dir, test_dir, root / "cache-warm", size), 0)
     cached, reencode = median(seconds["cached"]), median(seconds["reencode"])
     gap = 100 * abs(accuracy["cached"] - accuracy["reencode"])
@@ -158,12 +160,6 @@ def _run(size: ProbeSize, repeats: int | None, workdir: str | None) -> Section:
         "seed, another probe of the same encoder) skips extraction entirely.")
     section.seconds = time.perf_counter() - started
     return section
-
-
-def _timed(fn, r):
-    start = time.perf_counter()
-    value = fn(r)
-    return time.perf_counter() - start, value
 
 
 def main() -> None:

@@ -19,8 +19,10 @@ import time
 import traceback
 from pathlib import Path
 
-from . import convert_calandra, convert_tag, gpu, loader, probe, train_step
-from .common import REPO, Scratch, Section, Target, machine, print_section, render_section, table
+from . import REPO, convert_calandra, convert_tag, gpu, loader, probe, train_step
+from .harness import Scratch
+from .machine import machine
+from .report import Section, Target, print_section, render_section, table
 
 BENCHMARKS = {
     "convert_tag": convert_tag.run,

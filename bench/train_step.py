@@ -21,9 +21,11 @@ from mvitac.momentum import update_momentum
 from mvitac.train.config import DataConfig, ModelConfig, RunConfig, TrainConfig
 from mvitac.train.loop import train_step
 
-from .common import (Section, Target, bench_main, fmt, interleaved, median, one_thread)
+from .harness import bench_main
+from .report import Section, Target, fmt
+from .timing import interleaved, median, one_thread
 
-OVERHEAD_TARGET = 0.15  # issue 7: a step costs at most 15 % more than its backbone passes
+OVERHEAD_TARGET = 0.15  # a step costs at most 15 % more than its backbone passes
 BUDGET_S = 90.0  # repeats beyond the third only while this lasts (a loaded machine is slow)
 
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ is not installed
-from bench import common, convert_calandra, run_all, tag_data  # noqa: E402
+from bench import child, convert_calandra, harness, report, run_all, tag_data, timing  # noqa: E402
 
 
 def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
@@ -24,7 +24,7 @@ def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
         assert title in doc
     assert "FAILED" not in doc
     assert "python -m bench.run_all --smoke" in doc
-    # every target of issue 7 is in the summary; the GPU one is not measured on a CPU machine
+    # every benchmark's targets are in the summary; the GPU one is not measured on a CPU machine
     summary = doc.split("## Targets", 1)[1].split("\n## ", 1)[0]
     rows = [line.split("|")[2].strip() for line in summary.splitlines() if line.startswith("|")]
     for encoding in ("", ", H.264 GOP 30", ", H.264 GOP 250 (B-frames)"):  # GOP 12 unsuffixed
@@ -104,41 +104,41 @@ def test_extrapolation_is_linear_in_grasps():
 
 def test_interleaving_rotates_the_order():
     calls = []
-    out = common.interleaved({n: (lambda r, n=n: calls.append((r, n)) or r) for n in "abc"}, 3)
+    out = timing.interleaved({n: (lambda r, n=n: calls.append((r, n)) or r) for n in "abc"}, 3)
     assert [n for _, n in calls] == list("abc" "bca" "cab")
     assert out == {"a": [0, 1, 2], "b": [0, 1, 2], "c": [0, 1, 2]}
 
 
 def test_targets_and_formatting():
-    assert common.Target("x", 2.4, 3.0).verdict() == "MISSED by 20 %"
-    assert common.Target("x", 3.0, 3.0).met
-    assert common.Target("x", 0.5, 1.0, unit="GiB", higher_is_better=False).verdict() == "met"
-    assert common.Target("x", None, 1.0).verdict() == "not measured"
-    assert common.fmt(1234.4) == "1,234"
-    assert common.fmt(0.012345) == "0.0123" and common.fmt(12.345) == "12.3"
-    text = common.table(["a", "bb"], [["1", "2"]])
+    assert report.Target("x", 2.4, 3.0).verdict() == "MISSED by 20 %"
+    assert report.Target("x", 3.0, 3.0).met
+    assert report.Target("x", 0.5, 1.0, unit="GiB", higher_is_better=False).verdict() == "met"
+    assert report.Target("x", None, 1.0).verdict() == "not measured"
+    assert report.fmt(1234.4) == "1,234"
+    assert report.fmt(0.012345) == "0.0123" and report.fmt(12.345) == "12.3"
+    text = report.table(["a", "bb"], [["1", "2"]])
     assert text.splitlines() == ["| a | bb |", "|---|----|", "| 1 | 2  |"]
 
 
 def test_child_process_reports_its_own_peak_memory():
     # 200 MiB allocated in the child: its high-water mark must show it, and not the parent's size
-    run = common.run_child("bench.common:_allocate", {"mib": 200})
+    run = child.run_child("bench.child:_allocate", {"mib": 200})
     assert run.value == 200
-    assert 200 * common.MIB <= run.peak_rss < 200 * common.MIB + 300 * common.MIB
+    assert 200 * child.MIB <= run.peak_rss < 200 * child.MIB + 300 * child.MIB
     assert run.seconds > 0
 
 
 def test_child_failure_is_reported(tmp_path):
     with pytest.raises(RuntimeError, match="failed"):
-        common.run_child("bench.common:_allocate", {"mib": -1})
+        child.run_child("bench.child:_allocate", {"mib": -1})
 
 
 def test_cache_off_generates_into_scratch(tmp_path, monkeypatch):
     monkeypatch.setenv("MVITAC_BENCH_CACHE", "off")
     made = []
-    folder, reused = common.cached("x", lambda d: made.append((d / "f").write_text("1")), tmp_path)
+    folder, reused = harness.cached("x", lambda d: made.append((d / "f").write_text("1")), tmp_path)
     assert not reused and (folder / "f").read_text() == "1" and folder.parent.parent == tmp_path
-    folder2, reused2 = common.cached("x", lambda d: made.append(1), tmp_path)
+    folder2, reused2 = harness.cached("x", lambda d: made.append(1), tmp_path)
     assert reused2 and folder2 == folder and len(made) == 1
     assert Path(folder / ".complete").exists()
 
@@ -147,7 +147,7 @@ def test_gpu_script_code_path_on_cpu(tmp_path):
     # figures need CUDA; on CPU the smoke mode only checks that the script's code still runs
     from bench import gpu
 
-    with common.one_thread():
+    with timing.one_thread():
         section = gpu.run(smoke=True, workdir=str(tmp_path), workers=0, device="cpu")
     assert [r[0] for r in section.rows] == ["loader only", "model only (batch resident on the GPU)",
                                             "end to end (loader → step)"]
