@@ -193,7 +193,7 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
                 stats["decoded"] += 1
                 if frame.pts in todo:
                     todo.discard(frame.pts)
-                    bgr = cv2.cvtColor(frame.to_ndarray(format="rgb24"), cv2.COLOR_RGB2BGR)
+                    bgr = frame.to_ndarray(format="bgr24")  # as the converter converts
                     cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
                     stats["encoded"] += 1
                 if not todo or frame.pts > last:

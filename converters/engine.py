@@ -128,7 +128,7 @@ def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Conver
     dataset_dir = Path(dataset_dir)
     store = staging_store(dataset_dir, opts)
     _remove_temporaries(store.root)
-    todo = [(name, payload) for name, payload in jobs if not store.done(name)]
+    todo = [(name, payload) for name, payload in jobs if not store.verify(name)]
     if len(todo) < len(jobs):
         reporter.echo(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} units already staged")
     with reporter.bar(total=total, desc=desc, unit=unit) as bar:

@@ -20,8 +20,12 @@ def resize_short_side(image: np.ndarray, short: int | None) -> np.ndarray:
 
 def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
     """RGB uint8 array → JPEG bytes with the right colours (OpenCV encodes BGR)."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return encode_jpeg_bgr(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), quality)
+
+
+def encode_jpeg_bgr(bgr: np.ndarray, quality: int) -> bytes:
+    """BGR uint8 array (what video decoders and ``cv2.imdecode`` give) → JPEG bytes."""
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise ValueError("JPEG encoding failed")
     return buf.tobytes()

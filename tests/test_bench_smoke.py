@@ -13,6 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ is not
 from bench import child, convert_calandra, harness, report, run_all, tag_data, timing  # noqa: E402
 
 
+@pytest.mark.slow  # every benchmark at smoke size
 def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
     monkeypatch.setenv("MVITAC_BENCH_CACHE", "off")
     out = tmp_path / "performance.md"

@@ -283,6 +283,7 @@ def test_user_mistakes_get_one_line_errors(raw, tmp_path):
 # --- memory on a real-size file --------------------------------------------------------------
 
 
+@pytest.mark.slow  # real-size images, RSS measured in a child process
 def test_real_size_file_converts_in_bounded_memory(tmp_path):
     """Peak traced allocations (numpy buffers from h5py reads, OpenCV, JPEG bytes) while converting
     a real-size file must stay below what holding two grasps would take, independent of the file's

@@ -14,6 +14,8 @@ import pytest
 
 from mvitac.synthetic.tag import generate_tag
 
+pytestmark = pytest.mark.slow  # real processes killed at several points of 300-frame conversions
+
 
 @pytest.fixture(scope="module")
 def tree(tmp_path_factory):

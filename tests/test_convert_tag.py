@@ -362,16 +362,16 @@ def test_disk_full_is_one_line_and_the_rerun_resumes(tree, from_video, tmp_path,
     import errno
 
     import mvitac.shards.tario as tario
-    real_write = tario.TarWriter.write
+    real_write = tario._HashingFile.write
     written = {"n": 0}
 
-    def fills_the_disk(self, sample):
-        if ".staging" not in str(self.path):
+    def fills_the_disk(self, data):  # every byte of a tar passes here: a full disk while packing
+        if ".staging" not in str(self.raw.name):
             written["n"] += 1
             if written["n"] > 5:
                 raise OSError(errno.ENOSPC, "No space left on device")
-        real_write(self, sample)
-    monkeypatch.setattr(tario.TarWriter, "write", fills_the_disk)
+        return real_write(self, data)
+    monkeypatch.setattr(tario._HashingFile, "write", fills_the_disk)
     result, manifest = convert(*tree, tmp_path / "out", "--source", "video")
     assert result.exit_code == 1 and manifest is None
     assert result.output.splitlines()[-1].startswith("Error: ")
@@ -380,7 +380,7 @@ def test_disk_full_is_one_line_and_the_rerun_resumes(tree, from_video, tmp_path,
     staged = list((tmp_path / "out" / "tag" / ".staging").glob("*.tar"))
     assert len(staged) == 6  # the staged videos stay
 
-    monkeypatch.setattr(tario.TarWriter, "write", real_write)
+    monkeypatch.setattr(tario._HashingFile, "write", real_write)
     again, manifest = convert(*tree, tmp_path / "out", "--source", "video")
     assert again.exit_code == 0 and "resuming: 6 of 6 units already staged" in again.output
     assert manifest["split_sets"] == from_video[1]["split_sets"]

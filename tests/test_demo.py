@@ -12,6 +12,8 @@ from click.testing import CliRunner
 from mvitac.cli import main
 from mvitac.demo import MODALITIES, PROBES, QUICK, DemoError, run_demo
 
+pytestmark = pytest.mark.slow  # the reduced demo end to end: minutes
+
 MARGIN = 0.10  # MViTac must beat random init by at least 10 points on the cells below
 # (task, modality) cells where the reduced demo's 40 steps already give a wide margin (measured:
 # material tactile+vision 55.6 vs 15.2 %, grasp tactile 95.5 vs 56.1 %); the synthetic nuisances

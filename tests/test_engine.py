@@ -148,3 +148,18 @@ def test_a_part_removes_only_its_own_temporary_shards(tmp_path):
     mine.write_bytes(b"partial")
     convert(tmp_path, ConvertOptions(num_parts=2, part=0))
     assert other.exists() and not mine.exists()
+
+
+def test_resume_restages_a_fragment_that_no_longer_hashes_right(tmp_path, capsys):
+    opts = ConvertOptions(keep_staging=True)
+    first = convert(tmp_path / "first", opts)
+    convert(tmp_path / "again", opts)
+    staged = tmp_path / "again" / "tag" / ".staging" / "20220102_000000.tar"
+    data = bytearray(staged.read_bytes())
+    data[600] ^= 0xFF  # inside the first member's data: what a lost page after a power cut leaves
+    staged.write_bytes(bytes(data))
+    (tmp_path / "again" / "tag" / "manifest.json").unlink()  # force the rerun past already-complete
+    capsys.readouterr()
+    again = convert(tmp_path / "again", opts)
+    assert "4 of 5 units already staged" in capsys.readouterr().out
+    assert hashes(again) == hashes(first)

@@ -15,7 +15,7 @@ import pytest
 from mvitac.shards import (FragmentStore, TarWriter, UnsafeFieldError, add_split, decode_image,
                            iter_tar_samples, new_manifest, pack_split, plan_shards, schema,
                            shard_pipeline, stack_tactile, tactile_image, write_manifest)
-from mvitac.shards.tario import Sample
+from mvitac.shards.tario import Sample, sha256_file
 from mvitac.shards.validate import validate_dataset
 
 from shard_helpers import VIDEOS, build, video_samples
@@ -227,3 +227,72 @@ def test_validate_names_an_unlisted_split_set_folder(tmp_path):
     (stale / "material_train-000000.tar").write_bytes(b"")
     problems = validate_dataset(tmp_path / "tag", progress=False)
     assert [p.where for p in problems] == [str(stale)]
+
+
+def test_copied_samples_give_the_bytes_written_ones_do(tmp_path):
+    """Packing copies each sample's member block out of its fragment: the shard must be the
+    tar that writing the samples member by member gives (same sha256, same offsets), including
+    odd sizes (padding), an empty field and long keys."""
+    samples = [Sample(f"20220101_000000-{i:010d}", {"json": b"{}" * i, "tactile.jpg": b"t" * (511 + i),
+                                                      "vision.jpg": bytes(i * 300 % 1024)})
+               for i in range(7)]
+    store = FragmentStore(tmp_path / "tag")
+    store.write("u", samples)
+    with TarWriter(tmp_path / "written.tar") as written:
+        for sample in reversed(samples):
+            written.write(sample)
+    with TarWriter(tmp_path / "copied.tar") as copied:
+        for sample in reversed(samples):
+            copied.copy_sample(sample.key, *store.read_block("u", sample.key))
+    assert copied.sha256 == written.sha256 == sha256_file(tmp_path / "copied.tar")
+    assert copied.offsets == written.offsets and copied.nbytes == written.nbytes
+    read_back = {s.key: s.fields for s in iter_tar_samples(tmp_path / "copied.tar")}
+    assert read_back == {s.key: s.fields for s in samples}
+    with TarWriter(tmp_path / "mixed.tar") as mixed, pytest.raises(ValueError, match="one kind"):
+        mixed.write(samples[0])
+        mixed.copy_sample(samples[1].key, *store.read_block("u", samples[1].key))
+
+
+@pytest.mark.parametrize("damage", ["flipped byte", "truncated", "index garbage"])
+def test_a_damaged_fragment_is_never_reused(tmp_path, damage):
+    """Fragments are not fsynced; what a power loss can leave (a tar whose bytes are not the
+    ones hashed, a torn index) must be staged again, not packed."""
+    store = FragmentStore(tmp_path / "tag")
+    store.write("u", list(video_samples("20220101_000000", 6, 0)))
+    tar, index = store.tar_path("u"), store.index_path("u")
+    assert FragmentStore(tmp_path / "tag").verify("u")
+    if damage == "flipped byte":
+        data = bytearray(tar.read_bytes())
+        data[700] ^= 1
+        tar.write_bytes(bytes(data))
+    elif damage == "truncated":
+        tar.write_bytes(tar.read_bytes()[:2048])
+    else:
+        index.write_bytes(b"\0" * 64)
+    fresh = FragmentStore(tmp_path / "tag")
+    assert not fresh.verify("u")
+    assert not tar.exists() and not index.exists() and not fresh.done("u")
+
+
+@pytest.mark.parametrize("when", ["member", "archive end"])
+def test_a_full_disk_names_the_tar_and_leaves_nothing(tmp_path, monkeypatch, when):
+    import errno
+
+    import mvitac.shards.tario as tario
+
+    real_write = tario._HashingFile.write
+
+    def full(self, data):
+        # tarfile ends an archive with two NUL blocks in one write (member padding is shorter)
+        if when == "member" or (len(data) == 1024 and not any(data)):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(self, data)
+
+    monkeypatch.setattr(tario._HashingFile, "write", full)
+    path = tmp_path / "train-000000.tar"
+    with pytest.raises(OSError) as error:
+        with TarWriter(path) as tw:
+            for sample in video_samples("20220101_000000", 3, 0):
+                tw.write(sample)
+    assert error.value.errno == errno.ENOSPC and error.value.filename == str(path)
+    assert list(tmp_path.iterdir()) == []

@@ -5,6 +5,7 @@ and byte for byte against a full sequential decode of the same file (encoded the
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import av
@@ -20,6 +21,10 @@ from mvitac.converters.tag.seek_reader import StreamReader, plan
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import REFERENCE, SPLIT_OF_FILE, faststart_truncated, jpeg_rgb, read_shards
 from video_helpers import decode_sequential, read_number, write_video
+
+
+def to_rgb(picture: av.VideoFrame) -> np.ndarray:
+    return picture.to_ndarray(format="rgb24")
 
 FRAMES = 300
 STREAMS = {  # keyword arguments of write_video per kind of stream
@@ -70,7 +75,11 @@ def test_index_numbers_frames_as_sequential_decoding_and_seeking_is_exact(kind, 
     # runs of the real shape (a few frames, long gaps), one over a GOP boundary, and the last
     wanted = sorted({f for f in range(FRAMES) if f % 47 < 6} | {28, 29, 30, 31, FRAMES - 1})
     reader = StreamReader(path, index, threads=2)
-    got = dict(reader.read(wanted, lambda rgb: rgb))
+    # converted later, in another thread, as the converter does: a decoded picture must keep its
+    # pixels while the decoder goes on
+    with ThreadPoolExecutor(2) as pool:
+        pending = dict(reader.read(wanted, lambda picture: pool.submit(to_rgb, picture)))
+        got = {f: future.result() for f, future in pending.items()}
     reader.close()
     assert sorted(got) == wanted
     for f in wanted:
@@ -87,7 +96,7 @@ def test_an_edit_list_cuts_frames_off_the_numbering_as_decoding_does(tmp_path):
     assert (index.frames, index.discarded, index.header_frames) == (115, 5, 120)
     wanted = [0, 1, 2, 40, 41, 114]
     reader = StreamReader(path, index, threads=1)
-    got = dict(reader.read(wanted, lambda rgb: rgb))
+    got = dict(reader.read(wanted, to_rgb))
     reader.close()
     for f in wanted:
         assert read_number(got[f]) == f + 5 and np.array_equal(got[f], sequential[f]), f
@@ -236,6 +245,7 @@ def _expected_reason(k: int, frame: int, cut_frames: int) -> str | None:
     return None
 
 
+@pytest.mark.slow  # H.264 trees of every kind written and converted
 def test_every_converted_frame_is_its_frame_exactly(h264_tree, converted):
     raw, _, ids, listed = h264_tree
     dataset, manifest = converted

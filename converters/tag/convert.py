@@ -19,7 +19,7 @@ from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 
 from .. import engine
 from ..errors import ConversionError, OptionError
-from ..images import encode_jpeg, resize_short_side
+from ..images import encode_jpeg_bgr, resize_short_side
 from ..options import ConvertOptions
 from ..reporter import SILENT, Reporter
 from .by_video import RULE, assign_videos, profile_videos
@@ -79,30 +79,30 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
         ticked += n
         tick(n)
 
-    def encode_rgb(rgb) -> bytes:
-        return encode_jpeg(resize_short_side(rgb, resize), quality)
+    def encode_bgr(bgr) -> bytes:
+        return encode_jpeg_bgr(resize_short_side(bgr, resize), quality)
 
     if source == "frames":
         lacking: dict[int, str] = {}
         lack = (lambda f, reason: lacking.__setitem__(f, reason)) if fallback else skip
         for frame, vision, tactile in read_frame_files(video_dir, wanted, lack, count):
             if resize is not None:  # re-encoding only when asked to change the pixels
-                vision, tactile = (encode_rgb(_decode_rgb(b)) for b in (vision, tactile))
+                vision, tactile = (encode_bgr(_decode_bgr(b)) for b in (vision, tactile))
             yield _sample(video_id, frame, vision, tactile, metas[frame])
         if lacking:
             yield from _frames_from_video(video_id, video_dir, lacking, metas, skip, skips.extra,
-                                          encode_rgb, payload.get("threads", 1))
+                                          encode_bgr, payload.get("threads", 1))
     else:
         facts: dict = {}
         skips.extra["streams"] = facts
-        for frame, vision, tactile in read_pairs(video_dir, wanted, skip, count, facts, encode_rgb,
+        for frame, vision, tactile in read_pairs(video_dir, wanted, skip, count, facts, encode_bgr,
                                                  payload.get("threads", 1)):
             yield _sample(video_id, frame, vision, tactile, metas[frame])
     tick(max(0, wanted[-1] + 1 - ticked))  # frames a broken video never reached
 
 
 def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], metas: dict,
-                       skip, extra: dict, encode_rgb, threads: int) -> Iterator:
+                       skip, extra: dict, encode_bgr, threads: int) -> Iterator:
     """``--source auto``: frames missing (or corrupt) in the extracted folders are decoded from
     the video's mp4 files instead of being lost; a frame the mp4 lacks too is skipped with the
     folder's reason."""
@@ -115,15 +115,14 @@ def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], 
     from_video = []
     for frame, vision, tactile in read_pairs(video_dir, sorted(lacking),
                                              lambda f, _: skip(f, lacking[f]), lambda n: None,
-                                             facts, encode_rgb, threads):
+                                             facts, encode_bgr, threads):
         from_video.append(frame)
         yield _sample(video_id, frame, vision, tactile, metas[frame])
     extra["frames_from_video"] = from_video
 
 
-def _decode_rgb(data: bytes) -> np.ndarray:
-    return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
-                        cv2.COLOR_BGR2RGB)
+def _decode_bgr(data: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
 
 
 def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict):

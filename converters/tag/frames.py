@@ -30,7 +30,7 @@ VISION_FRAMES, TACTILE_FRAMES = "video_frame", "gelsight_frame"
 
 Skip = Callable[[int, str], None]
 Tick = Callable[[int], None]
-Convert = Callable[[np.ndarray], bytes]  # RGB array -> what a sample stores
+Convert = Callable[[np.ndarray], bytes]  # BGR array (as decoders give it) -> what a sample stores
 
 READER_INDEXED = "index+seek (PyAV)"
 READER_SEQUENTIAL = "sequential (OpenCV)"
@@ -109,7 +109,7 @@ def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: T
 
 def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, facts: dict,
                convert: Convert, threads: int = 1) -> Iterator[tuple[int, bytes, bytes]]:
-    """Yield ``(frame, convert(vision RGB), convert(tactile RGB))`` for the ``wanted`` frames
+    """Yield ``(frame, convert(vision BGR), convert(tactile BGR))`` for the ``wanted`` frames
     (sorted, distinct); ``facts`` records which reader read the video and what it found."""
     paths = [video_dir / VISION_VIDEO, video_dir / TACTILE_VIDEO]
     indexes, why = None, "FORCE_SEQUENTIAL" if FORCE_SEQUENTIAL else None
@@ -123,8 +123,7 @@ def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, f
         if why:
             facts["index_unavailable"] = why
         for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, tick, facts):
-            yield (frame, convert(cv2.cvtColor(vision, cv2.COLOR_BGR2RGB)),
-                   convert(cv2.cvtColor(tactile, cv2.COLOR_BGR2RGB)))
+            yield frame, convert(vision), convert(tactile)
         return
     facts.update(reader=READER_INDEXED, vision_frames=indexes[0].frames,
                  tactile_frames=indexes[1].frames, decoder_threads=threads,
@@ -134,15 +133,15 @@ def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, f
 
 def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[int], skip: Skip,
                    tick: Tick, facts: dict, convert: Convert, threads: int) -> Iterator:
-    """Pairs from the seeking readers; the listed frames are encoded by ``threads`` threads while
-    decoding goes on (OpenCV's encoder releases the GIL), in order."""
+    """Pairs from the seeking readers; the listed frames are converted to BGR arrays (swscale)
+    and encoded by ``threads`` threads while decoding goes on (both release the GIL), in order."""
     paired = min(ix.frames for ix in indexes)
     decodable = [f for f in wanted if f < paired]
     readers = [StreamReader(p, ix, threads) for p, ix in zip(paths, indexes)]
     previous = -1
     try:
         with ThreadPoolExecutor(max(1, threads)) as pool:
-            encode = functools.partial(pool.submit, convert)
+            encode = functools.partial(pool.submit, _convert_picture, convert)
             streams = [r.read(decodable, encode) for r in readers]
             for (frame, vision), (_, tactile) in zip(*streams):
                 tick(frame - previous)
@@ -157,6 +156,12 @@ def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[i
             r.close()
     for frame in wanted[len(decodable):]:
         skip(frame, _reason_past_index(frame, indexes))
+
+
+def _convert_picture(convert: Convert, picture: av.VideoFrame) -> bytes:
+    # bgr24 straight from the decoder's frame: the same pixels as OpenCV's VideoCapture gives,
+    # and no colour swap before OpenCV's encoder
+    return convert(picture.to_ndarray(format="bgr24"))
 
 
 def _reason_past_index(frame: int, indexes: list[StreamIndex]) -> str:

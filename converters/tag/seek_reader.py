@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Callable, Iterator, TypeVar
 
 import av
-import numpy as np
 
 from .packet_index import StreamIndex
 
@@ -77,7 +76,9 @@ def _decode(ctx, packet) -> list:
 
 
 class StreamReader:
-    """One open stream; ``read(wanted, convert)`` yields ``(frame, convert(rgb) or None)``."""
+    """One open stream; ``read(wanted, convert)`` yields ``(frame, convert(picture) or None)``
+    where ``picture`` is the decoded ``av.VideoFrame`` (``convert`` may hand it to a thread: a
+    frame keeps its own buffers while the decoder goes on)."""
 
     def __init__(self, path: Path, index: StreamIndex, threads: int):
         self.index = index
@@ -91,7 +92,7 @@ class StreamReader:
     def close(self) -> None:
         self.container.close()
 
-    def read(self, wanted: list[int], convert: Callable[[np.ndarray], T]
+    def read(self, wanted: list[int], convert: Callable[[av.VideoFrame], T]
              ) -> Iterator[tuple[int, T | None]]:
         for segment in plan(self.index, wanted):
             self.stats["segments"] += 1
@@ -122,7 +123,7 @@ class StreamReader:
                     continue
                 clean.add(n)
                 if n in want:
-                    converted[n] = convert(picture.to_ndarray(format="rgb24"))
+                    converted[n] = convert(picture)
 
         fed = []
         try:

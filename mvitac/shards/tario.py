@@ -36,6 +36,13 @@ class Sample:
         return sum(len(v) for v in self.fields.values())
 
 
+HEADER = 512  # a USTAR member header; the data follows it, padded to a multiple of 512
+
+
+def padded(size: int) -> int:
+    return (size + 511) // 512 * 512
+
+
 def member_info(name: str, size: int) -> tarfile.TarInfo:
     info = tarfile.TarInfo(name)
     info.size = size
@@ -49,7 +56,7 @@ def member_info(name: str, size: int) -> tarfile.TarInfo:
 def tar_size(field_sizes) -> int:
     """Bytes a sample with these field sizes occupies in a tar: a 512-byte header per member
     plus its data padded to 512 bytes."""
-    return sum(512 + (size + 511) // 512 * 512 for size in field_sizes)
+    return sum(HEADER + padded(size) for size in field_sizes)
 
 
 class _HashingFile(io.RawIOBase):
@@ -89,52 +96,88 @@ def atomic_path(path: Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
+def write_bytes_atomic(path: Path, data: bytes, durable: bool = True) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
 
 
 class TarWriter:
     """Stream samples into ``path`` atomically. Use as a context manager; ``offsets`` maps each key
-    to ``{field: (data offset, size)}`` so the tar can later be read back member by member."""
+    to ``{field: (data offset, size)}`` so the tar can later be read back member by member.
 
-    def __init__(self, path: Path):
+    ``durable=False`` skips the fsync: for staging files that a rerun re-verifies by their
+    sha256 before reusing them (``FragmentStore``), so a power loss cannot leave a bad one."""
+
+    def __init__(self, path: Path, durable: bool = True):
         self.path = Path(path)
+        self.durable = durable
         self.offsets: dict[str, dict[str, tuple[int, int]]] = {}
         self.sha256 = ""
         self.nbytes = 0
+        self._tar: tarfile.TarFile | None = None
+        self._copied = False
 
     def __enter__(self) -> "TarWriter":
         self._atomic = atomic_path(self.path)
         self._tmp = self._atomic.__enter__()
         self._file = open(self._tmp, "wb")
         self._hashing = _HashingFile(self._file)
-        self._tar = tarfile.open(fileobj=self._hashing, mode="w", format=tarfile.USTAR_FORMAT)
         return self
 
+    def _tarfile(self) -> tarfile.TarFile:
+        # opened lazily: at open, tarfile takes the position so far, which the archive's end
+        # padding is counted from (members copied in by ``copy_sample`` included)
+        if self._tar is None:
+            self._tar = tarfile.open(fileobj=self._hashing, mode="w", format=tarfile.USTAR_FORMAT)
+        return self._tar
+
+    def _check_key(self, key: str) -> None:
+        if key in self.offsets:
+            raise ValueError(f"duplicate sample key {key!r} in {self.path.name}")
+
     def write(self, sample: Sample) -> None:
-        if sample.key in self.offsets:
-            raise ValueError(f"duplicate sample key {sample.key!r} in {self.path.name}")
-        entry = {}
+        if self._copied:
+            raise ValueError("write() after copy_sample(): one kind of writing per tar")
+        self._check_key(sample.key)
+        tar, entry = self._tarfile(), {}
         for field in sorted(sample.fields):
             data = sample.fields[field]
-            self._tar.addfile(member_info(f"{sample.key}.{field}", len(data)), io.BytesIO(data))
-            entry[field] = (self._hashing.count - (len(data) + 511) // 512 * 512, len(data))
+            tar.addfile(member_info(f"{sample.key}.{field}", len(data)), io.BytesIO(data))
+            entry[field] = (self._hashing.count - padded(len(data)), len(data))
         self.offsets[sample.key] = entry
 
+    def copy_sample(self, key: str, block: bytes, fields: dict[str, tuple[int, int]]) -> None:
+        """Append a sample's members exactly as another tar of this writer holds them: ``block``
+        runs from its first member's header to its last member's padding, ``fields`` gives each
+        field's data offset within ``block`` and size (``FragmentStore.read_block``). The bytes
+        are the ones ``write`` would produce for the same sample, at one write instead of a
+        tarfile call per member."""
+        if self._tar is not None:
+            raise ValueError("copy_sample() after write(): one kind of writing per tar")
+        self._check_key(key)
+        start = self._hashing.count
+        self._hashing.write(block)
+        self._copied = True
+        self.offsets[key] = {f: (start + offset, size) for f, (offset, size) in fields.items()}
+
     def __exit__(self, exc_type, exc, tb) -> None:
-        try:
-            self._tar.close()
-            self._file.flush()
-            if exc_type is None:
-                os.fsync(self._file.fileno())
-        finally:
-            self._file.close()
         if exc_type is None:
+            try:  # the archive's end, then the data on disk
+                self._tarfile().close()
+                self._file.flush()
+                if self.durable:
+                    os.fsync(self._file.fileno())
+            except BaseException as error:
+                self._file.close()
+                if not self._atomic.__exit__(type(error), error, error.__traceback__):
+                    raise
+                return
             self.sha256, self.nbytes = self._hashing.sha.hexdigest(), self._hashing.count
+        self._file.close()  # after a failed write: no archive end, the temporary file goes
         self._atomic.__exit__(exc_type, exc, tb)
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from . import schema
-from .tario import Sample, TarWriter, sha256_file, tar_size, write_bytes_atomic
+from .tario import HEADER, Sample, TarWriter, padded, sha256_file, tar_size, write_bytes_atomic
 
 STAGING = ".staging"
 
@@ -57,7 +57,10 @@ class FragmentStore:
     """Staged per-unit tars under ``<dataset_dir>/<name>`` (``.staging``) with a json index each.
 
     A fragment is complete when its index exists: the tar is renamed into place first, the index
-    last, both atomically, so an interrupted unit is simply redone."""
+    last, both atomically, so an interrupted unit is simply redone. Fragments are not fsynced
+    (they are a cache, written at the speed of the page cache): a fragment left by an earlier
+    run is reused only after ``verify`` finds its tar still hashing to the sha256 its index
+    recorded, which a power loss during the earlier run could not fake."""
 
     def __init__(self, dataset_dir: Path, name: str = STAGING):
         self.root = Path(dataset_dir) / name
@@ -77,17 +80,34 @@ class FragmentStore:
     def done(self, unit: str) -> bool:
         return self.index_path(unit).exists() and self.tar_path(unit).exists()
 
+    def verify(self, unit: str) -> bool:
+        """A complete fragment whose index parses and whose tar hashes to the recorded sha256;
+        anything else is removed (the unit is then staged again)."""
+        if not self.done(unit):
+            return False
+        try:
+            index = json.loads(self.index_path(unit).read_text())
+            good = index.get("sha256") == sha256_file(self.tar_path(unit))
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            good = False
+        if not good:
+            self._index_cache.pop(unit, None)
+            self.index_path(unit).unlink(missing_ok=True)
+            self.tar_path(unit).unlink(missing_ok=True)
+        return good
+
     def write(self, unit: str, samples: Iterable[Sample], report=None) -> dict:
         """Stream ``samples`` into the unit's fragment. ``report`` (skips, counts; a dict, or a
         callable that returns one once the samples are consumed) is stored with it and returned by
         ``index`` so that a resumed run can still account for every input."""
         self.root.mkdir(parents=True, exist_ok=True)
-        with TarWriter(self.tar_path(unit)) as tw:
+        with TarWriter(self.tar_path(unit), durable=False) as tw:
             for sample in samples:
                 tw.write(sample)
         report = report() if callable(report) else report
         index = {"unit": unit, "sha256": tw.sha256, "offsets": tw.offsets, "report": report or {}}
-        write_bytes_atomic(self.index_path(unit), json.dumps(index, sort_keys=True).encode())
+        write_bytes_atomic(self.index_path(unit), json.dumps(index, sort_keys=True).encode(),
+                           durable=False)
         self._index_cache[unit] = index
         return index
 
@@ -99,15 +119,32 @@ class FragmentStore:
     def keys(self, unit: str) -> list[str]:
         return list(self.index(unit)["offsets"])
 
-    def read(self, unit: str, key: str) -> Sample:
+    def _handle(self, unit: str):
         handle = self._open.get(unit)
         if handle is None:
             handle = self._open[unit] = open(self.tar_path(unit), "rb")
-        fields = {}
+        return handle
+
+    def read(self, unit: str, key: str) -> Sample:
+        handle, fields = self._handle(unit), {}
         for field, (offset, size) in self.index(unit)["offsets"][key].items():
             handle.seek(offset)
             fields[field] = handle.read(size)
         return Sample(key, fields)
+
+    def read_block(self, unit: str, key: str) -> tuple[bytes, dict[str, tuple[int, int]]]:
+        """A sample's members as the fragment holds them, headers and padding included, in one
+        read (its members are consecutive: ``TarWriter`` writes a sample at once), with each
+        field's data offset within the block (``TarWriter.copy_sample``)."""
+        offsets = self.index(unit)["offsets"][key]
+        start = min(offset for offset, _ in offsets.values()) - HEADER
+        end = max(offset + padded(size) for offset, size in offsets.values())
+        handle = self._handle(unit)
+        handle.seek(start)
+        block = handle.read(end - start)
+        if len(block) != end - start:
+            raise ValueError(f"staged fragment {self.tar_path(unit)} is shorter than its index")
+        return block, {f: (offset - start, size) for f, (offset, size) in offsets.items()}
 
     def close(self) -> None:
         for handle in self._open.values():
@@ -176,7 +213,7 @@ def pack_split(
         else:
             with TarWriter(path) as tw:
                 for unit, key in chunk:
-                    tw.write(store.read(unit, key))
+                    tw.copy_sample(key, *store.read_block(unit, key))
             infos.append(ShardInfo(name, len(chunk), tw.nbytes, tw.sha256, plan))
         if progress is not None:
             progress(len(chunk))
