@@ -184,6 +184,7 @@ def device_mode_cpu(shards, size: LoaderSize, samples: int = 24) -> dict[str, fl
 def _variants(frames, pairs, server: LatencyServer, size: LoaderSize) -> dict:
     urls = [(server.url(Path(v)), server.url(Path(t))) for v, t in pairs]
     shard_urls = [server.url(s) for s in frames.shards]
+    resized_urls = [server.url(s) for s in frames.resized_shards]
     variants = {}
     for w in size.workers:
         variants[f"shards/{w}"] = lambda r, w=w: samples_per_second(
@@ -194,6 +195,8 @@ def _variants(frames, pairs, server: LatencyServer, size: LoaderSize) -> dict:
             lambda n: shard_loader(frames.resized_shards, size, n), size, w)
         variants[f"http-shards/{w}"] = lambda r, w=w: samples_per_second(
             lambda n: shard_loader(shard_urls, size, n), size, w)
+        variants[f"http-resized/{w}"] = lambda r, w=w: samples_per_second(
+            lambda n: shard_loader(resized_urls, size, n), size, w)
         variants[f"http-files/{w}"] = lambda r, w=w: samples_per_second(
             lambda n: per_file_loader(urls, size, n, views=PerFileHTTPViews), size, w)
         variants[f"device-shards/{w}"] = lambda r, w=w: samples_per_second(
@@ -225,6 +228,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                      fmt(rate["resized"] / rate["files"]), fmt(rate["http-files"] / w),
                      fmt(rate["http-shards"] / w),
                      fmt(rate["http-shards"] / rate["http-files"]),
+                     fmt(rate["http-resized"] / w),
+                     fmt(rate["http-resized"] / rate["http-files"]),
                      fmt(rate["device-files"] / w), fmt(rate["device-shards"] / w),
                      fmt(rate["device-shards"] / rate["device-files"])])
         http = f"over HTTP ({1000 * LATENCY:.0f} ms first byte), {w} worker(s)"
@@ -232,6 +237,9 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
                               rate["http-shards"] / rate["http-files"], HTTP_TARGET))
         targets.append(Target(f"loader vs per-file baseline {http}, --augment-on device",
                               rate["device-shards"] / rate["device-files"], HTTP_TARGET))
+        targets.append(Target(f"loader on shards converted with --resize {size.resized} vs "
+                              f"per-file baseline {http}, views in the workers",
+                              rate["http-resized"] / rate["http-files"], HTTP_TARGET))
     section = Section(
         "loader", "Loader: augmented samples/s",
         f"{size.samples} TAG-like pairs, {size.width}×{size.height} JPEG (quality 95), four "
@@ -245,6 +253,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         ["workers", "local per-file samples/s", "local shards samples/s", "ratio",
          f"local shards at --resize {size.resized} samples/s", "ratio",
          "HTTP per-file samples/s per worker", "HTTP shards samples/s per worker", "ratio",
+         f"HTTP shards at --resize {size.resized} per worker", "ratio",
          "HTTP per-file, device mode, per worker", "HTTP shards, device mode, per worker",
          "ratio"],
         rows, targets=targets)
@@ -262,7 +271,11 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f"over HTTP each per-file sample waits for two requests ({2 * 1000 * LATENCY:.0f} ms of "
         "first-byte latency, in sequence in its worker) on top of the same work; a shard pays "
         f"one request for its {size.samples // 4} samples. The ratio is capped by the work per "
-        "sample, which both sides still do.")
+        "sample, which both sides still do. Shards converted with --resize "
+        f"{size.resized} cut the decode part of that work (the views start with a resize to a "
+        f"square {size.resized} anyway, so they see the same pixels up to one resampling and one "
+        "JPEG re-encode); the per-file baseline reads the frames as extracted "
+        f"({size.width}×{size.height}).")
     section.notes.append(
         f"CPU per sample in a worker (one thread, from local shards): --augment-on workers "
         f"{cpu['workers']:.1f} ms (decode + 2×2 views), --augment-on device {cpu['device']:.1f} "
