@@ -330,3 +330,50 @@ def test_forced_sequential_reader_gives_the_same_frames(h264_tree, converted, tm
         assert read_number(jpeg_rgb(b[key]["vision.jpg"])) == frame
         diff = np.abs(jpeg_rgb(a[key]["vision.jpg"]).astype(int) - jpeg_rgb(b[key]["vision.jpg"]))
         assert diff.mean() < 3
+
+
+def test_open_gop_leading_b_frames_decode_from_the_gop_before(tmp_path):
+    """In an open GOP the B-frames shown just before a keyframe come after it in decode order
+    and refer to the GOP before: a segment starting at such a frame must seek one keyframe back."""
+    path = tmp_path / "open.mp4"
+    write_video(path, 150, gop=25, bframes=3, open_gop=True)
+    sequential = decode_sequential(path)
+    index = build_index(path)
+    shown_before_key = [f for f in range(1, index.frames)
+                        if index.pts[f] < index.packet_pts[index.keyframe_before(index.decode_pos[f])]]
+    assert shown_before_key, "the encoder wrote no leading B-frame: the test would prove nothing"
+    # each such frame alone (a segment of one), then with its neighbours
+    for wanted in ([f] for f in shown_before_key):
+        reader = StreamReader(path, index, threads=1)
+        got = dict(reader.read(wanted, to_rgb))
+        reader.close()
+        assert read_number(got[wanted[0]]) == wanted[0]
+        assert np.array_equal(got[wanted[0]], sequential[wanted[0]])
+
+
+def test_a_seek_that_lands_past_the_keyframe_retries_from_the_start(tmp_path):
+    path = tmp_path / "v.mp4"
+    write_video(path, 120, gop=30, bframes=2)
+    sequential = decode_sequential(path)
+    index = build_index(path)
+    reader = StreamReader(path, index, threads=1)
+
+    class Overshooting:  # as a demuxer with a coarse index might: it lands a keyframe later
+        def __init__(self, container):
+            self.container = container
+
+        def seek(self, offset, **kwargs):
+            later = [index.packet_pts[k] for k in index.keyframes
+                     if index.dts[k] is not None and index.dts[k] > offset]
+            return self.container.seek(later[0] if later else offset, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self.container, name)
+
+    reader.container = Overshooting(reader.container)
+    wanted = [31, 32, 61, 100]
+    got = dict(reader.read(wanted, to_rgb))
+    reader.close()
+    assert reader.stats["seeks_from_start"] >= 1
+    for f in wanted:
+        assert read_number(got[f]) == f and np.array_equal(got[f], sequential[f]), f

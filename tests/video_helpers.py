@@ -41,11 +41,13 @@ def read_number(rgb: np.ndarray, invert: bool = False) -> int:
 
 def write_video(path: Path, frames: int, *, codec: str = "libx264", gop: int = 30,
                 bframes: int = 0, vfr: bool = False, width: int = 64, height: int = 48,
-                invert: bool = False, seed: int = 0, lead_in: int = 0) -> list[int]:
+                invert: bool = False, seed: int = 0, lead_in: int = 0,
+                open_gop: bool = False) -> list[int]:
     """Write frames 0 ... frames-1; returns their pts (time base 1/1000). ``vfr``: the gaps
     between frames vary between 20 and 60 ms (a capture that drops frames). ``lead_in``: the
     first frames get negative pts, which the mp4 muxer cuts off with an edit list (decoded as
-    references, never shown: frame 0 of the file then shows number ``lead_in``)."""
+    references, never shown: frame 0 of the file then shows number ``lead_in``). ``open_gop``
+    (x264, with B-frames): B-frames shown before a keyframe refer to the GOP before it."""
     rng = np.random.default_rng(seed)
     gaps = rng.integers(20, 61, frames) if vfr else np.full(frames, 33)
     pts = [int(p) for p in np.concatenate([[0], np.cumsum(gaps[:-1])])]
@@ -61,7 +63,8 @@ def write_video(path: Path, frames: int, *, codec: str = "libx264", gop: int = 3
             stream.options = {"preset": "veryfast", "crf": "20", "tune": "zerolatency"
                               if not bframes else "film",
                               "x264-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:"
-                                             f"bframes={bframes}"}
+                                             f"bframes={bframes}"
+                                             + (":open-gop=1" if open_gop else "")}
         else:
             ctx.bit_rate = 400_000
         for number, t in enumerate(pts):
