@@ -34,11 +34,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
+from .distributed import rank_and_world
 from .probe.tasks import Task, check_dataset, get_task, task_labels
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, tactile_image
 from .shards.resolve import Split, UnknownSplitError, resolve_split
+from .seeding import derive_seed
 from .shards.summary import iter_meta
 
 MODALITIES = ("vision", "tactile")
@@ -100,15 +102,6 @@ def labelled_positions(split: Split, task: Task) -> Labelled:
     return Labelled(positions, dict(dropped))
 
 
-def rank_and_world(rank: int | None = None, world_size: int | None = None) -> tuple[int, int]:
-    """This process's DDP rank and the world size (torch.distributed, else RANK/WORLD_SIZE)."""
-    if rank is not None and world_size is not None:
-        return rank, world_size
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
-        return torch.distributed.get_rank(), torch.distributed.get_world_size()
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-
-
 class SplitDataset(IterableDataset):
     """A split as a stream. Shard ``i`` goes to rank ``i % world_size``; a rank's shards are dealt
     to its DataLoader workers the same way, so every sample is read once per epoch overall."""
@@ -138,7 +131,8 @@ class SplitDataset(IterableDataset):
 
         shards = self._mine()
         info = get_worker_info()
-        rng = random.Random(f"{self.seed}:{self.epoch}:{self.rank}:{info.id if info else 0}")
+        rng = random.Random(derive_seed("split", self.seed, self.epoch, self.rank,
+                                        info.id if info else 0))
         if self.shuffle:
             rng.shuffle(shards)
         stages = [wds.SimpleShardList([self.split.urls[i] for i in shards]),

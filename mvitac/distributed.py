@@ -29,17 +29,34 @@ class DistInfo:
         return self.world_size > 1
 
 
-def pick_device(preference: str = "auto", local_rank: int = 0) -> torch.device:
-    """"auto": this rank's GPU when CUDA is available, else the CPU."""
+class DeviceError(ValueError):
+    """A --device that names no usable device (one line for the user)."""
+
+
+def resolve_device(preference: str = "auto", local_rank: int = 0) -> torch.device:
+    """The device for ``--device``: "auto" (this rank's GPU when CUDA is available, else the CPU),
+    "cpu", "cuda" (this rank's GPU: ``local_rank``) or "cuda:N"."""
+    preference = str(preference)
     if preference == "auto":
         preference = "cuda" if torch.cuda.is_available() else "cpu"
-    if preference == "cuda":
-        if not torch.cuda.is_available():
-            raise RuntimeError("--device cuda was asked for but CUDA is not available")
-        return torch.device("cuda", local_rank)
-    if preference != "cpu":
-        raise ValueError(f"unknown device {preference!r} (auto, cpu or cuda)")
-    return torch.device("cpu")
+    if preference == "cpu":
+        return torch.device("cpu")
+    kind, _, index = preference.partition(":")
+    if kind != "cuda" or (index and not index.isdigit()):
+        raise DeviceError(f"unknown device {preference!r} (auto, cpu, cuda or cuda:N)")
+    if not torch.cuda.is_available():
+        raise DeviceError(f"--device {preference} was asked for but CUDA is not available")
+    return torch.device("cuda", int(index) if index else local_rank)
+
+
+def rank_and_world(rank: int | None = None, world_size: int | None = None) -> tuple[int, int]:
+    """This process's DDP rank and the world size (given, else torch.distributed, else the
+    RANK/WORLD_SIZE that torchrun sets)."""
+    if rank is not None and world_size is not None:
+        return rank, world_size
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
 
 
 def init_distributed(device_preference: str = "auto") -> DistInfo:
@@ -47,7 +64,7 @@ def init_distributed(device_preference: str = "auto") -> DistInfo:
     world_size = int(os.environ.get("WORLD_SIZE", 1))
     rank = int(os.environ.get("RANK", 0))
     local_rank = int(os.environ.get("LOCAL_RANK", 0))
-    device = pick_device(device_preference, local_rank)
+    device = resolve_device(device_preference, local_rank)
     if world_size > 1 and not dist.is_initialized():
         if device.type == "cuda":
             torch.cuda.set_device(device)

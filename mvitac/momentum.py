@@ -1,4 +1,5 @@
-"""The momentum (EMA) update of every (online, momentum) module pair, and its schedule.
+"""The momentum (EMA) update of every (online, momentum) module pair (its per-step schedule is
+``mvitac.train.schedules.momentum_at``).
 
 θ_k ← m θ_k + (1 − m) θ, once per optimiser step, for the parameters of every pair in
 ``MViTac.momentum_pairs``. One fused ``torch._foreach_*`` call over all pairs (fast on CUDA, exact
@@ -8,7 +9,6 @@ averaged: each momentum module keeps the running statistics of its own forward p
 
 from __future__ import annotations
 
-import math
 from typing import Iterable
 
 import torch
@@ -34,15 +34,3 @@ def update_momentum(pairs: Iterable[tuple[nn.Module, nn.Module]], m: float) -> N
     if momentum:
         torch._foreach_mul_(momentum, m)
         torch._foreach_add_(momentum, online, alpha=1.0 - m)
-
-
-def momentum_at(step: int, total_steps: int, base: float = MOMENTUM, schedule: str = "constant",
-                final: float = 1.0) -> float:
-    """m for optimiser step ``step`` (0-based): constant, or BYOL's cosine from ``base`` at step 0
-    to ``final`` at ``total_steps``."""
-    if schedule == "constant":
-        return base
-    if schedule != "cosine":
-        raise ValueError(f"unknown momentum schedule {schedule!r} (constant or cosine)")
-    progress = min(step / max(total_steps, 1), 1.0)
-    return final - (final - base) * (math.cos(math.pi * progress) + 1) / 2

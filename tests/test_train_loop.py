@@ -12,7 +12,7 @@ from mvitac.model import MViTac, TinyCNN, build_mvitac
 from mvitac.momentum import update_momentum
 from mvitac.train import NonFiniteLossError, loop, train
 from mvitac.train.checkpoint import load_checkpoint, model_state
-from mvitac.train.loop import lr_at
+from mvitac.train.schedules import lr_at
 from train_helpers import single_thread, tiny_config, write_shards  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.usefixtures("single_thread")

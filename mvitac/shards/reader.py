@@ -11,6 +11,8 @@ import glob
 import io
 import json
 import os
+import random
+import tarfile
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -21,6 +23,7 @@ import numpy as np
 from braceexpand import braceexpand
 
 from . import schema
+from .urls import is_remote
 
 if TYPE_CHECKING:
     import webdataset as wds
@@ -100,7 +103,7 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
     urls: list[str] = []
     for spec in specs:
         for item in braceexpand(str(spec)):
-            if "://" in item or item.startswith("pipe:"):
+            if is_remote(item):
                 urls.append(item)
             elif os.path.isdir(item):
                 found = sorted(str(p) for p in Path(item).glob("*.tar"))
@@ -142,11 +145,42 @@ def dataset_folder_hint(folder: Path) -> str | None:
             f"{listed or 'none listed'}. Pass one split's shards, e.g. '{example}'")
 
 
-def _worker_seed() -> int:
-    rank = int(os.environ.get("RANK", 0))
-    info = __import__("torch").utils.data.get_worker_info()
-    worker = info.id if info is not None else 0
-    return rank * 1000 + worker
+def count_samples(urls: Sequence[str]) -> int | None:
+    """Samples in the shards: from their dataset's manifest when it lists them all, else from the
+    tar headers (distinct keys); None for remote URLs. An unreadable shard is a ValueError that
+    names it."""
+    from .resolve import manifest_count
+
+    urls = [str(u) for u in urls]
+    known = manifest_count(urls)  # the dataset's manifest vouches for its shards' counts
+    if known is not None:
+        return known
+    if any(is_remote(u) for u in urls):
+        return None
+    total = 0
+    for url in urls:
+        try:
+            with tarfile.open(url, mode="r:") as tar:
+                total += len({name.rsplit("/", 1)[-1].partition(".")[0] for name in tar.getnames()})
+        except (OSError, tarfile.TarError) as exc:
+            raise ValueError(f"cannot read shard {url}: {exc}") from None
+    return total
+
+
+class _WorkerSeed:
+    """The seed of one (rank, DataLoader worker) stream, called inside the worker. The rank is
+    fixed when the pipeline is built (in the main process, where torch.distributed is set up)."""
+
+    def __init__(self, rank: int):
+        self.rank = rank
+
+    def __call__(self) -> int:
+        from torch.utils.data import get_worker_info
+
+        from ..seeding import derive_seed
+
+        info = get_worker_info()
+        return derive_seed("shard-stream", self.rank, info.id if info is not None else 0)
 
 
 class _SampleShuffle:
@@ -154,13 +188,15 @@ class _SampleShuffle:
     worker): with one seed everywhere, two streams that draw the same shards would emit the same
     samples in the same order, i.e. duplicates within a global batch under DDP."""
 
-    def __init__(self, bufsize: int, initial: int, seed: int):
+    def __init__(self, bufsize: int, initial: int, seed: int, worker_seed: _WorkerSeed):
         self.bufsize, self.initial, self.seed = bufsize, initial, seed
+        self.worker_seed = worker_seed
 
     def __call__(self, src):
-        from webdataset.filters import _shuffle
+        import webdataset as wds
 
-        return _shuffle(src, self.bufsize, self.initial, seed=f"{self.seed}:{_worker_seed()}")
+        rng = random.Random(f"{self.seed}:{self.worker_seed()}")
+        return wds.shuffle(self.bufsize, self.initial, rng=rng)(src)
 
 
 def shard_pipeline(
@@ -175,6 +211,7 @@ def shard_pipeline(
     collate_fn: Callable | None = None,
     epoch_samples: int | None = None,
     split_by_node: bool = True,
+    rank: int | None = None,
 ) -> wds.DataPipeline:
     """The standard pipeline over ``urls``.
 
@@ -184,13 +221,18 @@ def shard_pipeline(
     - ``epoch_samples``: samples per epoch *per rank* (with batching: rounded down to whole
       batches), the same on every rank.
     - ``fields``: decode only these fields; ``map_fn`` runs on each decoded sample.
+    - ``rank``: this process's DDP rank, for the per-stream seeds (default: from
+      torch.distributed, else ``RANK``).
     """
     import webdataset as wds  # here, not at the top: it imports torch (~0.9 GB peak RSS), which
     # the converters (and their worker processes) never need
 
+    from ..distributed import rank_and_world
+
     urls = expand_urls(urls)
+    worker_seed = _WorkerSeed(rank if rank is not None else rank_and_world()[0])
     if resampled:
-        stages = [wds.ResampledShards(urls, seed=seed, worker_seed=_worker_seed, deterministic=True)]
+        stages = [wds.ResampledShards(urls, seed=seed, worker_seed=worker_seed, deterministic=True)]
     else:
         stages = [wds.SimpleShardList(urls)]
         if shuffle_buffer:
@@ -200,7 +242,7 @@ def shard_pipeline(
         stages.append(wds.split_by_worker)
     stages.append(wds.tarfile_to_samples())
     if shuffle_buffer:
-        stages.append(_SampleShuffle(shuffle_buffer, min(shuffle_buffer, 100), seed))
+        stages.append(_SampleShuffle(shuffle_buffer, min(shuffle_buffer, 100), seed, worker_seed))
     stages.append(wds.map(lambda s: decode_sample(s, fields)))
     if map_fn is not None:
         stages.append(wds.map(map_fn))

@@ -5,7 +5,8 @@
 """
 
 from .config import DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
-from .loop import ConfigError, NonFiniteLossError, RunResult, train
+from .config import ConfigError
+from .loop import NonFiniteLossError, RunResult, train
 
 
 

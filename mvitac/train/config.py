@@ -1,69 +1,118 @@
 """The trainer's configuration: plain dataclasses, built by the CLI or by code, stored in every
-checkpoint as a dict of json types."""
+checkpoint as a dict of json types.
+
+Each field the command line sets is an ``option(…)``: its help, flag and choices are spelled here
+only (``mvitac-train``'s options are generated from them), and ``resumable`` says whether it may
+be given with ``--resume``: SHARDS (for data that moved: same shards, new place) and options that
+leave the model and objective alone. ``--steps``/``--epochs`` extend a run (the lr/momentum
+schedules stretch to the new end); ``--workers``, ``--checkpoint-every`` and ``--device`` keep the
+data but change its random order, so an exact continuation keeps them (docs/training.md).
+"""
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
 
+import click
+
 from ..augment import GRAYSCALE_P
+from ..config_options import option
 from ..loss import TEMPERATURE
+from ..model import BACKBONES, OBJECTIVES
 from ..momentum import MOMENTUM
+
+AUGMENT_ON = ("auto", "workers", "device")
+SCHEDULES = ("cosine", "constant")
+MOMENTUM_SCHEDULES = ("constant", "cosine")
+DEVICES = ("auto", "cpu", "cuda")
+AMP = ("auto", "bf16", "off")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run (reported to the user in one line)."""
+
+
+def _check_init(ctx, param, value: str) -> str:
+    import os
+
+    if value in ("imagenet", "random") or os.path.isfile(value):
+        return value
+    raise click.BadParameter(f"{value!r} is neither imagenet, random nor an encoders.pt file",
+                             param_hint="--init")
 
 
 @dataclass
 class DataConfig:
-    shards: list[str] = field(default_factory=list)  # paths, dirs, globs, brace patterns, URLs
-    image_size: int = 224
-    batch_size: int = 256  # per rank (the paper: 256 on one GPU)
-    shuffle_buffer: int = 1000
-    workers: int = 4
-    grayscale_p: float | None = None  # None: the paper's 0.2, off for 6-channel (grasp) data
-    augment_on: str = "auto"  # workers (torchvision, per sample) | device (batched) | auto
-    allow_test_shards: bool = False  # pre-training on a test split leaks it into the encoders
+    shards: list[str] = option(  # paths, dirs, globs, brace patterns, URLs
+        factory=list, argument=True, resumable=True)
+    image_size: int = option(224, "Crop size; the resize before it scales as 256/224.")
+    batch_size: int = option(256, "Samples per step and rank.")  # the paper: 256 on one GPU
+    shuffle_buffer: int = option(1000, "Samples in the shuffle buffer.")
+    workers: int = option(4, "DataLoader workers per rank.", resumable=True)
+    grayscale_p: float | None = option(  # None: the paper's 0.2, off for 6-channel (grasp) data
+        None, "Grayscale probability [default: 0.2, 0 for 6-channel grasp data].")
+    augment_on: str = option(
+        "auto", "Make the random views per sample in the DataLoader workers (torchvision), or "
+                "batched on the device; auto: device on CUDA, workers on CPU.", choices=AUGMENT_ON)
+    allow_test_shards: bool = option(  # pre-training on a test split leaks it into the encoders
+        False, "Train even on shards of a test split (e.g. test-000000.tar); refused by default "
+               "because the probe would then evaluate on pre-training data.")
 
 
 @dataclass
 class ModelConfig:
-    backbone: str = "resnet18"  # "tiny" only for fast tests
-    init: str = "imagenet"  # imagenet | random | path of an encoders.pt
+    backbone: str = option("resnet18", "resnet18 (the paper's); tiny is a small CNN for tests.",
+                           choices=BACKBONES)
+    init: str = option("imagenet", "imagenet | random | PATH of an encoders.pt.",
+                       callback=_check_init)
     projection_dim: int = 128
     # SyncBatchNorm across ranks; None = on whenever world size > 1 on CUDA (the run records
     # what it resolved to)
-    sync_bn: bool | None = None
+    sync_bn: bool | None = option(
+        None, "SyncBatchNorm across ranks [default: on when more than one rank runs on CUDA; off, "
+              "with a warning, on CPU/gloo].", flag="--sync-bn/--no-sync-bn")
 
 
 @dataclass
 class ObjectiveConfig:
-    objective: str = "mvitac"  # mvitac | inter | intra
-    lambda_inter: float = 1.0
-    temperature: float = TEMPERATURE
+    objective: str = option(
+        "mvitac", "mvitac: L_vv + L_tt + λ(L_vt + L_tv); inter: L_vt + L_tv; intra: L_vv + L_tt.",
+        choices=OBJECTIVES)
+    lambda_inter: float = option(1.0, "Weight of the inter-modal terms.")
+    temperature: float = option(TEMPERATURE, "InfoNCE temperature τ.")
 
 
 @dataclass
 class OptimConfig:
-    lr: float = 1e-3  # the authors' code; the paper states 0.03 (see docs/training.md)
-    weight_decay: float = 0.0
+    lr: float = option(1e-3, "Peak learning rate (Adam).")  # the authors' code; the paper: 0.03
+    weight_decay: float = option(0.0)
     betas: tuple[float, float] = (0.9, 0.999)
     eps: float = 1e-7
-    schedule: str = "cosine"  # cosine | constant (both after a linear warmup)
-    warmup_steps: int = 0
-    momentum: float = MOMENTUM
-    momentum_schedule: str = "constant"  # constant | cosine (to 1 at the last step)
+    schedule: str = option("cosine", "Learning-rate schedule after warmup.", choices=SCHEDULES)
+    warmup_steps: int = option(0)
+    momentum: float = option(MOMENTUM, "EMA momentum m of the key encoders.")
+    momentum_schedule: str = option("constant", "cosine: m rises to 1 at the last step.",
+                                    choices=MOMENTUM_SCHEDULES)
 
 
 @dataclass
 class RunConfig:
-    out: str = ""
-    steps: int | None = None  # total optimiser steps; or derive them from epochs
-    epochs: float | None = None
-    checkpoint_every: int = 500
-    log_every: int = 10
-    seed: int = 0
-    device: str = "auto"  # auto | cpu | cuda
-    compile: bool = False
-    amp: str = "auto"  # auto (bf16 on CUDA) | bf16 | off
-    progress: bool = True
+    out: str = option("", "Run folder: checkpoint.pt, encoders.pt, metrics.jsonl, loss_curve.png.",
+                      cli_default=None, type=click.Path(file_okay=False))
+    steps: int | None = option(  # total optimiser steps; or derive them from epochs
+        None, "Total optimiser steps (or give --epochs).", resumable=True)
+    epochs: float | None = option(None, "Passes over the shards' samples (local shards only).",
+                                  resumable=True)
+    checkpoint_every: int = option(500, "Steps between checkpoints.", resumable=True)
+    log_every: int = option(10, "Steps between metrics.jsonl records.", resumable=True)
+    seed: int = option(0)
+    device: str = option("auto", choices=DEVICES, resumable=True)
+    compile: bool = option(False, "torch.compile the model.", flag="--compile/--no-compile",
+                           resumable=True)
+    amp: str = option("auto", "auto: bf16 autocast on CUDA, off on CPU.", choices=AMP)
+    progress: bool = option(True, "Show the progress bar.", flag="--progress/--no-progress",
+                            resumable=True)
 
 
 @dataclass
@@ -79,13 +128,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
-        kinds = {"data": DataConfig, "model": ModelConfig, "objective": ObjectiveConfig,
-                 "optim": OptimConfig, "run": RunConfig}
-        unknown = set(data) - set(kinds)
+        unknown = set(data) - set(SECTIONS)
         if unknown:
             raise ValueError(f"unknown config sections {sorted(unknown)}")
         built = {}
-        for name, kind in kinds.items():
+        for name, kind in SECTIONS.items():
             values = dict(data.get(name, {}))
             names = {f.name for f in dataclasses.fields(kind)}
             bad = set(values) - names
@@ -97,14 +144,15 @@ class TrainConfig:
         return cls(**built)
 
 
+SECTIONS = {"data": DataConfig, "model": ModelConfig, "objective": ObjectiveConfig,
+            "optim": OptimConfig, "run": RunConfig}
+
+
 def grayscale_probability(config: DataConfig, tactile_channels: int) -> float:
     """The paper turns grayscale off for the grasping (6-channel, Calandra) data."""
     if config.grayscale_p is not None:
         return config.grayscale_p
     return 0.0 if tactile_channels == 6 else GRAYSCALE_P
-
-
-AUGMENT_ON = ("auto", "workers", "device")
 
 
 def views_in_workers(config: DataConfig, device_type: str) -> bool:

@@ -1,29 +1,29 @@
 """The training input pipeline: resampled shards → two augmented views per modality → batches.
 
 Reproducible by construction, so that a resumed run sees the data an uninterrupted one would:
-the stream for the steps starting at ``step`` is built from ``segment_seed(seed, step)`` (shard
-draws, shuffle buffer) and every augmentation draws from its own seeded RNG, never from torch's
-global one (in the workers: ``TwoViews``; on the device: the loop's generator for ``BatchViews``),
-so the model never changes what is drawn. (The number of workers does: each worker draws its own
+``BatchStream`` rebuilds the stream at every checkpoint boundary, the stream for the steps starting
+at ``step`` from ``segment_seed(seed, step)`` (shard draws, shuffle buffer), and every augmentation
+draws from its own seeded RNG, never from torch's global one (in the workers: ``TwoViews``; on the
+device: the segment's generator for ``BatchViews``), so the model never changes what is drawn. (The number of workers does: each worker draws its own
 shards, so a resume reproduces the stream exactly with the same ``workers``.)
 """
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tarfile
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, get_worker_info
 
-from ..augment import random_view_transform, resize_transform
-from ..shards import schema, shard_pipeline, tactile_image
-from ..shards.resolve import manifest_count
-
-IMAGE_FIELDS = (schema.VISION, schema.TACTILE, schema.TACTILE_LEFT, schema.TACTILE_RIGHT)
+from ..augment import BatchViews, random_view_transform, resize_transform
+from ..seeding import derive_seed
+from ..shards import reader, schema, shard_pipeline, tactile_image
+from ..shards.schema import IMAGE_FIELDS  # noqa: F401  (bench/loader.py imports it from here)
+from ..worker_errors import one_line_message
+from .config import DataConfig, grayscale_probability, views_in_workers
 
 
 class DataError(ValueError):
@@ -32,8 +32,7 @@ class DataError(ValueError):
 
 def segment_seed(seed: int, step: int) -> int:
     """The data seed for the stream that starts at optimiser step ``step``."""
-    digest = hashlib.sha256(f"mvitac-train:{seed}:{step}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+    return derive_seed("mvitac-train", seed, step)
 
 
 def tactile_channels_of(sample: dict) -> int:
@@ -76,21 +75,11 @@ def detect_tactile_channels(urls: Sequence[str]) -> int:
 
 
 def count_samples(urls: Sequence[str]) -> int | None:
-    """Samples in the shards: from their manifest when it lists them all, else from the tar
-    headers (distinct keys); None for remote URLs."""
-    known = manifest_count(urls)  # the dataset's manifest vouches for its shards' counts
-    if known is not None:
-        return known
-    if any("://" in u or u.startswith("pipe:") for u in urls):
-        return None
-    total = 0
-    for url in urls:
-        try:
-            with tarfile.open(url, mode="r:") as tar:
-                total += len({name.split("/")[-1].partition(".")[0] for name in tar.getnames()})
-        except (OSError, tarfile.TarError) as exc:
-            raise DataError(f"cannot read shard {url}: {exc}") from None
-    return total
+    """Samples in the shards (manifest or tar headers); None for remote URLs."""
+    try:
+        return reader.count_samples(urls)
+    except ValueError as exc:
+        raise DataError(str(exc)) from None
 
 
 def vision_and_tactile(sample: dict, tactile_channels: int):
@@ -137,7 +126,7 @@ class TwoViews:
     def _initial_state(self) -> torch.Tensor:
         info = get_worker_info()
         worker = info.id if info is not None else 0
-        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.rank * 1_009 + worker)
+        generator = torch.Generator().manual_seed(derive_seed("views", self.seed, self.rank, worker))
         return generator.get_state()
 
     def __call__(self, sample: dict):
@@ -171,7 +160,63 @@ def train_loader(urls: Sequence[str], *, image_size: int, batch_size: int, shuff
               else Resized(image_size, tactile_channels))
     pipeline = shard_pipeline(
         list(urls), map_fn=map_fn,
-        fields=IMAGE_FIELDS, resampled=True, shuffle_buffer=shuffle_buffer, seed=seed,
-        batch_size=batch_size, collate_fn=collate_views)
+        fields=schema.IMAGE_FIELDS, resampled=True, shuffle_buffer=shuffle_buffer, seed=seed,
+        batch_size=batch_size, collate_fn=collate_views, rank=rank)
     return DataLoader(pipeline, batch_size=None, num_workers=workers, pin_memory=pin_memory,
                       persistent_workers=False)
+
+
+def next_batch(batches):
+    """The next batch; a shard that breaks mid-stream becomes a DataError naming the problem."""
+    try:
+        return next(batches)
+    except DataError:
+        raise
+    except (OSError, tarfile.TarError, ValueError) as exc:
+        # from a DataLoader worker the message carries the worker's traceback: keep its last line
+        raise DataError(f"reading the training shards failed: {one_line_message(exc)}") from None
+
+
+class BatchStream:
+    """The batches of a run's steps: ``stream(start, end)`` yields ``(step, batch)``, the batch
+    being (vision_q, vision_k, tactile_q, tactile_k) on ``device``.
+
+    The stream is rebuilt at every multiple of ``segment_steps`` (the checkpoint interval) from
+    ``segment_seed(seed, step)``, so a run resumed from the checkpoint at that step sees exactly
+    the batches the uninterrupted run saw."""
+
+    def __init__(self, urls: Sequence[str], config: DataConfig, *, seed: int, rank: int,
+                 device: torch.device, tactile_channels: int, segment_steps: int):
+        self.urls, self.config, self.seed, self.rank = list(urls), config, seed, rank
+        self.device, self.tactile_channels = device, tactile_channels
+        self.segment_steps = segment_steps
+        self.in_workers = views_in_workers(config, device.type)
+        self.grayscale_p = grayscale_probability(config, tactile_channels)
+        self.batch_views = (None if self.in_workers
+                            else BatchViews(config.image_size, self.grayscale_p))
+
+    def __call__(self, start: int, end: int) -> Iterator[tuple[int, tuple[torch.Tensor, ...]]]:
+        step = start
+        while step < end:
+            stop = min((step // self.segment_steps + 1) * self.segment_steps, end)
+            yield from self._segment(step, stop)
+            step = stop
+
+    def _segment(self, start: int, stop: int):
+        seed = segment_seed(self.seed, start)
+        c = self.config
+        batches = iter(train_loader(
+            self.urls, image_size=c.image_size, batch_size=c.batch_size,
+            shuffle_buffer=c.shuffle_buffer, workers=c.workers, grayscale_p=self.grayscale_p,
+            tactile_channels=self.tactile_channels, seed=seed, rank=self.rank,
+            pin_memory=self.device.type == "cuda", views_in_workers=self.in_workers))
+        generator = None if self.in_workers else torch.Generator(self.device).manual_seed(
+            derive_seed("device-views", seed, self.rank))
+        for step in range(start, stop):
+            batch = next_batch(batches)
+            if self.batch_views is not None:
+                vision, tactile = (b.to(self.device, non_blocking=True) for b in batch)
+                views = self.batch_views
+                batch = (views(vision, generator), views(vision, generator),
+                         views(tactile, generator), views(tactile, generator))
+            yield step, batch

@@ -2,8 +2,9 @@
 
 One optimiser step = two views per modality → online queries and momentum keys → MViTac loss
 (keys gathered over ranks) → Adam step → EMA update of every momentum pair. Rank 0 logs and writes
-checkpoints. The data stream is rebuilt at every checkpoint boundary from (seed, step), so that a
-run resumed from a checkpoint continues exactly as the uninterrupted run did.
+checkpoints. ``setup`` builds the run's state (``Run``); ``BatchStream`` (data.py) rebuilds the data
+stream at every checkpoint boundary from (seed, step), so that a run resumed from a checkpoint
+continues exactly as the uninterrupted run did; ``_train`` is the step loop.
 """
 
 from __future__ import annotations
@@ -11,9 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import re
 import sys
-import tarfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,23 +25,18 @@ from ..distributed import (DistInfo, gather_keys, init_distributed, mean_across_
                            resolve_sync_bn, shutdown)
 from ..encoders import save_encoders
 from ..loss import mvitac_loss, term_weights
-from ..provenance import dataset_of, split_names
 from ..model import MViTac, build_mvitac
-from ..momentum import momentum_at, update_momentum
+from ..momentum import update_momentum
+from ..provenance import dataset_of, split_names
 from ..shards import expand_urls
 from . import checkpoint as ckpt
-from ..augment import BatchViews
-from .config import TrainConfig, grayscale_probability, views_in_workers
-from .data import (DataError, check_not_test_shards, count_samples, detect_tactile_channels,
-                   segment_seed, train_loader)
+from .config import ConfigError, TrainConfig  # noqa: F401  (ConfigError: raised here, by setup)
+from .data import BatchStream, check_not_test_shards, count_samples, detect_tactile_channels
 from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
+from .schedules import lr_at, momentum_at
 
 ENCODERS = "encoders.pt"
 CONFIG_JSON = "config.json"
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot run (reported to the user in one line)."""
 
 
 class NonFiniteLossError(RuntimeError):
@@ -58,18 +52,6 @@ class RunResult:
     encoders: Path
     metrics: Path
     loss_curve: Path
-
-
-def lr_at(step: int, total_steps: int, base_lr: float, schedule: str, warmup_steps: int) -> float:
-    """Linear warmup over ``warmup_steps``, then constant or cosine decay to 0 at the last step."""
-    if step < warmup_steps:
-        return base_lr * (step + 1) / warmup_steps
-    if schedule == "constant":
-        return base_lr
-    if schedule != "cosine":
-        raise ConfigError(f"unknown lr schedule {schedule!r} (cosine or constant)")
-    progress = (step - warmup_steps) / max(total_steps - warmup_steps, 1)
-    return base_lr * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
 
 
 def total_steps(config: TrainConfig, dataset_samples: int | None, world_size: int) -> int:
@@ -132,25 +114,12 @@ def train_step(engine, optimizer: torch.optim.Optimizer, batch, config: TrainCon
     return logged
 
 
-def next_batch(batches):
-    """The next batch; a shard that breaks mid-stream becomes a DataError naming the problem."""
-    try:
-        return next(batches)
-    except DataError:
-        raise
-    except (OSError, tarfile.TarError, ValueError) as exc:
-        # from a DataLoader worker the message carries the worker's traceback: keep its last line
-        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-        last = re.sub(r"^[\w.]+(Error|Exception): ", "", lines[-1]) if lines else type(exc).__name__
-        raise DataError(f"reading the training shards failed: {last}") from None
-
-
 def _make_model(config: TrainConfig, tactile_channels: int, dist_info: DistInfo,
                 init: str) -> MViTac:
     torch.manual_seed(config.run.seed)  # the same initial weights on every rank
     model = build_mvitac(config.model.backbone, init, tactile_channels,
                          config.objective.objective, config.model.projection_dim)
-    if config.model.sync_bn and dist_info.distributed:  # resolved by _train (auto → True/False)
+    if config.model.sync_bn and dist_info.distributed:  # resolved by setup (auto → True/False)
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     model = model.to(dist_info.device).train()  # BatchNorm on batch statistics, both branches
     if dist_info.device.type == "cuda":
@@ -177,6 +146,91 @@ def _encoder_meta(config: TrainConfig, tactile_channels: int, step: int, urls: l
             "tool_version": __version__}
 
 
+@dataclass
+class Run:
+    """A run's state, built once by ``setup``: the data it reads, the model, the optimiser, where
+    it starts and what it writes."""
+
+    config: TrainConfig
+    dist: DistInfo
+    run_dir: Path
+    urls: list[str]
+    tactile_channels: int
+    dataset_samples: int | None
+    steps: int  # the last step
+    start: int  # the first step (the checkpoint's, when resumed)
+    model: MViTac
+    engine: torch.nn.Module  # the model as the step runs it (DDP, compiled)
+    optimizer: torch.optim.Optimizer
+    log: MetricsLog | None  # rank 0 only
+    last_saved: int | None  # the step of the checkpoint on disk
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / ckpt.CHECKPOINT
+
+    def save(self, step: int) -> None:
+        """The checkpoint after ``step`` steps (written by rank 0)."""
+        self.last_saved = step
+        if self.dist.is_main:
+            ckpt.save_checkpoint(self.checkpoint_path, config=self.config.to_dict(), step=step,
+                                 model_state=self.model.state_dict(),
+                                 optimizer_state=self.optimizer.state_dict())
+
+
+def _resolve_sync_bn(config: TrainConfig, dist_info: DistInfo) -> None:
+    try:
+        config.model.sync_bn, warning = resolve_sync_bn(config.model.sync_bn, dist_info)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if warning and dist_info.is_main:
+        print(warning, file=sys.stderr)
+
+
+def _restore(path: Path, model: MViTac, optimizer: torch.optim.Optimizer) -> int:
+    """Weights, optimiser and RNG states from the checkpoint at ``path``; returns its step."""
+    if not path.exists():
+        raise ConfigError(f"nothing to resume: no {ckpt.CHECKPOINT} in {path.parent}")
+    # on the CPU: RNG states must stay CPU tensors; load_state_dict copies weights to the device
+    state = ckpt.load_checkpoint(path, map_location="cpu")
+    model.load_state_dict(ckpt.model_state(state), strict=True)
+    optimizer.load_state_dict(state["optimizer"])
+    ckpt.restore_rng_states(state["rng"])
+    return state["step"]
+
+
+def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
+    """Check the shards, count the steps, build (or restore) the model and optimiser and open the
+    metrics log."""
+    run_dir = Path(config.run.out)
+    if not resume and (run_dir / ckpt.CHECKPOINT).exists():
+        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
+                          "or choose another --out")
+    urls = expand_urls(config.data.shards)
+    if not config.data.allow_test_shards:
+        check_not_test_shards(urls)
+    tactile_channels = detect_tactile_channels(urls)
+    dataset_samples = count_samples(urls)
+    steps = total_steps(config, dataset_samples, dist_info.world_size)
+    _resolve_sync_bn(config, dist_info)
+    # a resumed run takes every weight from its checkpoint: no need for the original init file
+    model = _make_model(config, tactile_channels, dist_info,
+                        "random" if resume else config.model.init)
+    optim = config.optim
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=optim.lr,
+                                 betas=tuple(optim.betas), eps=optim.eps,
+                                 weight_decay=optim.weight_decay)
+    start = _restore(run_dir / ckpt.CHECKPOINT, model, optimizer) if resume else 0
+    engine = _wrap(model, config, dist_info)
+    log = None
+    if dist_info.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / CONFIG_JSON).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        log = MetricsLog(run_dir / METRICS, resume_step=start if resume else None)
+    return Run(config, dist_info, run_dir, urls, tactile_channels, dataset_samples, steps, start,
+               model, engine, optimizer, log, last_saved=start if resume else None)
+
+
 def train(config: TrainConfig, resume: bool = False) -> RunResult:
     """Run (or with ``resume``, continue) the training described by ``config`` in
     ``config.run.out``. Works as one process or under torchrun (one process per rank)."""
@@ -190,126 +244,63 @@ def train(config: TrainConfig, resume: bool = False) -> RunResult:
             shutdown()
 
 
+def _step(run: Run, batch, step: int) -> dict[str, float]:
+    """``train_step``, with a non-finite loss reported at its step with the checkpoint kept."""
+    try:
+        return train_step(run.engine, run.optimizer, batch, run.config, run.dist.device)
+    except NonFiniteLossError as exc:
+        kept = (f"the last good checkpoint {run.checkpoint_path} (step {run.last_saved}) is kept"
+                if run.last_saved is not None else "no checkpoint was written yet")
+        raise NonFiniteLossError(f"non-finite loss at step {step + 1} ({exc}); "
+                                 f"training stopped, {kept}") from None
+
+
 def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
-    run_dir = Path(config.run.out)
-    checkpoint_path = run_dir / ckpt.CHECKPOINT
-    if not resume and checkpoint_path.exists():
-        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
-                          "or choose another --out")
-    urls = expand_urls(config.data.shards)
-    if not config.data.allow_test_shards:
-        check_not_test_shards(urls)
-    tactile_channels = detect_tactile_channels(urls)
-    dataset_samples = count_samples(urls)
-    steps = total_steps(config, dataset_samples, dist_info.world_size)
-    device = dist_info.device
-    try:
-        config.model.sync_bn, warning = resolve_sync_bn(config.model.sync_bn, dist_info)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    if warning and dist_info.is_main:
-        print(warning, file=sys.stderr)
-
-    # a resumed run takes every weight from its checkpoint: no need for the original init file
-    model = _make_model(config, tactile_channels, dist_info,
-                        "random" if resume else config.model.init)
-    trainable = [p for p in model.parameters() if p.requires_grad]
-    optimizer = torch.optim.Adam(trainable, lr=config.optim.lr, betas=tuple(config.optim.betas),
-                                 eps=config.optim.eps, weight_decay=config.optim.weight_decay)
-    start = 0
-    if resume:
-        if not checkpoint_path.exists():
-            raise ConfigError(f"nothing to resume: no {ckpt.CHECKPOINT} in {run_dir}")
-        # on the CPU: RNG states must stay CPU tensors; load_state_dict copies weights to the device
-        state = ckpt.load_checkpoint(checkpoint_path, map_location="cpu")
-        model.load_state_dict(ckpt.model_state(state), strict=True)
-        optimizer.load_state_dict(state["optimizer"])
-        ckpt.restore_rng_states(state["rng"])
-        start = state["step"]
-    engine = _wrap(model, config, dist_info)
-
-    metrics_path = run_dir / METRICS
-    log = None
-    if dist_info.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / CONFIG_JSON).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-        log = MetricsLog(metrics_path, resume_step=start if resume else None)
-
-    last_saved = start if resume else None
-
-    def save(step: int) -> None:
-        nonlocal last_saved
-        last_saved = step
-        if dist_info.is_main:
-            ckpt.save_checkpoint(checkpoint_path, config=config.to_dict(), step=step,
-                                 model_state=model.state_dict(),
-                                 optimizer_state=optimizer.state_dict())
-
-    in_workers = views_in_workers(config.data, device.type)
-    grayscale_p = grayscale_probability(config.data, tactile_channels)
-    batch_views = None if in_workers else BatchViews(config.data.image_size, grayscale_p)
+    run = setup(config, dist_info, resume)
+    optim, run_config = config.optim, config.run
+    stream = BatchStream(run.urls, config.data, seed=run_config.seed, rank=dist_info.rank,
+                         device=dist_info.device, tactile_channels=run.tactile_channels,
+                         segment_steps=run_config.checkpoint_every)
     global_batch = config.data.batch_size * dist_info.world_size
-    bar = tqdm(total=steps, initial=start, desc="mvitac-train", unit="step",
-               disable=not (dist_info.is_main and config.run.progress), dynamic_ncols=True)
     window, final_loss = LossWindow(), None
-    step = start
-    try:
-        while step < steps:
-            segment_end = min((step // config.run.checkpoint_every + 1) * config.run.checkpoint_every,
-                              steps)
-            batches = iter(train_loader(
-                urls, image_size=config.data.image_size, batch_size=config.data.batch_size,
-                shuffle_buffer=config.data.shuffle_buffer, workers=config.data.workers,
-                grayscale_p=grayscale_p, tactile_channels=tactile_channels,
-                seed=segment_seed(config.run.seed, step), rank=dist_info.rank,
-                pin_memory=device.type == "cuda", views_in_workers=in_workers))
-            generator = None if in_workers else torch.Generator(device).manual_seed(
-                segment_seed(config.run.seed, step) * 1_009 + dist_info.rank)
-            for step in range(step, segment_end):
-                lr = lr_at(step, steps, config.optim.lr, config.optim.schedule,
-                           config.optim.warmup_steps)
-                for group in optimizer.param_groups:
-                    group["lr"] = lr
-                m = momentum_at(step, steps, config.optim.momentum, config.optim.momentum_schedule)
-                batch = next_batch(batches)
-                if batch_views is not None:
-                    vision, tactile = (b.to(device, non_blocking=True) for b in batch)
-                    batch = (batch_views(vision, generator), batch_views(vision, generator),
-                             batch_views(tactile, generator), batch_views(tactile, generator))
-                try:
-                    terms = train_step(engine, optimizer, batch, config, device)
-                except NonFiniteLossError as exc:
-                    kept = (f"the last good checkpoint {checkpoint_path} (step {last_saved}) is kept"
-                            if last_saved is not None else "no checkpoint was written yet")
-                    raise NonFiniteLossError(f"non-finite loss at step {step + 1} ({exc}); "
-                                             f"training stopped, {kept}") from None
-                update_momentum(model.momentum_pairs, m)
-                done = step + 1
-                window.add(terms)
-                bar.update(1)
-                if done % config.run.log_every == 0 or done == steps:
-                    record = window.record(done, lr=lr, momentum=m, global_batch=global_batch,
-                                           dataset_samples=dataset_samples)
-                    final_loss = record["loss"]
-                    if log is not None:
-                        log.write(record)
-                    bar.set_postfix(loss=f"{record['loss']:.4f}",
-                                    samples_s=f"{record['samples_per_s']:.1f}")
-                if done % config.run.checkpoint_every == 0 and done < steps:
-                    save(done)
-            step = segment_end
-            del batches
-    finally:
-        bar.close()
+    bar = tqdm(total=run.steps, initial=run.start, desc="mvitac-train", unit="step",
+               disable=not (dist_info.is_main and run_config.progress), dynamic_ncols=True)
+    with bar:
+        for step, batch in stream(run.start, run.steps):
+            lr = lr_at(step, run.steps, optim.lr, optim.schedule, optim.warmup_steps)
+            for group in run.optimizer.param_groups:
+                group["lr"] = lr
+            m = momentum_at(step, run.steps, optim.momentum, optim.momentum_schedule)
+            terms = _step(run, batch, step)
+            update_momentum(run.model.momentum_pairs, m)
+            window.add(terms)
+            bar.update(1)
+            done = step + 1
+            if done % run_config.log_every == 0 or done == run.steps:
+                record = window.record(done, lr=lr, momentum=m, global_batch=global_batch,
+                                       dataset_samples=run.dataset_samples)
+                final_loss = record["loss"]
+                if run.log is not None:
+                    run.log.write(record)
+                bar.set_postfix(loss=f"{record['loss']:.4f}",
+                                samples_s=f"{record['samples_per_s']:.1f}")
+            if done % run_config.checkpoint_every == 0 and done < run.steps:
+                run.save(done)
+    run.save(run.steps)
+    return _finish(run, final_loss)
 
-    save(steps)
-    encoders_path, curve_path = run_dir / ENCODERS, run_dir / LOSS_CURVE
-    if dist_info.is_main:
-        save_encoders(encoders_path, model.vision.backbone, model.tactile.backbone,
-                      _encoder_meta(config, tactile_channels, steps, urls))
-        plot_loss_curve(metrics_path, curve_path, dataset=dataset_of(urls) or "?",
+
+def _finish(run: Run, final_loss: float | None) -> RunResult:
+    """Rank 0 writes the encoders and the loss curve; the result names every file of the run."""
+    config, steps = run.config, run.steps
+    encoders_path, curve_path = run.run_dir / ENCODERS, run.run_dir / LOSS_CURVE
+    metrics_path = run.run_dir / METRICS
+    if run.dist.is_main:
+        save_encoders(encoders_path, run.model.vision.backbone, run.model.tactile.backbone,
+                      _encoder_meta(config, run.tactile_channels, steps, run.urls))
+        plot_loss_curve(metrics_path, curve_path, dataset=dataset_of(run.urls) or "?",
                         objective=config.objective.objective,
                         weights=term_weights(config.objective.objective,
                                              config.objective.lambda_inter))
-    return RunResult(run_dir, steps, final_loss, checkpoint_path, encoders_path, metrics_path,
-                     curve_path)
+    return RunResult(run.run_dir, steps, final_loss, run.checkpoint_path, encoders_path,
+                     metrics_path, curve_path)
