@@ -30,6 +30,7 @@ class Cli:
     resumable: bool = False  # may be given with --resume
     argument: bool = False  # a positional argument taking any number of values (SHARDS)
     multiple: bool = False  # a repeatable option (a list field)
+    required: bool = False  # required on the command line, though code may leave it unset
     cli_default: Any = UNSET  # the command line's default, where it differs from the field's
     flag_value: Any = UNSET  # a flag that sets this value (--quiet sets progress to False)
     callback: Callable | None = None
@@ -86,7 +87,7 @@ def _click_param(f: dataclasses.Field, spec: Cli, hint) -> Callable:
     default = spec.cli_default if spec.cli_default is not UNSET else _field_default(f)
     kwargs: dict[str, Any] = {"help": spec.help, "callback": spec.callback,
                               "multiple": spec.multiple}
-    if default is MISSING:
+    if default is MISSING or spec.required:
         kwargs["required"] = True
     else:
         kwargs["default"] = default

@@ -16,7 +16,6 @@ import torch.nn.functional as F
 from .model import OBJECTIVES, Embeddings
 
 TEMPERATURE = 0.07
-TERMS = ("vv", "tt", "vt", "tv")
 
 Gather = Callable[[torch.Tensor], tuple[torch.Tensor, int]]
 

@@ -18,3 +18,12 @@ def one_line_message(exc: BaseException) -> str:
     if not lines:
         return type(exc).__name__
     return _TYPE_PREFIX.sub("", lines[-1])
+
+
+def reraise_one_line(iterable, kind: type[Exception]):
+    """Iterate ``iterable`` (a DataLoader); a ``kind`` error, from a worker or not, is raised
+    again as ``kind`` with its one-line message."""
+    try:
+        yield from iterable
+    except kind as exc:
+        raise kind(one_line_message(exc)) from None

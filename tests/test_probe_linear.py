@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from mvitac.probe import evaluate
-from mvitac.probe.linear import (BEST_VALIDATION, FINAL_EPOCH, LinearOptions, predict,
-                                 train_linear)
+from mvitac.probe.linear import (BEST_VALIDATION, FINAL_EPOCH, LinearOptions, fit_epochs,
+                                 predict, train_linear)
 from mvitac.probe.validation import carve_validation
 
 
@@ -114,3 +114,21 @@ def test_validation_is_carved_by_whole_episodes():
     assert val and train and not (val & train)
     assert mask.sum() == 10  # two whole episodes reach 20 %
     assert np.array_equal(mask, carve_validation(episodes, 0.2))  # deterministic
+
+
+def test_epoch_selection_keeps_the_earliest_best_validation_epoch_weights():
+    model = torch.nn.Linear(1, 1, bias=False)
+    scripted = iter([0.2, 0.5, 0.5, 0.3])  # best at epoch 2 (tied with 3), final epoch worse
+
+    def train_epoch(epoch):
+        with torch.no_grad():
+            model.weight.fill_(float(epoch))  # the weights say which epoch produced them
+        return 1.0 / epoch
+
+    selected, history = fit_epochs(model, range(1, 5), train_epoch, lambda: next(scripted))
+    assert selected == 2 and model.weight.item() == 2.0
+    assert [h["val_accuracy"] for h in history] == [0.2, 0.5, 0.5, 0.3]
+    assert [h["train_loss"] for h in history] == [1.0, 0.5, 1 / 3, 0.25]
+
+    selected, history = fit_epochs(model, range(1, 5), train_epoch)  # no validation: the last
+    assert selected == 4 and model.weight.item() == 4.0 and "val_accuracy" not in history[0]

@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
+
+import click
+
+from ..backbones import BACKBONES
+from ..config_options import option
+from .tasks import MODALITIES, TASKS
 
 
 class ProbeError(ValueError):
@@ -20,30 +26,65 @@ def default_cache_dir() -> Path:
     return Path(base) / "mvitac" / "features"
 
 
+def parse_seeds(ctx, param, value: str) -> list[int]:
+    """``--seeds 0,1,2`` → [0, 1, 2]."""
+    import click
+
+    try:
+        seeds = [int(s) for s in value.split(",") if s.strip()]
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated integers, got {value!r}") from None
+    if not seeds:
+        raise click.BadParameter("give at least one seed")
+    return seeds
+
+
 @dataclass
 class ProbeConfig:
-    encoders: str  # an encoders.pt (or the run folder holding it), "random" or "imagenet"
-    train: list[str]  # shard specs (paths, dirs, globs, braces)
-    test: list[str]
-    task: str  # material | hard_soft | rough_smooth | grasp
-    modality: str = "tactile"  # tactile | tactile+vision
-    out: str | None = None  # results.json goes here
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # classifier seeds
-    epochs: int = 60  # paper
-    lr: float = 1e-4  # paper
-    batch_size: int = 256
-    dropout: float = 0.2  # paper
-    image_size: int | None = None  # None: the encoders' training size (encoders.pt), else 224
-    val_fraction: float | None = None  # validation carved from train by episode
-    supervised: bool = False
-    method: str | None = None  # row label in the report; derived when None
-    cache_dir: str | None = None  # None: default_cache_dir(); "" disables the cache
-    arch: str = "resnet18"  # for random / imagenet encoders ("tiny" only for tests)
-    encoder_seed: int = 0  # weights of --encoders random
-    device: str = "auto"
-    workers: int = 2
-    extract_batch_size: int = 64
-    progress: bool = True
+    """Each field the command line sets is an ``option(…)``: ``mvitac-probe``'s options are
+    generated from these (``--no-cache`` is the command line's ``cache_dir=""``)."""
+
+    encoders: str = option(  # an encoders.pt (or the run folder holding it), "random", "imagenet"
+        help="RUN_DIR/encoders.pt from mvitac-train (or RUN_DIR), or 'random' / 'imagenet' "
+             "(no pre-training).")
+    train: list[str] = option(  # shard specs (paths, dirs, globs, braces)
+        help="Training shards (paths, folders, globs, brace patterns); repeatable.", multiple=True)
+    test: list[str] = option(help="Test shards; repeatable.", multiple=True)
+    task: str = option(choices=list(TASKS))  # material | hard_soft | rough_smooth | grasp
+    modality: str = option("tactile", choices=MODALITIES)  # tactile | tactile+vision
+    out: str | None = option(  # results.json goes here
+        None, "Folder for results.json.", type=click.Path(file_okay=False), required=True)
+    seeds: list[int] = option(  # classifier seeds
+        help="Comma-separated classifier seeds; the table reports mean ± std.",
+        factory=lambda: [0, 1, 2], cli_default="0,1,2", type=str, callback=parse_seeds)
+    epochs: int = option(60, type=click.IntRange(1))  # paper
+    lr: float = option(1e-4, type=click.FloatRange(min=0, min_open=True))  # paper
+    batch_size: int = option(256, type=click.IntRange(1))
+    dropout: float = option(0.2, type=click.FloatRange(0, 1, max_open=True))  # paper
+    image_size: int | None = option(  # None: the encoders' training size (encoders.pt), else 224
+        None, "Center-crop size of the test transform (resize = size·256/224) [default: the size "
+              "the encoders were trained at, recorded in encoders.pt; 224 for random / imagenet]. "
+              "A different size is used, with a warning.", type=click.IntRange(8))
+    val_fraction: float | None = option(  # validation carved from train by episode
+        None, "Carve this fraction of train, by episode, as validation and select the epoch on "
+              "it; without it the final epoch is reported.",
+        type=click.FloatRange(0, 1, min_open=True, max_open=True))
+    supervised: bool = option(
+        False, "Train ResNet-18(s) end to end with labels (initialised from --encoders).")
+    method: str | None = option(  # derived when None
+        None, "Row label in the report [default: from the encoders].")
+    cache_dir: str | None = option(  # None: default_cache_dir(); "" disables the cache
+        None, "Feature cache [default: $MVITAC_FEATURE_CACHE or ~/.cache/mvitac/features].",
+        type=click.Path(file_okay=False))
+    arch: str = option(  # for random / imagenet encoders
+        "resnet18", "Backbone of --encoders random/imagenet ('tiny' is for tests).",
+        choices=BACKBONES)
+    encoder_seed: int = option(0, "Seed of the weights of --encoders random.")
+    device: str = option("auto", "auto, cpu or cuda[:N].")
+    workers: int = option(2, "DataLoader workers decoding images.", type=click.IntRange(0))
+    extract_batch_size: int = option(64, type=click.IntRange(1))
+    progress: bool = option(True, "No progress bars.", flag="--quiet", flag_value=False,
+                            show_default=False)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -55,10 +96,10 @@ class ProbeConfig:
 
 
 def resolve_device(device: str):
-    import torch
+    """``--device`` (auto, cpu, cuda or cuda:N) → a torch.device; a ProbeError when unusable."""
+    from ..distributed import DeviceError, resolve_device as resolve
 
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ProbeError(f"--device {device}: CUDA is not available")
-    return torch.device(device)
+    try:
+        return resolve(device)
+    except DeviceError as exc:
+        raise ProbeError(str(exc)) from None

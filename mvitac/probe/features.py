@@ -17,7 +17,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import tarfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -31,9 +30,11 @@ from tqdm import tqdm
 
 from ..augment import resize_size, test_transform
 from ..shards import schema
-from ..shards.reader import decode_sample, tactile_image
-from ..shards.resolve import manifest_count, shards_of_urls
+from ..shards.reader import count_samples, decode_sample, tactile_image
+from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
+from ..shards.urls import is_remote
+from ..worker_errors import reraise_one_line as _reraise_one_line
 from .config import ProbeError
 from .tasks import Task
 
@@ -52,11 +53,6 @@ class FeatureSet:
     cache: dict[str, str] = field(default_factory=dict)  # stream -> "hit" | "miss" | "off"
 
 
-def is_remote(url: str) -> bool:
-    url = str(url)
-    return "://" in url or url.startswith("pipe:")
-
-
 def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
     """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards. A shard its dataset's
     manifest lists takes the manifest's sha256 (``mvitac validate`` checks it) instead of being
@@ -72,20 +68,6 @@ def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
         else:
             out.append({"url": str(url), "sha256": sha256_file(url)})
     return out
-
-
-def count_samples(urls: Sequence[str]) -> int | None:
-    """Samples in the shards, from their manifest or the tar headers (for the progress bar)."""
-    known = manifest_count([str(u) for u in urls])
-    if known is not None:
-        return known
-    if any(is_remote(u) for u in urls):
-        return None
-    total = 0
-    for url in urls:
-        with tarfile.open(url, mode="r:") as tar:
-            total += len({name.rsplit("/", 1)[-1].partition(".")[0] for name in tar.getnames()})
-    return total
 
 
 def extraction_options(task: Task, image_size: int) -> dict:
@@ -167,7 +149,11 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
                 chunks[stream].append(backbones[stream](batch).float().cpu().numpy())
         pending.clear()
 
-    bar = tqdm(total=count_samples(urls), desc="features", unit="sample", disable=not progress,
+    try:
+        total = count_samples(urls)  # for the progress bar
+    except ValueError as exc:
+        raise ProbeError(str(exc)) from None
+    bar = tqdm(total=total, desc="features", unit="sample", disable=not progress,
                leave=False)
     for item in reraise_one_line(loader):
         bar.update(1)
@@ -198,11 +184,7 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
 def reraise_one_line(loader):
     """A ProbeError raised in a DataLoader worker arrives wrapped with the worker's traceback;
     keep the message only."""
-    try:
-        yield from loader
-    except ProbeError as exc:
-        lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
-        raise ProbeError(lines[-1].split("ProbeError: ", 1)[-1]) from None
+    return _reraise_one_line(loader, ProbeError)
 
 
 def _save_entry(cache_dir: Path, key: str, features: np.ndarray, fs: FeatureSet, info: dict) -> None:

@@ -9,26 +9,17 @@ never seen here: callers evaluate it once, on the returned model.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from dataclasses import dataclass, field
+from typing import Callable, Iterable
 
 import numpy as np
 import torch
 from torch import nn
 
+from ..seeding import seeded
+
 PAPER_ADAM = {"betas": (0.9, 0.999), "eps": 1e-7}  # the paper's Adam parameters
-
-
-@contextlib.contextmanager
-def seeded(seed: int, device: torch.device):
-    """Seed torch's RNG (CPU, and the CUDA device in use) for the block, then restore it, so a
-    probe is reproducible without changing the caller's random state."""
-    cuda = [device.index if device.index is not None else torch.cuda.current_device()] \
-        if device.type == "cuda" else []
-    with torch.random.fork_rng(devices=cuda):
-        torch.manual_seed(seed)
-        yield
 
 
 class LinearClassifier(nn.Module):
@@ -72,6 +63,28 @@ def predict(model: nn.Module, features: np.ndarray, device="cpu", batch_size: in
     return np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
+def fit_epochs(model: nn.Module, epochs: Iterable[int], train_epoch: Callable[[int], float],
+               validate: Callable[[], float] | None = None) -> tuple[int, list[dict]]:
+    """The probe's epoch selection. ``train_epoch(epoch)`` trains one epoch and returns its mean
+    loss; with ``validate`` (the validation accuracy of the model as it is), the weights of the
+    epoch with the best accuracy (the earliest on ties) are loaded back at the end, else the
+    final epoch's stay. Returns (the selected epoch, the history: one record per epoch)."""
+    best_acc, best_state, selected, history = -1.0, None, 0, []
+    for epoch in epochs:
+        record = {"epoch": epoch, "train_loss": train_epoch(epoch)}
+        if validate is None:
+            selected = epoch
+        else:
+            record["val_accuracy"] = validate()
+            if record["val_accuracy"] > best_acc:
+                best_acc, selected = record["val_accuracy"], epoch
+                best_state = copy.deepcopy(model.state_dict())
+        history.append(record)
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return selected, history
+
+
 def train_linear(features: np.ndarray, labels: np.ndarray, num_classes: int, options: LinearOptions,
                  seed: int, validation: tuple[np.ndarray, np.ndarray] | None = None,
                  device="cpu") -> TrainedLinear:
@@ -88,8 +101,8 @@ def train_linear(features: np.ndarray, labels: np.ndarray, num_classes: int, opt
         optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, **PAPER_ADAM)
         loss_fn = nn.CrossEntropyLoss()
         generator = torch.Generator().manual_seed(seed)
-        best_acc, best_state, best_epoch, history = -1.0, None, options.epochs, []
-        for epoch in range(1, options.epochs + 1):
+
+        def train_epoch(epoch: int) -> float:
             model.train()
             order = torch.randperm(len(x), generator=generator).to(device)
             total = 0.0
@@ -100,15 +113,12 @@ def train_linear(features: np.ndarray, labels: np.ndarray, num_classes: int, opt
                 loss.backward()
                 optimizer.step()
                 total += loss.item() * len(idx)
-            record = {"epoch": epoch, "train_loss": total / len(x)}
-            if validation is not None:
-                val_pred = predict(model, validation[0], device)
-                record["val_accuracy"] = float(np.mean(val_pred == validation[1]))
-                if record["val_accuracy"] > best_acc:
-                    best_acc, best_epoch = record["val_accuracy"], epoch
-                    best_state = copy.deepcopy(model.state_dict())
-            history.append(record)
-    if validation is not None:
-        model.load_state_dict(best_state)
-        return TrainedLinear(model.eval(), best_epoch, BEST_VALIDATION, history)
-    return TrainedLinear(model.eval(), options.epochs, FINAL_EPOCH, history)
+            return total / len(x)
+
+        def validate() -> float:
+            return float(np.mean(predict(model, validation[0], device) == validation[1]))
+
+        selected, history = fit_epochs(model, range(1, options.epochs + 1), train_epoch,
+                                       validate if validation is not None else None)
+    rule = BEST_VALIDATION if validation is not None else FINAL_EPOCH
+    return TrainedLinear(model.eval(), selected, rule, history)

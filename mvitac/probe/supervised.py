@@ -23,13 +23,14 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from ..augment import GRAYSCALE_P, test_transform, train_transform
+from ..seeding import derive_seed, seeded
 from ..shards import schema
 from ..shards.reader import tactile_image
 from . import evaluate
 from .backbones import resolve_encoders
 from .config import ProbeConfig, ProbeError
 from .features import check_phase, decode_images, reraise_one_line
-from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, seeded
+from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .tasks import Task, task_labels
 from .validation import carve_validation
 
@@ -133,15 +134,13 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
                               task.num_classes, config.dropout).to(device)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, **PAPER_ADAM)
         loss_fn = nn.CrossEntropyLoss()
-        best_acc, best_state, history = -1.0, None, []
-        selected = config.epochs
-        for epoch in tqdm(range(1, config.epochs + 1), desc=f"supervised seed {seed}",
-                          disable=not config.progress, leave=False):
+        augmented = train_transform(config.image_size, grayscale)
+
+        def train_epoch(epoch: int) -> float:
             model.train()
             total, count = 0.0, 0
-            loader = _loader(train_urls, train_labels, train_transform(config.image_size, grayscale),
-                             fields, config.batch_size, config.workers,
-                             shuffle_seed=seed * 100_003 + epoch)
+            loader = _loader(train_urls, train_labels, augmented, fields, config.batch_size,
+                             config.workers, shuffle_seed=derive_seed("supervised", seed, epoch))
             for tactile, vision, y in reraise_one_line(loader):
                 logits = model(tactile.to(device), vision.to(device) if with_vision else None)
                 loss = loss_fn(logits, y.to(device))
@@ -149,17 +148,17 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
                 loss.backward()
                 optimizer.step()
                 total, count = total + loss.item() * len(y), count + len(y)
-            record = {"epoch": epoch, "train_loss": total / max(count, 1)}
-            if val_labels:
-                pred, y = _evaluate(model, _loader(train_urls, val_labels, evaluation, fields,
-                                                   config.batch_size, config.workers), device)
-                record["val_accuracy"] = evaluate.top1(pred, y)
-                if record["val_accuracy"] > best_acc:
-                    best_acc, selected = record["val_accuracy"], epoch
-                    best_state = copy.deepcopy(model.state_dict())
-            history.append(record)
-        if best_state is not None:
-            model.load_state_dict(best_state)
+            return total / max(count, 1)
+
+        def validate() -> float:
+            pred, y = _evaluate(model, _loader(train_urls, val_labels, evaluation, fields,
+                                               config.batch_size, config.workers), device)
+            return evaluate.top1(pred, y)
+
+        epochs = tqdm(range(1, config.epochs + 1), desc=f"supervised seed {seed}",
+                      disable=not config.progress, leave=False)
+        selected, history = fit_epochs(model, epochs, train_epoch,
+                                       validate if val_labels else None)
         predicted, y_test = _evaluate(model, _loader(test_urls, test_labels, evaluation, fields,
                                                      config.batch_size, config.workers), device)
     return {"seed": seed, "accuracy": evaluate.top1(predicted, y_test),

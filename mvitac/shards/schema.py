@@ -23,11 +23,9 @@ IMAGE_FIELDS = (VISION, TACTILE, TACTILE_LEFT, TACTILE_RIGHT)
 # contents are untrusted data.
 SAFE_EXTENSIONS = ("jpg", "jpeg", "png", "json", "cls", "npy", "txt")
 
-# --- json: keys every sample carries -----------------------------------------------------
+# --- json ----------------------------------------------------------------------------
 # ``episode`` names the unit that must not cross a train/test boundary: a TAG video id or a
 # Calandra object name. The validator checks disjointness on it.
-COMMON_META = ("dataset", "key", "episode")
-
 # Every json key of each dataset with its type ("string", "int64", or a list of such records):
 # dataset cards declare these so that readers (Hugging Face ``datasets``) never infer a type from
 # a first row whose label happens to be null. Converters write exactly these keys.

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -172,11 +171,3 @@ def find_datasets(root: Path) -> list[Path]:
     if (root / schema.MANIFEST).is_file():
         return [root]
     return sorted(p for p in root.iterdir() if (p / schema.MANIFEST).is_file()) if root.is_dir() else []
-
-
-def summarise(problems: list[Problem]) -> dict[str, int]:
-    """Problems per shard or split, for a short closing line."""
-    counts: dict[str, int] = defaultdict(int)
-    for p in problems:
-        counts[p.where.split(":")[0]] += 1
-    return dict(counts)
