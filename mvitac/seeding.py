@@ -1,10 +1,10 @@
 """Seeds derived from several numbers, and a block run under a fixed seed.
 
 Every stream of randomness that must differ per (run seed, step, rank, worker, epoch, ...) takes
-its seed from ``derive_seed`` instead of an ad-hoc formula such as ``seed * 1_000_003 + rank``:
-arithmetic mixing collides (seed 1 / rank 0 meets seed 0 / rank 1_000_003 / 1_009) and every call
-site picks its own constants. A label as the first part keeps two streams with the same numbers
-apart (e.g. the training views and the device views of one segment).
+its seed from ``derive_seed`` instead of an ad-hoc formula such as ``rank * 1000 + worker``:
+arithmetic mixing collides (rank 1 / worker 0 and rank 0 / worker 1000 get one stream), and
+every call site picks its own constants. A label as the first part keeps two streams with the same
+numbers apart (e.g. the training views and the device views of one segment).
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ from torch import nn
 
 from ..encoders import EncoderLoadError, load_encoders
 from ..model import InitError, imagenet_weights_path, initial_backbone
+from ..seeding import seeded
 from ..shards.tario import sha256_file
 from .config import ProbeError
 
@@ -42,8 +43,7 @@ def resolve_encoders(spec: str, tactile_channels: int, arch: str = "resnet18",
     """Load ``spec`` (path / random / imagenet) as two frozen backbones in ``eval()``."""
     if spec in BASELINES:
         try:
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(seed)
+            with seeded(seed, "cpu"):  # the weights are made on the CPU
                 vision = initial_backbone(spec, arch, 3, "vision")
                 tactile = initial_backbone(spec, arch, tactile_channels, "tactile")
         except (InitError, ValueError) as exc:  # the message names the trainer's flag

@@ -195,7 +195,9 @@ class _SampleShuffle:
     def __call__(self, src):
         import webdataset as wds
 
-        rng = random.Random(f"{self.seed}:{self.worker_seed()}")
+        from ..seeding import derive_seed
+
+        rng = random.Random(derive_seed("sample-shuffle", self.seed, self.worker_seed()))
         return wds.shuffle(self.bufsize, self.initial, rng=rng)(src)
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from . import schema
+from .urls import is_remote
 
 
 class UnknownSplitError(ValueError):
@@ -126,7 +127,7 @@ def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None]]:
     manifests: dict[Path, dict | None] = {}
     found = []
     for url in urls:
-        if "://" in str(url) or str(url).startswith("pipe:"):
+        if is_remote(url):
             found.append((None, None))
             continue
         path = Path(url)

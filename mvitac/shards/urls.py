@@ -1,5 +1,6 @@
-"""What a shard location is: a local path, or a remote URL (``http://…``, ``s3://…``, ``pipe:…``)
-that WebDataset opens itself and that cannot be listed, hashed or matched to a manifest."""
+"""What a shard location is: a local path, or a remote URL (``http://…``, ``s3://…``,
+``pipe:…``) that WebDataset opens itself and that cannot be listed, hashed or matched to a
+manifest."""
 
 from __future__ import annotations
 

@@ -41,7 +41,8 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
         config = TrainConfig.from_dict(load_checkpoint(path)["config"])
     except (ValueError, RuntimeError, KeyError) as exc:
         raise click.ClickException(f"{path}: cannot read the run's config ({exc})") from None
-    given = {name for name in FIELDS if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
+    given = {name for name in FIELDS
+             if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
     fixed = sorted(given - RESUMABLE)
     if fixed:
         raise click.UsageError(f"{', '.join(FIELDS[n][1] for n in fixed)} cannot change when "
