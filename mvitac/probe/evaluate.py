@@ -62,3 +62,12 @@ def mean_per_class(per_seed: list[list[float | None]]) -> list[float | None]:
         present = [v for v in values if v is not None]
         out.append(sum(present) / len(present) if present else None)
     return out
+
+
+def seed_result(seed: int, predicted: np.ndarray, labels: np.ndarray, num_classes: int,
+                selected_epoch: int, history: list[dict]) -> dict:
+    """One classifier seed's entry of results.json: its test-set numbers and how it was chosen."""
+    return {"seed": seed, "accuracy": top1(predicted, labels),
+            "per_class_accuracy": per_class_accuracy(predicted, labels, num_classes),
+            "confusion_matrix": confusion_matrix(predicted, labels, num_classes),
+            "selected_epoch": selected_epoch, "history": history}

@@ -75,8 +75,9 @@ def labelled_features(fs, streams: list[str], task, name: str, fingerprints: lis
     return (x, np.asarray(labels, np.int64), episodes, [fs.keys[i] for i in idx]), summary
 
 
-def probe(config: ProbeConfig) -> dict:
-    """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
+def _inputs(config: ProbeConfig):
+    """The task, the train and test shards, the device and the shards' fingerprints, checked:
+    the task reads these shards' dataset, and no shard is in both sets."""
     try:
         task = get_task(config.task)
         check_modality(config.modality)
@@ -97,6 +98,12 @@ def probe(config: ProbeConfig) -> dict:
         name = next(f["url"] for f in prints["test"] if f["sha256"] in shared)
         raise ProbeError(f"{len(shared)} shard(s) are in both --train and --test (e.g. {name}); "
                          "pass each split's shards (a glob per split, not the split-set folder)")
+    return task, train_urls, test_urls, device, prints
+
+
+def probe(config: ProbeConfig) -> dict:
+    """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
+    task, train_urls, test_urls, device, prints = _inputs(config)
     if config.supervised:
         from .supervised import probe_supervised
 
@@ -132,12 +139,8 @@ def probe(config: ProbeConfig) -> dict:
     for seed in config.seeds:
         trained = train_linear(x_train, y_train, task.num_classes, options, seed, validation, device)
         predicted = predict(trained.model, x_test, device)  # the test set, once, after training
-        per_seed.append({"seed": seed, "accuracy": evaluate.top1(predicted, y_test),
-                         "per_class_accuracy": evaluate.per_class_accuracy(predicted, y_test,
-                                                                           task.num_classes),
-                         "confusion_matrix": evaluate.confusion_matrix(predicted, y_test,
-                                                                       task.num_classes),
-                         "selected_epoch": trained.selected_epoch, "history": trained.history})
+        per_seed.append(evaluate.seed_result(seed, predicted, y_test, task.num_classes,
+                                             trained.selected_epoch, trained.history))
     for modality, state in before.items():
         assert_unchanged(encoders.backbone(modality), state, modality)
     results = {

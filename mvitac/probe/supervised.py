@@ -161,10 +161,8 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
                                        validate if val_labels else None)
         predicted, y_test = _evaluate(model, _loader(test_urls, test_labels, evaluation, fields,
                                                      config.batch_size, config.workers), device)
-    return {"seed": seed, "accuracy": evaluate.top1(predicted, y_test),
-            "per_class_accuracy": evaluate.per_class_accuracy(predicted, y_test, task.num_classes),
-            "confusion_matrix": evaluate.confusion_matrix(predicted, y_test, task.num_classes),
-            "selected_epoch": selected, "history": history}, model
+    return evaluate.seed_result(seed, predicted, y_test, task.num_classes, selected,
+                                history), model
 
 
 def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, device,
