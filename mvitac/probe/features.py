@@ -34,7 +34,7 @@ from ..shards.reader import count_samples, decode_sample, tactile_image
 from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.urls import is_remote
-from ..worker_errors import reraise_one_line as _reraise_one_line
+from ..worker_errors import reraise_one_line
 from .config import ProbeError
 from .tasks import Task
 
@@ -155,7 +155,7 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
         raise ProbeError(str(exc)) from None
     bar = tqdm(total=total, desc="features", unit="sample", disable=not progress,
                leave=False)
-    for item in reraise_one_line(loader):
+    for item in reraise_one_line(loader, ProbeError):  # errors from workers: one line
         bar.update(1)
         if item["images"] is None:
             reason = f"phase is {item['meta'].get('phase')!r}, task {task.name} uses {task.phase!r}"
@@ -179,12 +179,6 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
         features[stream] = np.ascontiguousarray(stacked[order], dtype=np.float32)
     return FeatureSet([keys[i] for i in order], [metas[i] for i in order], features,
                       dict(sorted(excluded.items())))
-
-
-def reraise_one_line(loader):
-    """A ProbeError raised in a DataLoader worker arrives wrapped with the worker's traceback;
-    keep the message only."""
-    return _reraise_one_line(loader, ProbeError)
 
 
 def _save_entry(cache_dir: Path, key: str, features: np.ndarray, fs: FeatureSet, info: dict) -> None:

@@ -26,10 +26,11 @@ from ..augment import GRAYSCALE_P, test_transform, train_transform
 from ..seeding import derive_seed, seeded
 from ..shards import schema
 from ..shards.reader import tactile_image
+from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders
 from .config import ProbeConfig, ProbeError
-from .features import check_phase, decode_images, reraise_one_line
+from .features import check_phase, decode_images
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .tasks import Task, task_labels
 from .validation import carve_validation
@@ -114,7 +115,7 @@ def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:
     model.eval()
     predicted, labels = [], []
     with torch.no_grad():
-        for tactile, vision, y in reraise_one_line(loader):
+        for tactile, vision, y in reraise_one_line(loader, ProbeError):
             logits = model(tactile.to(device), vision.to(device) if model.vision is not None else None)
             predicted.append(logits.argmax(1).cpu().numpy())
             labels.append(y.numpy())
@@ -141,7 +142,7 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
             total, count = 0.0, 0
             loader = _loader(train_urls, train_labels, augmented, fields, config.batch_size,
                              config.workers, shuffle_seed=derive_seed("supervised", seed, epoch))
-            for tactile, vision, y in reraise_one_line(loader):
+            for tactile, vision, y in reraise_one_line(loader, ProbeError):
                 logits = model(tactile.to(device), vision.to(device) if with_vision else None)
                 loss = loss_fn(logits, y.to(device))
                 optimizer.zero_grad(set_to_none=True)
