@@ -30,7 +30,7 @@ from ..momentum import update_momentum
 from ..provenance import dataset_of, split_names
 from ..shards import expand_urls
 from . import checkpoint as ckpt
-from .config import ConfigError, TrainConfig  # noqa: F401  (ConfigError: raised here, by setup)
+from .config import ConfigError, TrainConfig
 from .data import BatchStream, check_not_test_shards, count_samples, detect_tactile_channels
 from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
 from .schedules import lr_at, momentum_at
