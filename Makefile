@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test lint bench venv clean
 
 $(VENV)/.installed: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(PY) -m pytest
+
+# Style and import order (ruff, configured in pyproject.toml); .ci/run runs it before the tests.
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
 
 # The benchmarks (~20 minutes on 2 cores; first run writes the synthetic videos, ~2.5 min): prints the tables and rewrites docs/performance.md.
 bench: $(VENV)/.installed

@@ -37,8 +37,7 @@ from .child import run_child
 from .harness import Scratch, bench_main, cached
 from .report import Section, Target, fmt
 from .tag_analysis import extrapolate_notes
-from .tag_data import (ENCODINGS, SPLIT_FILES, first_frame_only, listed_frames, real_density,
-                       write_tree)
+from .tag_data import ENCODINGS, SPLIT_FILES, first_frame_only, listed_frames, real_density, write_tree
 from .timing import interleaved, median
 
 QUALITY = 95

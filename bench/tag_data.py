@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
 REFERENCE = Path("/work/shared/reference/tag")
 # Measured on the real split files (see real_density): listed frames / frames up to each video's

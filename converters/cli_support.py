@@ -4,10 +4,11 @@
 from __future__ import annotations
 
 import functools
-from dataclasses import MISSING, fields
+from dataclasses import fields
 
 import click
 
+from mvitac.cli_options import build, click_options
 from mvitac.errors import describe_os_error
 
 from .errors import ConverterError, InputLayoutError, OptionError
@@ -38,27 +39,15 @@ def user_errors(fn):
     return wrapper
 
 
-def _click_option(f) -> click.Option:
-    meta = f.metadata
-    if f.type in (bool, "bool"):
-        return click.Option([meta["flag"], f.name], is_flag=True, help=meta["help"])
-    kind = click.IntRange(min=1) if f.name in ("max_count", "max_bytes") else int
-    return click.Option([meta["flag"], f.name], type=kind, default=f.default, help=meta["help"],
-                        metavar=meta["metavar"], show_default=f.default is not None)
-
-
 def common_options(fn):
-    """Add the shared converter flags to a click command; it receives them as ``opts``
-    (a ``ConvertOptions``), and its errors as one line (``user_errors``)."""
+    """Add the shared converter flags (``ConvertOptions``' fields) to a click command; it
+    receives them as ``opts``, and its errors as one line (``user_errors``)."""
     names = [f.name for f in fields(ConvertOptions)]
 
     @functools.wraps(fn)
     @user_errors
     def wrapper(*args, **kwargs):
-        opts = ConvertOptions(**{name: kwargs.pop(name) for name in names})
-        return fn(*args, opts=opts, **kwargs)
+        values = {name: kwargs.pop(name) for name in names}
+        return fn(*args, opts=build(ConvertOptions, values), **kwargs)
 
-    for f in reversed(fields(ConvertOptions)):
-        assert f.default is not MISSING, f.name
-        wrapper.__click_params__ = getattr(wrapper, "__click_params__", []) + [_click_option(f)]
-    return wrapper
+    return click_options(ConvertOptions)(wrapper)

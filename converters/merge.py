@@ -13,7 +13,6 @@ from mvitac.shards.wids_index import write_wids_indexes
 from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
 from .errors import ConversionError
 
-
 MergeExtras = Callable[[list[dict]], dict]
 
 

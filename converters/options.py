@@ -1,44 +1,43 @@
-"""Options every converter shares. Each field's metadata holds its command-line flag and help,
-from which ``cli_support.common_options`` builds the click options (one spelling of each)."""
+"""Options every converter shares. Each field is an ``option(…)`` (``mvitac.config_fields``): its
+flag and help are spelled here only, and ``cli_support.common_options`` makes the click options
+from them, as the trainer's and the probe's commands do from their configs."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass
+
+from mvitac.config_fields import option
 
 from .errors import OptionError
 
 GIB = 1 << 30
 
 
-def _option(default, flag: str, help: str, *, metavar: str | None = None, output: bool = True):
-    """A field with its flag; ``output=False``: it changes how the work is done, not the shards."""
-    return field(default=default,
-                 metadata={"flag": flag, "help": help, "metavar": metavar, "output": output})
+# Fields that change how the work is done, not the shards' bytes (not compared on rerun).
+PROCESS_ONLY = ("workers", "strict", "keep_staging", "allow_empty_splits")
 
 
 @dataclass(frozen=True)
 class ConvertOptions:
-    workers: int = _option(1, "--workers", "Parallel worker processes (one unit of work each: a "
-                           "video or a file).", output=False)
-    num_parts: int = _option(1, "--num-parts", "Split the work into this many disjoint parts (for "
-                             "a job array).")
-    part: int = _option(0, "--part", "Which part this run converts (0-based); merge parts with "
-                        "'mvitac-convert merge'.")
-    strict: bool = _option(False, "--strict", "Fail on the first bad input instead of counting it "
-                           "as skipped.", output=False)
-    resize: int | None = _option(None, "--resize", "Resize images so the short side is this many "
-                                 "pixels (default: native).", metavar="SHORT_SIDE")
-    quality: int = _option(95, "--quality", "JPEG quality for images that are encoded "
-                           "(passed-through JPEGs are kept).")
-    seed: int = _option(0, "--seed", "Seed of the shuffle that spreads samples across shards.")
-    max_count: int = _option(1000, "--shard-max-count", "At most this many samples per shard.")
-    max_bytes: int = _option(GIB, "--shard-max-bytes", "At most this many bytes per shard.")
-    keep_staging: bool = _option(False, "--keep-staging", "Keep the per-unit staging tars after a "
-                                 "successful run.", output=False)
-    allow_empty_splits: bool = _option(
-        False, "--allow-empty-splits", "Write the dataset even when a split has no sample (e.g. a "
-        "partial download); by default that is an error. A run with no sample at all always fails.",
-        output=False)
+    workers: int = option(1, "Parallel worker processes (one unit of work each: a video or a file).")
+    num_parts: int = option(1, "Split the work into this many disjoint parts (for a job array).")
+    part: int = option(0, "Which part this run converts (0-based); merge parts with "
+                          "'mvitac-convert merge'.")
+    strict: bool = option(False, "Fail on the first bad input instead of counting it as skipped.")
+    resize: int | None = option(None, "Resize images so the short side is this many pixels "
+                                      "(default: native).", metavar="SHORT_SIDE",
+                                show_default=False)
+    quality: int = option(95, "JPEG quality for images that are encoded (passed-through JPEGs "
+                              "are kept).")
+    seed: int = option(0, "Seed of the shuffle that spreads samples across shards.")
+    max_count: int = option(1000, "At most this many samples per shard.", flag="--shard-max-count",
+                            minimum=1)
+    max_bytes: int = option(GIB, "At most this many bytes per shard.", flag="--shard-max-bytes",
+                            minimum=1)
+    keep_staging: bool = option(False, "Keep the per-unit staging tars after a successful run.")
+    allow_empty_splits: bool = option(
+        False, "Write the dataset even when a split has no sample (e.g. a partial download); by "
+               "default that is an error. A run with no sample at all always fails.")
 
     def __post_init__(self):
         if self.workers < 1:
@@ -57,7 +56,6 @@ class ConvertOptions:
         """Options that change the shards' bytes (recorded in the manifest, compared on rerun);
         workers, staging and strictness only change how the work is done."""
         d = asdict(self)
-        for f in fields(self):
-            if not f.metadata["output"]:
-                d.pop(f.name)
+        for name in PROCESS_ONLY:
+            d.pop(name)
         return d

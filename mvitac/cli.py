@@ -11,7 +11,6 @@ from .shards.manifest import read_manifest
 from .shards.resolve import UnknownSplitError, resolve_split, split_set_name
 from .synthetic.cli import calandra_command, tag_command
 
-
 OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
 
 

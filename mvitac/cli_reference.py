@@ -10,8 +10,8 @@ import click
 
 
 def _commands():
-    from mvitac.converters.cli import main as convert
     from mvitac.cli import main as mvitac
+    from mvitac.converters.cli import main as convert
     from mvitac.probe.cli import main as probe
     from mvitac.train.cli import command as train
 

@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 
 from .shards import schema
-from .shards.resolve import shard_paths
 from .shards.reader import decode_sample
+from .shards.resolve import shard_paths
 from .shards.tario import iter_tar_samples
 
 TILE_HEIGHT = 128

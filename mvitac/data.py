@@ -35,13 +35,13 @@ import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
 from .distributed import rank_and_world
-from .probe.tasks import Task, check_dataset, get_task, task_labels
+from .seeding import derive_seed
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, tactile_image
 from .shards.resolve import Split, UnknownSplitError, resolve_split
-from .seeding import derive_seed
 from .shards.summary import iter_meta
+from .tasks import Task, check_dataset, get_task, task_labels
 
 MODALITIES = ("vision", "tactile")
 __all__ = ["load_split", "resolve_split", "SplitDataset", "IndexedSplit", "UnknownSplitError",

@@ -16,9 +16,17 @@ import torch.nn.functional as F
 from torch import nn
 
 # backbone names re-exported for existing imports (``from mvitac.model import build_backbone``)
-from .backbones import (BACKBONES, FEATURE_DIM, InitError, TinyCNN, adapt_first_conv,  # noqa: F401
-                        build_backbone, imagenet_backbone, imagenet_state_dict,
-                        imagenet_weights_path)
+from .backbones import (  # noqa: F401
+    BACKBONES,
+    FEATURE_DIM,
+    InitError,
+    TinyCNN,
+    adapt_first_conv,
+    build_backbone,
+    imagenet_backbone,
+    imagenet_state_dict,
+    imagenet_weights_path,
+)
 from .encoders import initial_backbone
 
 PROJECTION_DIM = 128

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-
 from . import provenance
 from . import report_ordering as ordering
 from .shards.tario import write_bytes_atomic
@@ -36,7 +35,8 @@ PAPER = {
     "table1": [
         ("Chance", "tactile", {"material": 18.6, "hard_soft": 66.1, "rough_smooth": 56.3}),
         ("ResNet18 supervised", "tactile", {"material": 57.4, "hard_soft": 89.1, "rough_smooth": 79.3}),
-        ("ResNet18 supervised", "tactile+vision", {"material": 48.0, "hard_soft": 85.9, "rough_smooth": 80.0}),
+        ("ResNet18 supervised", "tactile+vision",
+         {"material": 48.0, "hard_soft": 85.9, "rough_smooth": 80.0}),
         ("TAG (CMC)", "tactile", {"material": 54.7, "hard_soft": 77.3, "rough_smooth": 79.4}),
         ("TAG (CMC)", "tactile+vision", {"material": 68.6, "hard_soft": 87.1, "rough_smooth": 82.4}),
         ("SSVTP (InfoNCE)", "tactile", {"material": 46.1, "hard_soft": 79.7, "rough_smooth": 75.8}),

@@ -34,7 +34,7 @@ def _above(upper: dict, lower: dict, tasks) -> tuple[int, int]:
     """(cells where ``upper`` > ``lower``, cells both rows have)."""
     pairs = [(upper["cells"][t], lower["cells"][t]) for t in tasks
              if upper["cells"].get(t) and lower["cells"].get(t)]
-    return sum(u["mean"] > l["mean"] for u, l in pairs), len(pairs)
+    return sum(u["mean"] > low["mean"] for u, low in pairs), len(pairs)
 
 
 def _verdict(wins: int, total: int, published: bool = True) -> str:

@@ -7,23 +7,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
 from mvitac.encoders import save_encoders
 from mvitac.model import build_backbone
-from mvitac.shards import TarWriter, make_sample, schema
+from mvitac.shards import make_sample, schema
+from tiny_shards import jpeg, write_tars
 
 SIZE = 32
 MATERIALS = (0, 7, 3, 11)  # hard, soft, hard, soft
 
 
-def jpeg(rgb, seed: int, size: int = SIZE) -> bytes:
+def noisy_jpeg(rgb, seed: int, size: int = SIZE) -> bytes:
     """A flat colour with mild noise (so images of one class are not identical)."""
     rng = np.random.default_rng(seed)
     image = np.clip(np.asarray(rgb, float)[None, None, :] + rng.normal(0, 8, (size, size, 3)), 0, 255)
-    return cv2.imencode(".jpg", cv2.cvtColor(image.astype(np.uint8), cv2.COLOR_RGB2BGR))[1].tobytes()
+    return jpeg(image.astype(np.uint8))
 
 
 def tactile_colour(material_index: int, soft: int, rough: int | None) -> tuple[int, int, int]:
@@ -32,15 +32,8 @@ def tactile_colour(material_index: int, soft: int, rough: int | None) -> tuple[i
 
 
 def write_shards(directory: Path, split: str, samples: list, per_shard: int = 8) -> list[str]:
-    directory.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for index in range(0, len(samples), per_shard):
-        path = directory / schema.shard_name(split, index // per_shard)
-        with TarWriter(path) as tw:
-            for sample in samples[index:index + per_shard]:
-                tw.write(sample)
-        paths.append(str(path))
-    return paths
+    chunks = [samples[i:i + per_shard] for i in range(0, len(samples), per_shard)]
+    return [str(p) for p in write_tars(directory, split, chunks)]
 
 
 def tag_samples(videos: dict[str, tuple[int, int | None]], frames: int = 4) -> list:
@@ -52,8 +45,8 @@ def tag_samples(videos: dict[str, tuple[int, int | None]], frames: int = 4) -> l
             seed = v * 1000 + f
             out.append(make_sample(
                 schema.tag_key(video, f),
-                {schema.TACTILE: jpeg(tactile_colour(MATERIALS.index(material), soft, rough), seed),
-                 schema.VISION: jpeg((120, 120, 30 + 60 * MATERIALS.index(material)), seed + 500)},
+                {schema.TACTILE: noisy_jpeg(tactile_colour(MATERIALS.index(material), soft, rough), seed),
+                 schema.VISION: noisy_jpeg((120, 120, 30 + 60 * MATERIALS.index(material)), seed + 500)},
                 {"dataset": "tag", "episode": video, "video_id": video, "frame": f,
                  "material": material, "hard_soft": soft,
                  "rough_smooth": rough}))
@@ -84,9 +77,9 @@ def calandra_split(root: Path, split: str, objects: list[str], grasps: int = 4) 
                 seed = o * 1000 + g * 10 + schema.CALANDRA_PHASES.index(phase)
                 out.append(make_sample(
                     schema.calandra_key(f"calandra_corl2017_{o:03d}", g, phase),
-                    {schema.VISION: jpeg((90, 90, 90), seed),
-                     schema.TACTILE_LEFT: jpeg((40 + 160 * success, 90, 90), seed + 1),
-                     schema.TACTILE_RIGHT: jpeg((60, 60, 60), seed + 2)},
+                    {schema.VISION: noisy_jpeg((90, 90, 90), seed),
+                     schema.TACTILE_LEFT: noisy_jpeg((40 + 160 * success, 90, 90), seed + 1),
+                     schema.TACTILE_RIGHT: noisy_jpeg((60, 60, 60), seed + 2)},
                     {"dataset": "calandra", "episode": obj, "object": obj, "success": success,
                      "file": f"calandra_corl2017_{o:03d}.h5", "index": g, "phase": phase}))
     return write_shards(root / "calandra" / "objects", split, out)

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
-from mvitac.shards import (FragmentStore, add_split, make_sample, new_manifest, pack_split, schema,
-                           write_manifest)
+from mvitac.shards import (
+    FragmentStore,
+    add_split,
+    make_sample,
+    new_manifest,
+    pack_split,
+    schema,
+    write_card,
+    write_manifest,
+)
+from tiny_shards import jpeg as tiny_jpeg
 
 
 def jpeg(value: int, size: int = 16) -> bytes:
     """A small JPEG whose pixels encode ``value`` (a vertical ramp offset by it)."""
     ramp = (np.arange(size)[:, None] * 8 + value) % 256
     image = np.repeat(ramp[:, :, None], size, axis=1).repeat(3, axis=2).astype(np.uint8)
-    return cv2.imencode(".jpg", image)[1].tobytes()
+    return tiny_jpeg(image)
 
 
 def video_samples(video: str, frames: int, material: int):
@@ -42,17 +50,29 @@ def convert_video(payload, skips, tick):
 VIDEOS = {"20220101_000000": 0, "20220102_000000": 7, "20220103_000000": 3}
 
 
-def build(dataset_dir, order=VIDEOS, max_count=4, seed=0, train=("20220101_000000", "20220102_000000")):
-    """Stage three fake videos (in ``order``), pack a train/test split, write a manifest."""
+def pack_dataset(dataset_dir, samples_by_video: dict, splits: dict, *, labels: dict, seed=0,
+                 max_count=4, disjoint=None, card=False) -> dict:
+    """The one tiny-dataset factory: stage each video's samples, pack the ``by_video`` splits
+    ``{split: [video, ...]}``, write the manifest (and the dataset card)."""
     store = FragmentStore(dataset_dir)
-    for video in order:
-        store.write(video, video_samples(video, 6, VIDEOS[video]))
+    for video, samples in samples_by_video.items():
+        store.write(video, samples)
     manifest = new_manifest("tag", options={}, sources=[], fields=["json", "tactile.jpg", "vision.jpg"],
-                            labels={"hard_soft": list(schema.HARD_SOFT_NAMES)})
-    for split, videos in (("train", train), ("test", [v for v in VIDEOS if v not in train])):
+                            labels=labels)
+    for split, videos in splits.items():
         sel = [(v, k) for v in videos for k in store.keys(v)]
         shards = pack_split(store, sel, dataset_dir / "by_video", split, seed=seed,
                             max_count=max_count, max_bytes=1 << 30)
-        add_split(manifest, "by_video", split, shards, videos, disjoint=[["train", "test"]])
+        add_split(manifest, "by_video", split, shards, list(videos), disjoint=disjoint)
+    if card:
+        write_card(dataset_dir, manifest)
     write_manifest(dataset_dir, manifest)
     return manifest
+
+
+def build(dataset_dir, order=VIDEOS, max_count=4, seed=0, train=("20220101_000000", "20220102_000000")):
+    """Three fake videos (staged in ``order``), a train/test split, a manifest."""
+    return pack_dataset(dataset_dir, {v: video_samples(v, 6, VIDEOS[v]) for v in order},
+                        {"train": train, "test": [v for v in VIDEOS if v not in train]},
+                        labels={"hard_soft": list(schema.HARD_SOFT_NAMES)}, seed=seed,
+                        max_count=max_count, disjoint=[["train", "test"]])

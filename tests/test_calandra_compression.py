@@ -7,12 +7,11 @@ import h5py
 import pytest
 
 import mvitac.converters.calandra.h5read as h5read
+from calandra_helpers import shard_hashes
 from mvitac.converters.calandra.convert import convert_calandra
 from mvitac.converters.engine import ConversionError
 from mvitac.converters.options import ConvertOptions
 from mvitac.synthetic.calandra import COMPRESSIONS, generate_calandra
-
-from calandra_helpers import shard_hashes
 
 PHASES = ("before", "during", "after")
 OBJECTS = ["lime", "metal_can"]  # one train and one test object of the 40-object split

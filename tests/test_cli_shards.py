@@ -6,7 +6,6 @@ import cv2
 from click.testing import CliRunner
 
 from mvitac.cli import main
-
 from shard_helpers import build
 
 

@@ -8,12 +8,11 @@ import pytest
 from click.testing import CliRunner
 
 import mvitac.shards.writer as writer
-from mvitac.converters.options import ConvertOptions
 from mvitac.cli import main as mvitac_main
+from mvitac.converters.options import ConvertOptions
 from mvitac.shards import read_manifest
 from mvitac.shards.reader import read_split
 from mvitac.shards.validate import validate_dataset
-
 from test_engine import convert, hashes
 
 

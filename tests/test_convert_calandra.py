@@ -15,15 +15,23 @@ import h5py
 import numpy as np
 import pytest
 
+from calandra_helpers import (
+    PHASES,
+    decode_rgb,
+    error_line,
+    raw_grasps,
+    raw_image,
+    run,
+    shard_hashes,
+    shard_samples,
+    split_file,
+)
 from mvitac.converters.calandra.convert import convert_calandra
 from mvitac.converters.merge import merge_parts
 from mvitac.converters.options import ConvertOptions
 from mvitac.shards import read_split, tactile_image
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.calandra import generate_calandra
-
-from calandra_helpers import (PHASES, decode_rgb, error_line, raw_grasps, raw_image, run,
-                              shard_hashes, shard_samples, split_file)
 
 
 @pytest.fixture(scope="module")

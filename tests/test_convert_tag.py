@@ -18,9 +18,20 @@ from mvitac.converters.tag.cli import tag_command
 from mvitac.published_splits import load_split
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.tag import generate_tag
-from tag_helpers import (SMALL, SOFT, SPLIT_OF_FILE, append_lines, complete_frames, copy_tree,
-                         decode_all, faststart_truncated, jpeg_rgb, read_list, read_shards,
-                         rename_videos)
+from tag_helpers import (
+    SMALL,
+    SOFT,
+    SPLIT_OF_FILE,
+    append_lines,
+    complete_frames,
+    copy_tree,
+    decode_all,
+    faststart_truncated,
+    jpeg_rgb,
+    read_list,
+    read_shards,
+    rename_videos,
+)
 
 NAMES = ["concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
          "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",

@@ -12,9 +12,9 @@ from click.testing import CliRunner
 from torch.utils.data import DataLoader
 
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
+from mvitac.cli import main
 from mvitac.converters.calandra.cli import calandra_command
 from mvitac.converters.merge import merge_parts
-from mvitac.cli import main
 from mvitac.data import UnknownSplitError, load_split
 
 
@@ -248,4 +248,5 @@ def test_read_split_has_the_manifests_length_and_names_valid_splits(folders):
 
 
 def count_of(folder, split_set, split):
-    return json.loads((folder / "manifest.json").read_text())["split_sets"][split_set]["splits"][split]["count"]
+    manifest = json.loads((folder / "manifest.json").read_text())
+    return manifest["split_sets"][split_set]["splits"][split]["count"]

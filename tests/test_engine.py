@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
+from mvitac.converters.engine import (
+    BadInputError,
+    already_complete,
+    select_part,
+    stage,
+    unit_reports,
+    write_dataset,
+)
 from mvitac.converters.errors import ConversionError, OptionError
-from mvitac.converters.engine import (BadInputError, already_complete, select_part, stage,
-                               unit_reports, write_dataset)
 from mvitac.converters.merge import merge_parts
 from mvitac.converters.options import ConvertOptions
 from mvitac.converters.reporter import Reporter
 from mvitac.shards import new_manifest, read_manifest
 from mvitac.shards.validate import validate_dataset
-
 from shard_helpers import convert_video
 
 JOBS = [(f"2022010{i}_000000", (f"2022010{i}_000000", 5, i, {2} if i == 1 else set()))

@@ -16,9 +16,8 @@ import pytest
 import yaml
 
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
-from mvitac.shards import (FragmentStore, add_split, make_sample, new_manifest, pack_split, schema,
-                           write_card, write_manifest)
-from shard_helpers import jpeg
+from mvitac.shards import make_sample, schema
+from shard_helpers import jpeg, pack_dataset
 
 # Hand-written: config -> {Hugging Face split: manifest split} (split set in the name).
 EXPECTED = {
@@ -74,21 +73,15 @@ def null_first_dataset(folder):
     """A TAG-like folder whose first samples all have a null ``rough_smooth`` (seed 1 puts the two
     labelled frames 15th and 24th; made with the shard library
     only: frames of video A have no rough label, the two frames of video B have 0 and 1)."""
-    store = FragmentStore(folder)
-    for video, frames, rough in (("20220101_000000", 40, None), ("20220102_000000", 2, "frame")):
-        store.write(video, [make_sample(
-            schema.tag_key(video, f), {schema.VISION: jpeg(f), schema.TACTILE: jpeg(f + 1)},
-            {"dataset": "tag", "episode": video, "video_id": video, "frame": f, "material": 0,
-             "material_name": "concrete", "hard_soft": 0, "sources": [],
-             "rough_smooth": f if rough else None}) for f in range(frames)])
-    manifest = new_manifest("tag", options={}, sources=[], fields=["json", "tactile.jpg", "vision.jpg"],
-                            labels={"rough_smooth": ["smooth", "rough"]})
-    keys = [(v, k) for v in ("20220101_000000", "20220102_000000") for k in store.keys(v)]
-    shards = pack_split(store, keys, folder / "by_video", "train", seed=1, max_count=1000,
-                        max_bytes=1 << 30)
-    add_split(manifest, "by_video", "train", shards, [v for v, _ in keys])
-    write_card(folder, manifest)
-    write_manifest(folder, manifest)
+    samples = {video: [make_sample(
+        schema.tag_key(video, f), {schema.VISION: jpeg(f), schema.TACTILE: jpeg(f + 1)},
+        {"dataset": "tag", "episode": video, "video_id": video, "frame": f, "material": 0,
+         "material_name": "concrete", "hard_soft": 0, "sources": [],
+         "rough_smooth": f if rough else None}) for f in range(frames)]
+        for video, frames, rough in (("20220101_000000", 40, None), ("20220102_000000", 2, "frame"))}
+    manifest = pack_dataset(folder, samples, {"train": list(samples)},
+                            labels={"rough_smooth": ["smooth", "rough"]}, seed=1, max_count=1000,
+                            card=True)
     return manifest
 
 

@@ -8,7 +8,6 @@ import torch.nn.functional as F
 
 from mvitac.loss import info_nce, mvitac_loss
 from mvitac.model import Embeddings
-from train_helpers import single_thread  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

@@ -8,9 +8,7 @@ import torchvision
 from mvitac import backbones
 from mvitac import model as model_mod
 from mvitac.encoders import EncoderLoadError, load_encoders, save_encoders
-from mvitac.model import (InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone,
-                          build_mvitac)
-from train_helpers import single_thread  # noqa: F401  (fixture)
+from mvitac.model import InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone, build_mvitac
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

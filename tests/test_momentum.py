@@ -9,7 +9,6 @@ from mvitac.loss import mvitac_loss
 from mvitac.model import MViTac, TinyCNN
 from mvitac.momentum import update_momentum
 from mvitac.train.schedules import momentum_at
-from train_helpers import single_thread  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

@@ -84,5 +84,6 @@ def test_splits_readme_repeats_the_generated_readmes():
     index = (ROOT / "splits" / "README.md").read_text()
     for folder in ("tag", "calandra"):
         generated = (ROOT / "splits" / folder / "README.md").read_text().rstrip()
-        shifted = "\n".join(("#" + l) if l.startswith("#") else l for l in generated.splitlines())
+        shifted = "\n".join(("#" + line) if line.startswith("#") else line
+                            for line in generated.splitlines())
         assert shifted in index, f"splits/README.md is out of date with splits/{folder}/README.md"

@@ -11,7 +11,6 @@ from mvitac.model import build_backbone
 from mvitac.probe import ProbeConfig, ProbeError, probe
 from mvitac.probe.backbones import assert_unchanged, snapshot
 from mvitac.probe.cli import main
-
 from probe_helpers import calandra_split, save_random_encoders, tag_split
 
 FAST = dict(image_size=32, workers=0, progress=False, epochs=15, lr=1e-2)
@@ -194,7 +193,7 @@ def test_probe_uses_the_encoders_image_size_and_warns_when_told_otherwise(data, 
     assert "warning" not in capfd.readouterr().err
     told = probe(ProbeConfig(**common, image_size=32))
     assert told["image_size"] == {"used": 32, "encoders_trained_at": 40}
-    warnings = [l for l in capfd.readouterr().err.splitlines() if l.startswith("warning:")]
+    warnings = [line for line in capfd.readouterr().err.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "32 px" in warnings[0] and "40 px" in warnings[0]
     # no recorded size (random encoders, or an old encoders.pt): the paper's 224
     old = probe(ProbeConfig(**{**common, "encoders": str(data["enc"])}))

@@ -5,8 +5,7 @@ import pytest
 import torch
 
 from mvitac.probe import evaluate
-from mvitac.probe.linear import (BEST_VALIDATION, FINAL_EPOCH, LinearOptions, fit_epochs,
-                                 predict, train_linear)
+from mvitac.probe.linear import BEST_VALIDATION, FINAL_EPOCH, LinearOptions, fit_epochs, predict, train_linear
 from mvitac.probe.validation import carve_validation
 
 

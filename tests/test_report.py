@@ -167,7 +167,6 @@ def test_command_prints_and_writes(tmp_path):
 def test_real_probe_results_fill_the_table(tmp_path):
     from mvitac.probe import ProbeConfig, probe
     from mvitac.report import build_tables, write_tables
-
     from probe_helpers import tag_split
 
     train = tag_split(tmp_path, "train", 0, 4, frames=2)

@@ -7,14 +7,12 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from converted_helpers import convert_calandra, convert_tag
-from mvitac.converters.tag.cli import tag_command
+from converted_helpers import TAG_SMALL, convert_calandra, convert_tag
 from mvitac.cli import main
+from mvitac.converters.tag.cli import tag_command
 from mvitac.probe.cli import main as probe_main
 from mvitac.synthetic.tag import generate_tag
 from mvitac.train.cli import main as train_main
-
-from converted_helpers import TAG_SMALL
 
 
 @pytest.fixture(scope="module")

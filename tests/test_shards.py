@@ -2,23 +2,35 @@
 
 from __future__ import annotations
 
+import io
 import json
 import multiprocessing as mp
 import os
 import signal
 import tarfile
-import io
 
 import numpy as np
 import pytest
 
-from mvitac.shards import (FragmentStore, TarWriter, UnsafeFieldError, add_split, decode_image,
-                           iter_tar_samples, new_manifest, pack_split, plan_shards, schema,
-                           shard_pipeline, stack_tactile, tactile_image, write_manifest)
+from mvitac.shards import (
+    FragmentStore,
+    TarWriter,
+    UnsafeFieldError,
+    add_split,
+    decode_image,
+    iter_tar_samples,
+    pack_split,
+    plan_shards,
+    schema,
+    shard_pipeline,
+    stack_tactile,
+    tactile_image,
+    write_manifest,
+)
 from mvitac.shards.tario import Sample, sha256_file
 from mvitac.shards.validate import validate_dataset
-
 from shard_helpers import VIDEOS, build, video_samples
+
 
 def shard_hashes(manifest):
     return [s["sha256"] for e in manifest["split_sets"].values() for i in e["splits"].values()

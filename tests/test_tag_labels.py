@@ -8,10 +8,17 @@ from pathlib import Path
 
 import pytest
 
-from mvitac.converters.tag.by_video import VideoProfile, assign_videos, profile_videos, \
-    unstratified_classes
-from mvitac.converters.tag.labels import (OFFICIAL_FILES, SplitLine, clean_category_name, find_split_files,
-                                   hard_soft, parse_categories, parse_lines, read_lines)
+from mvitac.converters.tag.by_video import VideoProfile, assign_videos, profile_videos, unstratified_classes
+from mvitac.converters.tag.labels import (
+    OFFICIAL_FILES,
+    SplitLine,
+    clean_category_name,
+    find_split_files,
+    hard_soft,
+    parse_categories,
+    parse_lines,
+    read_lines,
+)
 from mvitac.synthetic.tag import CATEGORY_REFERENCE
 from tag_helpers import REFERENCE, SOFT
 

@@ -9,7 +9,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import av
-import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -20,6 +19,7 @@ from mvitac.converters.tag.packet_index import IndexUnavailable, build_index
 from mvitac.converters.tag.seek_reader import StreamReader, plan
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import REFERENCE, SPLIT_OF_FILE, faststart_truncated, jpeg_rgb, read_shards
+from tiny_shards import jpeg  # what the converter stores for a frame at quality 95
 from video_helpers import decode_sequential, read_number, write_video
 
 
@@ -33,13 +33,6 @@ STREAMS = {  # keyword arguments of write_video per kind of stream
     "mpeg4_gop12_b": dict(codec="mpeg4", gop=12, bframes=2),
     "h264_b_gop30_vfr": dict(gop=30, bframes=2, vfr=True),
 }
-
-
-def _jpeg(rgb: np.ndarray) -> bytes:
-    """What the converter stores for an RGB frame at its default quality (95), written out here
-    again with plain OpenCV."""
-    return cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                        [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
 
 
 def _tolerant_decode(path: Path) -> dict[int, np.ndarray]:
@@ -269,7 +262,7 @@ def test_every_converted_frame_is_its_frame_exactly(h264_tree, converted):
                     continue  # decoded by OpenCV (the fallback), checked by number only
                 path = raw / "dataset" / vid / stream
                 reference = references.setdefault(path, _tolerant_decode(path))
-                assert fields[field] == _jpeg(reference[frame]), (key, field)
+                assert fields[field] == jpeg(reference[frame]), (key, field)
     expected = {(ids[k], f) for k in range(6) for f in listed
                 if _expected_reason(k, f, cut_frames) is None}
     assert seen == expected

@@ -8,7 +8,6 @@ from torchvision.transforms import v2
 from mvitac import augment
 from mvitac.train.config import DataConfig, grayscale_probability
 from mvitac.train.data import TwoViews
-from train_helpers import single_thread  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

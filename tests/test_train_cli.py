@@ -10,7 +10,7 @@ from mvitac.encoders import load_encoders
 from mvitac.shards import TarWriter, make_sample, schema
 from mvitac.train import main
 from mvitac.train.checkpoint import load_checkpoint
-from train_helpers import single_thread, write_shards  # noqa: F401 (fixture)
+from train_helpers import write_shards
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -68,7 +68,7 @@ def test_cli_on_calandra_shards_gives_six_channel_tactile_and_resumes(tmp_path, 
     (tmp_path / "cal").rename(moved)  # the data moved: give its new place with the resume
     assert main(["--resume", str(run), str(moved), "--steps", "4", "--no-progress"]) == 0
     assert load_checkpoint(run / "checkpoint.pt")["step"] == 4
-    records = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [1, 2, 3, 4]
     assert "loss_vv" not in records[0] and "loss_vt" in records[0]
 

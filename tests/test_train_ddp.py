@@ -17,7 +17,7 @@ from mvitac.model import MViTac, TinyCNN
 from mvitac.momentum import update_momentum
 from mvitac.train.config import TrainConfig
 from mvitac.train.loop import train_step
-from train_helpers import single_thread, write_shards  # noqa: F401 (fixture)
+from train_helpers import write_shards
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -64,6 +64,7 @@ def rank_main(rank, world, port, out):
     dist.destroy_process_group()
 
 
+@pytest.mark.slow  # real processes over gloo
 def test_two_gloo_ranks_match_one_process_on_the_concatenated_batch(tmp_path):
     out = tmp_path / "rank0.pt"
     mp.spawn(rank_main, args=(2, free_port(), str(out)), nprocs=2, join=True)
@@ -80,8 +81,9 @@ def test_two_gloo_ranks_match_one_process_on_the_concatenated_batch(tmp_path):
                            seeded_model().state_dict()["vision.inter.net.0.weight"])
 
 
+@pytest.mark.slow  # real processes over gloo
 def test_torchrun_two_processes_trains_end_to_end(tmp_path):
-    shards = write_shards(tmp_path / "shards", "tag", samples=16, shards=4)
+    write_shards(tmp_path / "shards", "tag", samples=16, shards=4)
     run = tmp_path / "run"
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
                "--nproc_per_node", "2", "-m", "mvitac.train", str(tmp_path / "shards"),
@@ -93,9 +95,9 @@ def test_torchrun_two_processes_trains_end_to_end(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.count("trained 3 steps") == 1  # only rank 0 reports
     # gloo cannot run SyncBatchNorm: the default stays off and says so, once, in one line
-    warnings = [l for l in done.stderr.splitlines() if "BatchNorm statistics are per rank" in l]
+    warnings = [line for line in done.stderr.splitlines() if "BatchNorm statistics are per rank" in line]
     assert len(warnings) == 1, done.stderr[-3000:]
-    records = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [1, 2, 3]  # written once, by rank 0
     assert records[-1]["samples_seen"] == 3 * 4 * 2
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 3

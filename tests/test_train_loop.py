@@ -13,7 +13,7 @@ from mvitac.momentum import update_momentum
 from mvitac.train import NonFiniteLossError, loop, train
 from mvitac.train.checkpoint import load_checkpoint, model_state
 from mvitac.train.schedules import lr_at
-from train_helpers import single_thread, tiny_config, write_shards  # noqa: F401 (fixture)
+from train_helpers import tiny_config, write_shards
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -114,7 +114,7 @@ def test_resume_after_interruption_equals_the_uninterrupted_run(tmp_path, monkey
         torch.testing.assert_close(state_a[key], state_b[key], rtol=1e-6, atol=1e-7)
     for pa, pb in zip(a["optimizer"]["state"].values(), b["optimizer"]["state"].values()):
         torch.testing.assert_close(pa["exp_avg_sq"], pb["exp_avg_sq"], rtol=1e-6, atol=1e-9)
-    steps = [json.loads(l)["step"] for l in (tmp_path / "split" / "metrics.jsonl").open()]
+    steps = [json.loads(line)["step"] for line in (tmp_path / "split" / "metrics.jsonl").open()]
     assert steps == [1, 2, 3, 4, 5, 6]  # the crashed run's step-4 record was not kept twice
 
 
@@ -141,7 +141,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, monk
     assert saved["step"] == 2
     assert all(torch.isfinite(v).all() for v in model_state(saved).values() if v.is_floating_point())
     assert not (tmp_path / "run" / "encoders.pt").exists()
-    steps = [json.loads(l)["step"] for l in (tmp_path / "run" / "metrics.jsonl").open()]
+    steps = [json.loads(line)["step"] for line in (tmp_path / "run" / "metrics.jsonl").open()]
     assert steps == [1, 2]
 
 

@@ -7,17 +7,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
-import torch
 
-from mvitac.shards import TarWriter, make_sample, schema
+from mvitac.shards import make_sample, schema
 from mvitac.train import DataConfig, ModelConfig, RunConfig, TrainConfig
-
-
-def jpeg(rgb: np.ndarray) -> bytes:
-    ok, data = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    assert ok
-    return data.tobytes()
+from tiny_shards import jpeg, write_tars
 
 
 def pattern(rng: np.random.Generator, size: int) -> np.ndarray:
@@ -28,12 +21,10 @@ def pattern(rng: np.random.Generator, size: int) -> np.ndarray:
 
 def write_shards(directory: Path, dataset: str, samples: int = 24, shards: int = 3,
                  size: int = 40, seed: int = 0) -> list[Path]:
-    """``samples`` samples over ``shards`` tars: TAG-like (vision + tactile) for dataset "tag",
-    Calandra-like (vision + left + right) for "calandra"."""
+    """``samples`` samples dealt round robin over ``shards`` tars: TAG-like (vision + tactile)
+    for dataset "tag", Calandra-like (vision + left + right) for "calandra"."""
     rng = np.random.default_rng(seed)
-    directory = Path(directory)
-    paths = [directory / schema.shard_name("train", i) for i in range(shards)]
-    writers = [TarWriter(p).__enter__() for p in paths]
+    made = []
     for i in range(samples):
         vision = pattern(rng, size)
         if dataset == "tag":
@@ -45,10 +36,8 @@ def write_shards(directory: Path, dataset: str, samples: int = 24, shards: int =
             images = {schema.VISION: jpeg(vision), schema.TACTILE_LEFT: jpeg(255 - vision),
                       schema.TACTILE_RIGHT: jpeg(pattern(rng, size))}
             meta = {"dataset": "calandra", "episode": f"object_{i % 3}", "is_gripping": i % 2}
-        writers[i % shards].write(make_sample(key, images, meta))
-    for w in writers:
-        w.__exit__(None, None, None)
-    return paths
+        made.append(make_sample(key, images, meta))
+    return write_tars(directory, "train", [made[k::shards] for k in range(shards)])
 
 
 def tiny_config(out: Path, shards, *, steps: int = 3, batch_size: int = 4, **run) -> TrainConfig:
@@ -60,13 +49,3 @@ def tiny_config(out: Path, shards, *, steps: int = 3, batch_size: int = 4, **run
         run=RunConfig(out=str(out), steps=steps, checkpoint_every=run.pop("checkpoint_every", 100),
                       log_every=1, progress=False, device="cpu", **run),
     )
-
-
-@pytest.fixture
-def single_thread():
-    """One intra-op thread for the test: these models are tiny, and on a loaded 2-core machine
-    OpenMP threads spinning against each other make a 15 ms step take half a second."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)

@@ -25,7 +25,7 @@ def parse_phases(ctx, param, value: str) -> tuple[str, ...]:
     return tuple(p for p in CALANDRA_PHASES if p in phases)
 
 
-@click.command("calandra", context_settings={"help_option_names": ["-h", "--help"]})
+@click.command("calandra", context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click.argument("raw_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--split", required=True, type=click.Choice(SPLIT_NAMES),

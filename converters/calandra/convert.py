@@ -19,8 +19,15 @@ import h5py
 
 from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
 
-from ..engine import (already_complete, manifest_name, print_summary, select_part, stage,
-                      unit_reports, write_dataset)
+from ..engine import (
+    already_complete,
+    manifest_name,
+    print_summary,
+    select_part,
+    stage,
+    unit_reports,
+    write_dataset,
+)
 from ..errors import ConverterError
 from ..images import encode_jpeg, resize_short_side
 from ..options import ConvertOptions

@@ -18,7 +18,7 @@ class SplitSetChoice(click.Choice):
         return super().convert(str(value).replace("-", "_"), param, ctx)
 
 
-@click.command("tag", context_settings={"help_option_names": ["-h", "--help"]})
+@click.command("tag", context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click.argument("raw_root", type=click.Path(path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--splits", "split_dir", required=True, type=click.Path(path_type=Path),

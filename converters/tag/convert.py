@@ -23,8 +23,7 @@ from ..images import encode_jpeg_bgr, resize_short_side
 from ..options import ConvertOptions
 from ..reporter import SILENT, Reporter
 from .by_video import RULE, assign_videos, profile_videos
-from .frames import (TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files,
-                     read_pairs)
+from .frames import TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files, read_pairs
 from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
 
@@ -34,7 +33,8 @@ SPLIT_SETS = {"official": ("official",), "by_video": ("by_video",), "all": ("off
 OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
 BY_VIDEO_FILE = "tag/by_video.json"
 STAGING_MARKER = "tag-options.json"
-STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256", "videos_fingerprint")  # what a fragment depends on
+# what a staged fragment depends on
+STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256", "videos_fingerprint")
 
 
 # --- one video (runs in worker processes) ------------------------------------------------------

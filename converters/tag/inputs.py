@@ -11,12 +11,18 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from mvitac.shards import SkipLog
 
 from ..errors import ConverterError, InputLayoutError
-from .labels import (INCONCLUSIVE, OFFICIAL_FILES, SplitLine, find_split_files, parse_categories,
-                     read_lines, valid_label)
+from .labels import (
+    INCONCLUSIVE,
+    OFFICIAL_FILES,
+    SplitLine,
+    find_split_files,
+    parse_categories,
+    read_lines,
+    valid_label,
+)
 
 LABELS_FILE, CATEGORY_FILE, DATASET_DIR = "label.txt", "category_reference.txt", "dataset"
 

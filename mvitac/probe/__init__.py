@@ -5,8 +5,8 @@ paper's four downstream tasks.
 - ``main``: the ``mvitac-probe`` command (``mvitac.probe.cli``).
 """
 
+from ..tasks import TASKS, Task, get_task
 from .config import ProbeConfig, ProbeError
 from .run import RESULTS, probe
-from .tasks import TASKS, Task, get_task
 
 __all__ = ["probe", "ProbeConfig", "ProbeError", "RESULTS", "TASKS", "Task", "get_task"]

@@ -7,6 +7,8 @@ sha256) that keys the feature cache, so a changed encoder can never hit a stale 
 
 from __future__ import annotations
 
+import dataclasses
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +19,7 @@ from ..encoders import EncoderLoadError, load_encoders
 from ..model import InitError, imagenet_weights_path, initial_backbone
 from ..seeding import seeded
 from ..shards.tario import sha256_file
-from .config import ProbeError
+from .config import ProbeConfig, ProbeError
 
 BASELINES = ("random", "imagenet")
 ENCODERS_FILE = "encoders.pt"  # what mvitac-train writes into its run folder
@@ -100,3 +102,12 @@ def assert_unchanged(module: nn.Module, before: dict[str, torch.Tensor], what: s
     changed = changed_keys(module, before)
     if changed:
         raise RuntimeError(f"the frozen {what} encoder changed during probing: {changed[:8]}")
+
+
+def resolve_image_size(config: ProbeConfig, source: dict) -> tuple[dict, ProbeConfig]:
+    """The probe's image size (see ``probe_image_size``), warning once on stderr when
+    --image-size overrides the encoders' recorded size; and the config with that size."""
+    image_size, warning = probe_image_size(config.image_size, source)
+    if warning:
+        print(warning, file=sys.stderr)
+    return image_size, dataclasses.replace(config, image_size=image_size["used"])

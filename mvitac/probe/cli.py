@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import click
 
-from ..config_options import build, click_options
+from ..cli_options import build, click_options
 from .config import ProbeConfig, ProbeError
 
 

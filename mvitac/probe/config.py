@@ -6,11 +6,9 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import click
-
 from ..backbones import BACKBONES
-from ..config_options import option
-from .tasks import MODALITIES, TASKS
+from ..config_fields import option
+from ..tasks import MODALITIES, TASKS
 
 
 class ProbeError(ValueError):
@@ -26,16 +24,14 @@ def default_cache_dir() -> Path:
     return Path(base) / "mvitac" / "features"
 
 
-def parse_seeds(ctx, param, value: str) -> list[int]:
+def parse_seeds(value: str) -> list[int]:
     """``--seeds 0,1,2`` → [0, 1, 2]."""
-    import click
-
     try:
         seeds = [int(s) for s in value.split(",") if s.strip()]
     except ValueError:
-        raise click.BadParameter(f"expected comma-separated integers, got {value!r}") from None
+        raise ValueError(f"expected comma-separated integers, got {value!r}") from None
     if not seeds:
-        raise click.BadParameter("give at least one seed")
+        raise ValueError("give at least one seed")
     return seeds
 
 
@@ -53,36 +49,36 @@ class ProbeConfig:
     task: str = option(choices=list(TASKS))  # material | hard_soft | rough_smooth | grasp
     modality: str = option("tactile", choices=MODALITIES)  # tactile | tactile+vision
     out: str | None = option(  # results.json goes here
-        None, "Folder for results.json.", type=click.Path(file_okay=False), required=True)
+        None, "Folder for results.json.", folder=True, required=True)
     seeds: list[int] = option(  # classifier seeds
         help="Comma-separated classifier seeds; the table reports mean ± std.",
-        factory=lambda: [0, 1, 2], cli_default="0,1,2", type=str, callback=parse_seeds)
-    epochs: int = option(60, type=click.IntRange(1))  # paper
-    lr: float = option(1e-4, type=click.FloatRange(min=0, min_open=True))  # paper
-    batch_size: int = option(256, type=click.IntRange(1))
-    dropout: float = option(0.2, type=click.FloatRange(0, 1, max_open=True))  # paper
+        factory=lambda: [0, 1, 2], cli_default="0,1,2", value_type=str, parse=parse_seeds)
+    epochs: int = option(60, minimum=1)  # paper
+    lr: float = option(1e-4, minimum=0, min_open=True)  # paper
+    batch_size: int = option(256, minimum=1)
+    dropout: float = option(0.2, minimum=0, maximum=1, max_open=True)  # paper
     image_size: int | None = option(  # None: the encoders' training size (encoders.pt), else 224
         None, "Center-crop size of the test transform (resize = size·256/224) [default: the size "
               "the encoders were trained at, recorded in encoders.pt; 224 for random / imagenet]. "
-              "A different size is used, with a warning.", type=click.IntRange(8))
+              "A different size is used, with a warning.", minimum=8)
     val_fraction: float | None = option(  # validation carved from train by episode
         None, "Carve this fraction of train, by episode, as validation and select the epoch on "
               "it; without it the final epoch is reported.",
-        type=click.FloatRange(0, 1, min_open=True, max_open=True))
+        minimum=0, maximum=1, min_open=True, max_open=True)
     supervised: bool = option(
         False, "Train ResNet-18(s) end to end with labels (initialised from --encoders).")
     method: str | None = option(  # derived when None
         None, "Row label in the report [default: from the encoders].")
     cache_dir: str | None = option(  # None: default_cache_dir(); "" disables the cache
         None, "Feature cache [default: $MVITAC_FEATURE_CACHE or ~/.cache/mvitac/features].",
-        type=click.Path(file_okay=False))
+        folder=True)
     arch: str = option(  # for random / imagenet encoders
         "resnet18", "Backbone of --encoders random/imagenet ('tiny' is for tests).",
         choices=BACKBONES)
     encoder_seed: int = option(0, "Seed of the weights of --encoders random.")
     device: str = option("auto", "auto, cpu or cuda[:N].")
-    workers: int = option(2, "DataLoader workers decoding images.", type=click.IntRange(0))
-    extract_batch_size: int = option(64, type=click.IntRange(1))
+    workers: int = option(2, "DataLoader workers decoding images.", minimum=0)
+    extract_batch_size: int = option(64, minimum=1)
     progress: bool = option(True, "No progress bars.", flag="--quiet", flag_value=False,
                             show_default=False)
 
@@ -97,7 +93,8 @@ class ProbeConfig:
 
 def resolve_device(device: str):
     """``--device`` (auto, cpu, cuda or cuda:N) → a torch.device; a ProbeError when unusable."""
-    from ..distributed import DeviceError, resolve_device as resolve
+    from ..distributed import DeviceError
+    from ..distributed import resolve_device as resolve
 
     try:
         return resolve(device)

@@ -34,9 +34,9 @@ from ..shards.reader import count_samples, decode_sample, tactile_image
 from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.urls import is_remote
+from ..tasks import Task
 from ..worker_errors import reraise_one_line
 from .config import ProbeError
-from .tasks import Task
 
 CACHE_FORMAT = 1
 STREAMS = ("tactile", "vision")

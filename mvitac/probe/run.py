@@ -8,9 +8,7 @@ check that the encoders did not change → results.json.
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +17,12 @@ from .. import __version__
 from ..shards.reader import expand_urls
 from ..shards.resolve import dataset_of_urls
 from ..shards.tario import write_bytes_atomic
+from ..tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
-from .backbones import assert_unchanged, probe_image_size, resolve_encoders, snapshot
+from .backbones import assert_unchanged, resolve_encoders, resolve_image_size, snapshot
 from .config import ProbeConfig, ProbeError, resolve_device
 from .features import load_features, shard_fingerprints
 from .linear import LinearOptions, predict, train_linear
-from .tasks import check_dataset, check_modality, get_task, task_labels
 from .validation import carve_validation
 
 RESULTS = "results.json"
@@ -156,15 +154,6 @@ def probe(config: ProbeConfig) -> dict:
         "per_seed": per_seed,
     }
     return finish(config, results, task, encoders.source.get("meta"))
-
-
-def resolve_image_size(config: ProbeConfig, source: dict) -> tuple[dict, ProbeConfig]:
-    """The probe's image size (see ``probe_image_size``), warning once on stderr when
-    --image-size overrides the encoders' recorded size; and the config with that size."""
-    image_size, warning = probe_image_size(config.image_size, source)
-    if warning:
-        print(warning, file=sys.stderr)
-    return image_size, dataclasses.replace(config, image_size=image_size["used"])
 
 
 def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> dict:

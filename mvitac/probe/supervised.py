@@ -26,13 +26,13 @@ from ..augment import GRAYSCALE_P, test_transform, train_transform
 from ..seeding import derive_seed, seeded
 from ..shards import schema
 from ..shards.reader import tactile_image
+from ..tasks import Task, task_labels
 from ..worker_errors import reraise_one_line
 from . import evaluate
-from .backbones import resolve_encoders
+from .backbones import resolve_encoders, resolve_image_size
 from .config import ProbeConfig, ProbeError
 from .features import check_phase, decode_images
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
-from .tasks import Task, task_labels
 from .validation import carve_validation
 
 
@@ -171,7 +171,6 @@ def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, dev
     """The supervised baseline's results (same fields as the linear probe's)."""
     initial = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                config.encoder_seed)
-    from .run import resolve_image_size  # run imports this module
 
     image_size, config = resolve_image_size(config, initial.source)
     train_labels, train_episodes, train_excluded = scan_labels(train_urls, task, " in --train")

@@ -6,8 +6,9 @@ Shape (documented in docs/shards.md)::
      "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
      "labels": {"material": ["concrete", ...], ...},
      "split_sets": {"official": {"disjoint": [["rough_train", "rough_test"]],
-                                 "splits": {"material_train": {"count": 123, "episodes": 80, "episode_ids": [...],
-                                            "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
+                                 "splits": {"material_train": {
+                                     "count": 123, "episodes": 80, "episode_ids": [...],
+                                     "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
      "skipped": {"reason": count}, "skipped_examples": {"reason": ["...", ...]}, "notes": [...]}
 """
 

@@ -14,9 +14,7 @@ import os
 import random
 import tarfile
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -227,8 +225,8 @@ def shard_pipeline(
       torch.distributed, else ``RANK``).
     """
     import webdataset as wds  # here, not at the top: it imports torch (~0.9 GB peak RSS), which
-    # the converters (and their worker processes) never need
 
+    # the converters (and their worker processes) never need
     from ..distributed import rank_and_world
 
     urls = expand_urls(urls)

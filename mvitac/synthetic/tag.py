@@ -14,8 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .tag_plan import DEFAULT_MATERIALS, VideoPlan, plan_videos
-from .tag_render import (FRONTAL_POSE, IDEAL_SESSION, draw_pose, draw_session, tactile_frame,
-                         vision_frame)
+from .tag_render import FRONTAL_POSE, IDEAL_SESSION, draw_pose, draw_session, tactile_frame, vision_frame
 
 # The category file exactly as shipped, typos included ("Wood: 3 ", "Metal:4", "Tile'", "Leather'",
 # "Ruber").

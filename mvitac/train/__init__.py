@@ -4,10 +4,8 @@
 - ``main(argv)``: the command line, callable in-process.
 """
 
-from .config import DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
-from .config import ConfigError
+from .config import ConfigError, DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
 from .loop import NonFiniteLossError, RunResult, train
-
 
 
 def main(argv: list[str] | None = None) -> int:

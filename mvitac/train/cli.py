@@ -10,7 +10,8 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from ..config_options import build, cli_fields, click_options, flag_of
+from ..cli_options import build, click_options
+from ..config_fields import cli_fields, flag_of
 from ..distributed import DeviceError
 from ..encoders import EncoderLoadError
 from ..model import InitError

@@ -14,10 +14,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-import click
-
 from ..augment import GRAYSCALE_P
-from ..config_options import option
+from ..config_fields import option
 from ..loss import TEMPERATURE
 from ..model import BACKBONES, OBJECTIVES
 from ..momentum import MOMENTUM
@@ -33,13 +31,12 @@ class ConfigError(ValueError):
     """A configuration that cannot run (reported to the user in one line)."""
 
 
-def _check_init(ctx, param, value: str) -> str:
+def _check_init(value: str) -> str:
     import os
 
     if value in ("imagenet", "random") or os.path.isfile(value):
         return value
-    raise click.BadParameter(f"{value!r} is neither imagenet, random nor an encoders.pt file",
-                             param_hint="--init")
+    raise ValueError(f"{value!r} is neither imagenet, random nor an encoders.pt file")
 
 
 @dataclass
@@ -65,7 +62,7 @@ class ModelConfig:
     backbone: str = option("resnet18", "resnet18 (the paper's); tiny is a small CNN for tests.",
                            choices=BACKBONES)
     init: str = option("imagenet", "imagenet | random | PATH of an encoders.pt.",
-                       callback=_check_init)
+                       parse=_check_init)
     projection_dim: int = 128
     # SyncBatchNorm across ranks; None = on whenever world size > 1 on CUDA (the run records
     # what it resolved to)
@@ -99,7 +96,7 @@ class OptimConfig:
 @dataclass
 class RunConfig:
     out: str = option("", "Run folder: checkpoint.pt, encoders.pt, metrics.jsonl, loss_curve.png.",
-                      cli_default=None, type=click.Path(file_okay=False))
+                      cli_default=None, folder=True)
     steps: int | None = option(  # total optimiser steps; or derive them from epochs
         None, "Total optimiser steps (or give --epochs).", resumable=True)
     epochs: float | None = option(None, "Passes over the shards' samples (local shards only).",

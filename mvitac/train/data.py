@@ -4,8 +4,9 @@ Reproducible by construction, so that a resumed run sees the data an uninterrupt
 ``BatchStream`` rebuilds the stream at every checkpoint boundary, the stream for the steps starting
 at ``step`` from ``segment_seed(seed, step)`` (shard draws, shuffle buffer), and every augmentation
 draws from its own seeded RNG, never from torch's global one (in the workers: ``TwoViews``; on the
-device: the segment's generator for ``BatchViews``), so the model never changes what is drawn. (The number of workers does: each worker draws its own
-shards, so a resume reproduces the stream exactly with the same ``workers``.)
+device: the segment's generator for ``BatchViews``), so the model never changes what is drawn.
+(The number of workers does: each worker draws its own shards, so a resume reproduces the stream
+exactly with the same ``workers``.)
 """
 
 from __future__ import annotations

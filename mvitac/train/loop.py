@@ -21,8 +21,14 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from .. import __version__
-from ..distributed import (DistInfo, gather_keys, init_distributed, mean_across_ranks,
-                           resolve_sync_bn, shutdown)
+from ..distributed import (
+    DistInfo,
+    gather_keys,
+    init_distributed,
+    mean_across_ranks,
+    resolve_sync_bn,
+    shutdown,
+)
 from ..encoders import save_encoders
 from ..loss import mvitac_loss, term_weights
 from ..model import MViTac, build_mvitac

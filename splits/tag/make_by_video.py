@@ -15,8 +15,14 @@ import json
 import sys
 from pathlib import Path
 
-from mvitac.converters.tag.by_video import (RULE, SEED, TEST_FRACTION, assign_videos, profile_videos,
-                                     split_document)
+from mvitac.converters.tag.by_video import (
+    RULE,
+    SEED,
+    TEST_FRACTION,
+    assign_videos,
+    profile_videos,
+    split_document,
+)
 from mvitac.converters.tag.labels import OFFICIAL_FILES, parse_categories, read_lines
 
 HERE = Path(__file__).resolve().parent

@@ -1,0 +1,65 @@
+"""Configuration fields that the command line sets, described in plain data (no click).
+
+A field that the command line sets says so once, in its metadata: ``option(default, help, …)``
+instead of ``field(…)``, with the flag (default ``--field-name``), choices, bounds, whether it may
+change when a run is resumed, and so on. ``mvitac.cli_options`` turns these into click options;
+the configuration modules stay free of click.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import MISSING, dataclass
+from typing import Any, Callable, Iterator, Sequence
+
+UNSET = object()  # "not given" for Cli attributes whose values may be None or False
+
+
+@dataclass(frozen=True)
+class Cli:
+    """How a config field appears on the command line."""
+
+    help: str | None = None
+    flag: str | None = None  # "--name" or "--on/--off"; default "--field-name"
+    choices: Sequence[str] | None = None
+    value_type: type | None = None  # the type of one command-line value; default: the annotation's
+    minimum: float | None = None  # bounds of a number (open: the bound itself is refused)
+    maximum: float | None = None
+    min_open: bool = False
+    max_open: bool = False
+    folder: bool = False  # a path that must not be a file
+    parse: Callable[[Any], Any] | None = None  # value -> value, ValueError for a bad one
+    resumable: bool = False  # may be given with --resume
+    argument: bool = False  # a positional argument taking any number of values (SHARDS)
+    multiple: bool = False  # a repeatable option (a list field)
+    required: bool = False  # required on the command line, though code may leave it unset
+    cli_default: Any = UNSET  # the command line's default, where it differs from the field's
+    flag_value: Any = UNSET  # a flag that sets this value (--quiet sets progress to False)
+    show_default: bool | None = None
+    metavar: str | None = None
+
+
+def option(default: Any = MISSING, help: str | None = None, *, factory: Any = MISSING,
+           **cli) -> Any:
+    """A dataclass field (default ``default``, or ``factory()``) that is also a command-line
+    option; ``cli`` are the other ``Cli`` attributes. No default: a required option."""
+    metadata = {"cli": Cli(help=help, **cli)}
+    if factory is not MISSING:
+        return dataclasses.field(default_factory=factory, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def cli_fields(cls) -> Iterator[tuple[dataclasses.Field, Cli, Any]]:
+    """(field, its Cli, its resolved annotation) for every command-line field of ``cls``."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if "cli" in f.metadata:
+            yield f, f.metadata["cli"], hints[f.name]
+
+
+def flag_of(f: dataclasses.Field, spec: Cli) -> str:
+    """How messages name the option: ``--batch-size``, ``--sync-bn``, ``SHARDS``."""
+    if spec.argument:
+        return f.name.upper()
+    return (spec.flag or "--" + f.name.replace("_", "-")).split("/")[0]
