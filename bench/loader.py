@@ -30,7 +30,8 @@ from torch.utils.data import DataLoader, Dataset
 
 from mvitac.augment import GRAYSCALE_P, resize_transform, train_transform
 from mvitac.shards import shard_pipeline
-from mvitac.train.data import IMAGE_FIELDS, Resized, TwoViews, train_loader
+from mvitac.shards.schema import IMAGE_FIELDS
+from mvitac.train.data import Resized, TwoViews, train_loader
 
 from .data import write_frame_set
 from .harness import Scratch, bench_main

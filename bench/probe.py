@@ -23,7 +23,7 @@ from torch import nn
 from mvitac.probe import ProbeConfig, get_task, probe
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.features import extract_features
-from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, predict
+from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, linear_epoch, predict
 from mvitac.tasks import task_labels
 
 from .data import write_frame_set
@@ -88,14 +88,7 @@ def reencoding_probe(train_dir: Path, test_dir: Path, size: ProbeSize, seed: int
             if model is None:
                 model = LinearClassifier(x.shape[1], task.num_classes, options.dropout)
                 optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, **PAPER_ADAM)
-            model.train()
-            order = torch.randperm(len(x), generator=generator)
-            for start in range(0, len(x), options.batch_size):
-                batch = order[start:start + options.batch_size]
-                loss = loss_fn(model(x[batch]), y[batch])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
+            linear_epoch(model, optimizer, loss_fn, x, y, options.batch_size, generator)
     test_x, test_y = labelled([str(p) for p in sorted(Path(test_dir).glob("*.tar"))])
     return float(np.mean(predict(model, test_x) == test_y))
 

@@ -85,6 +85,22 @@ def fit_epochs(model: nn.Module, epochs: Iterable[int], train_epoch: Callable[[i
     return selected, history
 
 
+def linear_epoch(model: nn.Module, optimizer, loss_fn, x: torch.Tensor, y: torch.Tensor,
+                 batch_size: int, generator: torch.Generator) -> float:
+    """One epoch over (x, y) in the order ``generator`` draws; returns the mean loss."""
+    model.train()
+    order = torch.randperm(len(x), generator=generator).to(x.device)
+    total = 0.0
+    for start in range(0, len(x), batch_size):
+        idx = order[start:start + batch_size]
+        loss = loss_fn(model(x[idx]), y[idx])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        total += loss.item() * len(idx)
+    return total / len(x)
+
+
 def train_linear(features: np.ndarray, labels: np.ndarray, num_classes: int, options: LinearOptions,
                  seed: int, validation: tuple[np.ndarray, np.ndarray] | None = None,
                  device="cpu") -> TrainedLinear:
@@ -103,17 +119,7 @@ def train_linear(features: np.ndarray, labels: np.ndarray, num_classes: int, opt
         generator = torch.Generator().manual_seed(seed)
 
         def train_epoch(epoch: int) -> float:
-            model.train()
-            order = torch.randperm(len(x), generator=generator).to(device)
-            total = 0.0
-            for start in range(0, len(x), options.batch_size):
-                idx = order[start:start + options.batch_size]
-                loss = loss_fn(model(x[idx]), y[idx])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                total += loss.item() * len(idx)
-            return total / len(x)
+            return linear_epoch(model, optimizer, loss_fn, x, y, options.batch_size, generator)
 
         def validate() -> float:
             return float(np.mean(predict(model, validation[0], device) == validation[1]))

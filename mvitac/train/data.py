@@ -22,7 +22,6 @@ from torch.utils.data import DataLoader, get_worker_info
 from ..augment import BatchViews, random_view_transform, resize_transform
 from ..seeding import derive_seed
 from ..shards import reader, schema, shard_pipeline, tactile_image
-from ..shards.schema import IMAGE_FIELDS  # noqa: F401  (bench/loader.py imports it from here)
 from ..worker_errors import one_line_message
 from .config import DataConfig, grayscale_probability, views_in_workers
 
