@@ -26,7 +26,8 @@ test: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 
-# The benchmarks (~20 minutes on 2 cores; first run writes the synthetic videos, ~2.5 min): prints the tables and rewrites docs/performance.md.
+# The benchmarks (9.2 min measured on 2 idle cores; the first run also writes the synthetic videos,
+# ~2.5 min): prints the tables and rewrites docs/performance.md.
 bench: $(VENV)/.installed
 	$(PY) -m bench.run_all
 

@@ -360,7 +360,10 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
                 f"{(s[('converter', w1)] - fixed[w1]) / (s[('converter', w2)] - fixed[w2]):.2f}×; "
                 f"cores busy {m['cores'][('converter', w1)]:.2f} with {w1} worker and "
                 f"{m['cores'][('converter', w2)]:.2f} with {w2} (of {len(os.sched_getaffinity(0))}"
-                "; the load average above is other users' work on the same cores).")
+                "; the load average above is other users' work on the same cores). One worker's "
+                "decoder and encoder threads already keep that many cores busy, so more workers "
+                f"can gain at most {len(os.sched_getaffinity(0)) / m['cores'][('converter', w1)]:.2f}"
+                "× here; they pay off where cores outnumber what one video's threads use.")
     return notes
 
 

@@ -1,7 +1,7 @@
 """Run every benchmark, print one table per benchmark plus the targets summary, and write
 ``docs/performance.md`` with the figures, the machine they came from and the exact command.
 
-    python -m bench.run_all                 # everything, ~20 min on 2 cores; writes the doc
+    python -m bench.run_all                 # everything, ~10 min on 2 idle cores; writes the doc
     python -m bench.run_all --only loader   # some of them (the doc is then not written)
     python -m bench.run_all --smoke         # tiny sizes in seconds (no doc unless --out)
 
