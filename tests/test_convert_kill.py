@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,14 +15,35 @@ import pytest
 
 from mvitac.synthetic.tag import generate_tag
 
-pytestmark = pytest.mark.slow  # real processes killed at several points of 300-frame conversions
+pytestmark = pytest.mark.slow  # real processes killed at several points of 16-video conversions
 
 
 @pytest.fixture(scope="module")
 def tree(tmp_path_factory):
-    # long enough that two workers are still decoding a few seconds after they start
-    return generate_tag(tmp_path_factory.mktemp("raw"), seed=3, videos=4, frames=300, width=320,
-                        height=240, materials=(0, 1, 7, 8))
+    # 16 videos (4 synthesised, each hard-linked under 3 more ids with its list lines repeated):
+    # long enough that two workers are still converting a few seconds after they start (the
+    # seeking reader converts 4 such videos in about a second)
+    raw, splits = generate_tag(tmp_path_factory.mktemp("raw"), seed=3, videos=4, frames=300,
+                               width=320, height=240, materials=(0, 1, 7, 8))
+    multiply_videos(raw, splits, copies=3)
+    return raw, splits
+
+
+def multiply_videos(raw: Path, splits: Path, copies: int) -> None:
+    originals = sorted(p.name for p in (raw / "dataset").iterdir())
+    renamed = {}
+    for k in range(1, copies + 1):
+        for video in originals:
+            new = f"{video[:-2]}{(int(video[-2:]) + 13 * k) % 60:02d}"
+            assert new not in originals and new not in renamed.values(), new
+            renamed[(k, video)] = new
+            shutil.copytree(raw / "dataset" / video, raw / "dataset" / new, copy_function=os.link)
+    for path in [*(splits / n for n in ("train.txt", "test.txt", "train_rough.txt",
+                                        "test_rough.txt")), raw / "label.txt"]:
+        lines = path.read_text().splitlines()
+        extra = [renamed[(k, line[:15])] + line[15:] for k in range(1, copies + 1)
+                 for line in lines if line[:15] in originals]
+        path.write_text("\n".join(lines + extra) + "\n")
 
 
 def group_members(pgid: int) -> list[str]:
