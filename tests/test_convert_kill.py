@@ -66,7 +66,15 @@ def start(tree, out, *args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-c", "from mvitac.converters.cli import main; main()", "tag", str(raw),
          str(out), "--splits", str(splits), "--source", "video", "--workers", "2", *args],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        preexec_fn=_interruptible)
+
+
+def _interruptible() -> None:
+    """In the child before exec: Ctrl-C interrupts it, as in a terminal, even when these tests run
+    as a background job (a non-interactive shell starts those with SIGINT ignored, which the
+    converter, rightly, inherits)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for_workers(proc: subprocess.Popen, timeout: float = 60) -> None:
