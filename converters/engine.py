@@ -336,7 +336,7 @@ def print_summary(manifest: dict, skips: SkipLog, echo) -> None:
     for set_name, entry in sorted(manifest["split_sets"].items()):
         for split, info in sorted(entry["splits"].items()):
             echo(f"  {set_name}/{split}: {info['count']:,} samples, {info['episodes']} "
-                       f"episodes, {len(info['shards'])} shards")
+                 f"episodes, {len(info['shards'])} shards")
     if skips.total():
         echo(f"skipped {skips.total():,} inputs (see manifest.json 'skipped'):")
         for line in skips.summary_lines():
