@@ -61,8 +61,8 @@ def _status_kb(field: str, pid: int | str = "self") -> int:
             for line in f:
                 if line.startswith(f"{field}:"):
                     return int(line.split()[1])
-    except OSError:
-        pass
+    except OSError:  # the process is gone (or no /proc): nothing to report
+        return 0
     return 0
 
 

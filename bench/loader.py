@@ -174,8 +174,8 @@ def device_mode_cpu(shards, size: LoaderSize, samples: int = 24) -> dict[str, fl
             items = iter(pipeline)
             next(items)
             start = time.process_time()
-            for _ in islice(items, samples):
-                pass
+            for _ in islice(items, samples):  # consuming the samples is the measured work
+                continue
             out[mode] = 1000 * (time.process_time() - start) / samples
     finally:
         torch.set_num_threads(threads)

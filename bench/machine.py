@@ -15,7 +15,7 @@ def cpu_model() -> str:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 return line.split(":", 1)[1].strip()
-    except OSError:
+    except OSError:  # no /proc (not Linux): the platform module's guess below
         pass
     return platform.processor() or "unknown CPU"
 
@@ -25,7 +25,7 @@ def memory_total() -> str:
         for line in Path("/proc/meminfo").read_text().splitlines():
             if line.startswith("MemTotal:"):
                 return f"{int(line.split()[1]) / (1 << 20):.1f} GiB"
-    except OSError:
+    except OSError:  # no /proc (not Linux)
         pass
     return "unknown"
 

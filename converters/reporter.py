@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 
 def _discard(message: str) -> None:
-    pass
+    """The default reporter says nothing: a library call prints only when asked to."""
 
 
 @dataclass(frozen=True)

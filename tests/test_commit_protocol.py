@@ -17,7 +17,7 @@ from test_engine import convert, hashes
 
 
 class Crash(Exception):
-    pass
+    """Injected at a chosen moment of a conversion."""
 
 
 def crash_after_shards(monkeypatch, n: int) -> None:

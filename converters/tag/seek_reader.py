@@ -65,7 +65,7 @@ def plan(index: StreamIndex, wanted: list[int], seek_cost: int = SEEK_COST_FRAME
 
 
 class _SeekMissed(Exception):
-    pass
+    """The seek did not land on the segment's keyframe: the segment is read from the start."""
 
 
 def _decode(ctx, packet) -> list:
