@@ -135,7 +135,7 @@ def per_sample_costs(vision_path: str, image_size: int, calls: int = 10) -> dict
     transform = train_transform(image_size, GRAYSCALE_P)
     data = Path(vision_path).read_bytes()
     array, pil = decode_image(data), Image.open(vision_path).convert("RGB")
-    steps = {"decode (OpenCV, shards)": lambda: decode_image(data),
+    steps = {"decode (simplejpeg, shards)": lambda: decode_image(data),
              "decode (PIL, per-file)": lambda: Image.open(vision_path).convert("RGB"),
              "one view from the NumPy array (shards)": lambda: transform(array),
              "one view from the PIL image (per-file)": lambda: transform(pil)}
@@ -246,7 +246,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         f"{size.samples} TAG-like pairs, {size.width}×{size.height} JPEG (quality 95), four "
         f"views per sample (2 vision + 2 tactile) at {size.image} px, batch {size.batch}, "
         f"{size.batches} timed batches after the first, median of {repeats} interleaved "
-        "repeats. shards: mvitac.train.data.train_loader over 4 shards (OpenCV decode; over HTTP "
+        "repeats. shards: mvitac.train.data.train_loader over 4 shards (simplejpeg decode; over HTTP "
         "webdataset streams each shard with one request); per-file: PIL.Image.open per frame "
         "file (over HTTP: one urllib request per frame file) + the same train_transform, "
         f"shuffled DataLoader. Load average (1 min) at the start: {load:.1f} on "
@@ -258,7 +258,7 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
          "HTTP per-file, device mode, per worker", "HTTP shards, device mode, per worker",
          "ratio"],
         rows, targets=targets)
-    shards_ms = 2 * costs["decode (OpenCV, shards)"] + 4 * costs[
+    shards_ms = 2 * costs["decode (simplejpeg, shards)"] + 4 * costs[
         "one view from the NumPy array (shards)"]
     files_ms = 2 * costs["decode (PIL, per-file)"] + 4 * costs[
         "one view from the PIL image (per-file)"]

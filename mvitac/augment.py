@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import PIL.Image
 import torch
 from torch import nn
 from torchvision.ops import roi_align
@@ -69,7 +71,7 @@ def train_transform(image_size: int = 224, grayscale_p: float = GRAYSCALE_P) -> 
     """One random view: resize to a square 256 (scaled) → RandomResizedCrop (scale 0.2–1) →
     horizontal flip p=0.5 → grayscale p=``grayscale_p`` (0 for grasp data) → ImageNet
     normalisation. Randomness comes from torch's global RNG."""
-    return v2.Compose([*resize_transform(image_size).transforms,
+    return v2.Compose([resize_transform(image_size),
                        *random_view_transform(image_size, grayscale_p).transforms])
 
 
@@ -88,10 +90,8 @@ def random_view_transform(image_size: int = 224, grayscale_p: float = GRAYSCALE_
 def test_transform(image_size: int = 224) -> v2.Compose:
     """The deterministic evaluation transform: resize to a square 256 (scaled, as in training) →
     center crop ``image_size`` → ImageNet normalisation. Works for 3- and 6-channel images."""
-    side = resize_size(image_size)
     return v2.Compose([
-        v2.ToImage(),
-        v2.Resize((side, side), antialias=True),
+        resize_transform(image_size),
         v2.CenterCrop(image_size),
         v2.ToDtype(torch.float32, scale=True),
         NormalizeSensors(),
@@ -109,11 +109,31 @@ test_transform.__test__ = False  # a transform, not a test: keeps pytest from co
 # then flip, per-sensor grayscale and normalisation as tensor ops.
 
 
-def resize_transform(image_size: int) -> v2.Compose:
+class SquareResize(nn.Module):
+    """H×W×C uint8 (NumPy array or PIL image) or C×H×W tensor → C×S×S uint8 tensor: the pixels of
+    ``v2.Compose([v2.ToImage(), v2.Resize((S, S), antialias=True)])``, at a third of its cost.
+
+    ToImage copies an H×W×C array into C×H×W order and torch then resizes that planar copy; viewed
+    as C×H×W without the copy, the array is channels-last, which torch's uint8 antialiased kernel
+    reads directly (same arithmetic, same result). The output keeps that memory layout."""
+
+    def __init__(self, side: int):
+        super().__init__()
+        self.side = side
+
+    def forward(self, image) -> torch.Tensor:
+        if isinstance(image, PIL.Image.Image):
+            image = np.array(image)  # a writable copy: torch.from_numpy needs one
+        if isinstance(image, np.ndarray):
+            image = torch.from_numpy(image[..., None] if image.ndim == 2 else image).permute(2, 0, 1)
+        image = image.as_subclass(torch.Tensor)
+        return F.resize(image, [self.side, self.side], antialias=True)
+
+
+def resize_transform(image_size: int) -> SquareResize:
     """The deterministic first step of the training view, run in the workers: H×W×C uint8 →
     C×S×S uint8 with S = ``resize_size(image_size)``."""
-    side = resize_size(image_size)
-    return v2.Compose([v2.ToImage(), v2.Resize((side, side), antialias=True)])
+    return SquareResize(resize_size(image_size))
 
 
 def sample_crop_boxes(n: int, side: int, generator: torch.Generator, scale=CROP_SCALE,

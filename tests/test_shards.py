@@ -160,6 +160,48 @@ def test_decode_image_is_rgb():
     assert decoded[0, 0].tolist() == [250, 0, 0]
 
 
+def _opencv_rgb(data: bytes) -> np.ndarray:
+    import cv2
+
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+                        cv2.COLOR_BGR2RGB)
+
+
+@pytest.mark.parametrize("kind", ["420", "444", "gray", "progressive", "cmyk"])
+def test_decode_image_has_opencvs_pixels(kind):
+    """The JPEG fast path (and its OpenCV fallback for CMYK) against OpenCV's own decode."""
+    import cv2
+    from PIL import Image
+
+    rgb = cv2.GaussianBlur(np.random.default_rng(1).integers(0, 256, (48, 64, 3), np.uint8),
+                           (5, 5), 1)
+    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    if kind == "cmyk":
+        buffer = io.BytesIO()
+        Image.fromarray(rgb).convert("CMYK").save(buffer, format="JPEG", quality=95)
+        data = buffer.getvalue()
+    else:
+        params = {"420": [], "444": [cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+                                     cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444],
+                  "gray": [], "progressive": [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]}[kind]
+        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if kind == "gray" else bgr
+        data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95, *params])[1].tobytes()
+    decoded = decode_image(data)
+    assert decoded.shape == (48, 64, 3) and decoded.dtype == np.uint8
+    assert np.array_equal(decoded, _opencv_rgb(data))
+    picture = np.repeat(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[..., None], 3, 2) if kind == "gray" else rgb
+    assert np.abs(decoded.astype(int) - picture).mean() < 8  # and it is the picture that went in
+
+
+def test_decode_image_refuses_a_truncated_jpeg():
+    import cv2
+
+    rgb = np.random.default_rng(2).integers(0, 256, (48, 64, 3), np.uint8)
+    data = cv2.imencode(".jpg", rgb)[1].tobytes()
+    with pytest.raises(ValueError):
+        decode_image(data[: len(data) // 2])
+
+
 def test_validate_passes_on_good_data(tmp_path):
     build(tmp_path / "tag")
     assert validate_dataset(tmp_path / "tag", progress=False) == []

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 from torchvision.transforms import v2
 
 from mvitac import augment
@@ -30,6 +31,22 @@ def test_train_views_have_the_crop_size_and_are_random(channels):
     a, b = transform(img), transform(img)
     assert a.shape == (channels, 32, 32) and a.dtype == torch.float32
     assert not torch.equal(a, b)
+
+
+@pytest.mark.parametrize("shape", [(40, 50, 3), (40, 50, 6), (30, 20, 3), (90, 120, 3)])
+def test_square_resize_has_torchvision_resizes_pixels(shape):
+    """The copy-free resize against the two-step torchvision pipeline it replaces, shrinking and
+    enlarging, for arrays, PIL images and C×H×W tensors."""
+    img = image(*shape[:2], channels=shape[2], seed=3)
+    reference = v2.Compose([v2.ToImage(), v2.Resize((37, 37), antialias=True)])
+    resize = augment.resize_transform(32)  # 32 px crops → a square 37
+    expected = reference(img).as_subclass(torch.Tensor)
+    assert resize(img).shape == (shape[2], 37, 37) and resize(img).dtype == torch.uint8
+    assert torch.equal(resize(img), expected)
+    assert torch.equal(resize(torch.from_numpy(img).permute(2, 0, 1).contiguous()), expected)
+    if shape[2] == 3:
+        pil = Image.fromarray(img)
+        assert torch.equal(resize(pil), reference(pil).as_subclass(torch.Tensor))
 
 
 def test_test_transform_normalises_constant_images_exactly():

@@ -17,7 +17,7 @@ from typing import Iterator, Sequence
 
 import torch
 import webdataset as wds
-from torch.utils.data import DataLoader, get_worker_info
+from torch.utils.data import DataLoader, default_collate, get_worker_info
 
 from ..augment import BatchViews, random_view_transform, resize_transform
 from ..seeding import derive_seed
@@ -145,7 +145,9 @@ class TwoViews:
 
 
 def collate_views(samples: list[tuple]) -> tuple[torch.Tensor, ...]:
-    return tuple(torch.stack(column) for column in zip(*samples))
+    # default_collate stacks straight into shared memory inside a worker, sparing the copy that
+    # sending a batch (~40 MB of float views at 224 px) would otherwise make
+    return tuple(default_collate(samples))
 
 
 def train_loader(urls: Sequence[str], *, image_size: int, batch_size: int, shuffle_buffer: int,
