@@ -7,8 +7,8 @@ plus JPEG encoding), on real-size synthetic files (960×1280 GelSight, 293×807 
 - baseline: h5py reads every dataset of every grasp into a dict first (what
   ``deepdish.io.load`` does in the notebook), then writes each of the 9 images of every grasp as
   a PNG with OpenCV (and the labels as json).
-- floor: per grasp and image, read the array with h5py and JPEG-encode it (OpenCV, quality 95,
-  RGB→BGR as any correct encoder needs); nothing is written.
+- floor: per grasp and image, read the array with h5py and JPEG-encode it with the converter's
+  encoder (``mvitac.converters.images.encode_jpeg``, quality 95); nothing is written.
 
 Peak RSS is the high-water mark of the measured process. A 250-grasp file (the real files' size,
 ~6 GB decoded) does not fit this benchmark's time: RSS is measured on two smaller files and
@@ -39,7 +39,7 @@ FLOOR_TARGET = 0.8
 QUALITY = 95
 BUDGET_S = 60.0
 PRELOAD = {"converter": ("mvitac.converters.cli",), "baseline": ("cv2", "h5py"),
-           "floor": ("cv2", "h5py")}
+           "floor": ("h5py", "mvitac.converters.images")}
 
 
 @dataclass
@@ -71,13 +71,12 @@ def generate(root: Path, size: CalandraSize) -> dict[int, Path]:
     return dirs
 
 
-# --- the three ways (each in a fresh child process) ----------------------------------------------
+# --- the three ways (each in a fresh child process; ``out`` does not exist yet) --------------------
 
 
 def run_converter(raw: str, out: str) -> dict:
     from mvitac.converters.cli import main
 
-    shutil.rmtree(out, ignore_errors=True)
     # one small file holds few objects: a side of the split may be empty
     main(["calandra", raw, out, "--split", "objects", "--allow-empty-splits"],
          standalone_mode=False)
@@ -95,7 +94,6 @@ def run_baseline(raw: str, out: str) -> dict:
     import cv2
     import h5py
 
-    shutil.rmtree(out, ignore_errors=True)
     images = 0
     for path in _files(raw):
         with h5py.File(path, "r") as h5:  # the notebook: the whole file into memory first
@@ -116,16 +114,16 @@ def run_baseline(raw: str, out: str) -> dict:
 
 
 def run_floor(raw: str, out: str) -> dict:
-    import cv2
     import h5py
+
+    from mvitac.converters.images import encode_jpeg
 
     images = 0
     for path in _files(raw):
         with h5py.File(path, "r") as h5:
             for group in h5["data"].values():
                 for ds in group.values():
-                    bgr = cv2.cvtColor(ds[()], cv2.COLOR_RGB2BGR)
-                    ok, _ = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+                    encode_jpeg(ds[()], QUALITY)  # the converter's encoder: the work it must do
                     images += 1
     return {"images": images}
 
@@ -135,6 +133,7 @@ def run_floor(raw: str, out: str) -> dict:
 
 def _measure(kind: str, raw: Path, out: Path):
     fn = {"converter": run_converter, "baseline": run_baseline, "floor": run_floor}[kind]
+    shutil.rmtree(out, ignore_errors=True)  # the previous repeat's output, outside the timing
     return run_child(f"bench.convert_calandra:{fn.__name__}", {"raw": str(raw), "out": str(out)},
                      preload=PRELOAD[kind])
 

@@ -17,7 +17,10 @@ B-frames): the real captures' GOP is unknown and what seeking gains depends on i
 - floor (decode what is needed): PyAV, per run of consecutive listed frames: seek to the keyframe
   at or before it, decode to its last frame, JPEG-encode the listed frames; nothing written.
 
-All encode with OpenCV at quality 95 (the converter's default).
+All encode at quality 95 (the converter's default). The baseline encodes as the authors'
+extraction does (OpenCV's ``imwrite``); the converter, today's converter and both floors with the
+converter's own encoder (``mvitac.converters.images.encode_jpeg_bgr``: libjpeg-turbo through
+simplejpeg), so that a floor is the work the converter cannot avoid, not a slower encoder.
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ QUALITY = 95
 GOP12 = "MPEG-4 GOP 12"
 GOALS = {"baseline": 6.0, "floor": 3.0, "needed": 0.8, "today": 1.0, "scaling": 1.6}
 PRELOAD = {"converter": ("mvitac.converters.cli",), "today": ("mvitac.converters.cli",), "baseline": ("cv2",),
-           "floor": ("cv2",), "needed": ("av", "cv2")}
+           "floor": ("cv2", "mvitac.converters.images"),
+           "needed": ("av", "mvitac.converters.images")}
 LABELS = {"converter": "mvitac-convert tag (index + seek)",
           "today": "today's converter (sequential decode)",
           "baseline": "two-step baseline (extract all, pack)",
@@ -66,7 +70,7 @@ FULL = TagSize()
 SMOKE = TagSize(videos=2, frames=90, width=64, height=48, workers=(1,), repeats=1)
 
 
-# --- the variants (each runs in a fresh child process) -------------------------------------------
+# --- the variants (each runs in a fresh child process; ``out`` does not exist yet) ---------------
 
 
 def run_converter(raw: str, splits: str, out: str, workers: int, sequential: bool = False) -> dict:
@@ -74,7 +78,6 @@ def run_converter(raw: str, splits: str, out: str, workers: int, sequential: boo
     from mvitac.converters.tag import frames
 
     frames.FORCE_SEQUENTIAL = sequential  # in-process only: "today" runs with 1 worker
-    shutil.rmtree(out, ignore_errors=True)
     main(["tag", raw, out, "--splits", splits, "--split-set", "official", "--workers",
           str(workers), "--allow-empty-splits"], standalone_mode=False)
     manifest = json.loads((Path(out) / "tag" / "manifest.json").read_text())
@@ -111,7 +114,6 @@ def _add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
 
 
 def run_baseline(raw: str, splits: str, out: str, workers: int) -> dict:
-    shutil.rmtree(out, ignore_errors=True)
     out_path = Path(out)
     extracted = sum(_extract_stream(str(video / f"{stream}.mp4"), str(out_path / video.name / f))
                     for video in sorted((Path(raw) / "dataset").iterdir())
@@ -139,6 +141,8 @@ def _floor_video(video_dir: str, wanted: list[int]) -> dict:
     """Decode both streams up to the last wanted frame, encode the wanted ones."""
     import cv2
 
+    from mvitac.converters.images import encode_jpeg_bgr
+
     caps = [cv2.VideoCapture(str(Path(video_dir) / n)) for n in ("video.mp4", "gelsight.mp4")]
     wanted_set = set(wanted)
     stats = {"decoded_pairs": 0, "encoded_images": 0, "decode_s": 0.0, "encode_s": 0.0}
@@ -152,7 +156,7 @@ def _floor_video(video_dir: str, wanted: list[int]) -> dict:
             break
         stats["decoded_pairs"] += 1
         for image in images:
-            cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+            encode_jpeg_bgr(image, QUALITY)
             stats["encoded_images"] += 1
         stats["encode_s"] += time.perf_counter() - t1
     for c in caps:
@@ -173,7 +177,8 @@ def _runs(frames: list[int]) -> list[list[int]]:
 def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
     """Seek to the keyframe at or before each run, decode to its end, encode the run's frames."""
     import av
-    import cv2
+
+    from mvitac.converters.images import encode_jpeg_bgr
 
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
@@ -193,7 +198,7 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
                 if frame.pts in todo:
                     todo.discard(frame.pts)
                     bgr = frame.to_ndarray(format="bgr24")  # as the converter converts
-                    cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, QUALITY])
+                    encode_jpeg_bgr(bgr, QUALITY)
                     stats["encoded"] += 1
                 if not todo or frame.pts > last:
                     break
@@ -238,6 +243,8 @@ def _measure(encoding: str, size: TagSize, root: Path, repeats: int, density, ru
     jobs = [(kind, 1) for kind in RUNNERS] + [("converter", w) for w in size.workers if w > 1]
     for kind, w in jobs:
         def once(r, kind=kind, w=w):
+            # the previous repeat's output goes outside the timing: deleting it is not conversion
+            shutil.rmtree(root / f"out-{kind}", ignore_errors=True)
             result = run_child(f"bench.convert_tag:{RUNNERS[kind].__name__}",
                                {"raw": str(raw), "splits": str(splits),
                                 "out": str(root / f"out-{kind}"), "workers": w},
@@ -246,11 +253,14 @@ def _measure(encoding: str, size: TagSize, root: Path, repeats: int, density, ru
             return result
         variants[(kind, w)] = once
     runs = interleaved(variants, repeats)
-    fixed = {w: run_child("bench.convert_tag:run_converter",
-                          {"raw": str(raw), "splits": str(first_frame_only(
-                              splits, root / f"first-{encoding[:5]}")),
-                           "out": str(root / "out-fixed"), "workers": w},
-                          preload=PRELOAD["converter"]).seconds for w in size.workers}
+    first_only = first_frame_only(splits, root / f"first-{encoding[:5]}")
+    fixed = {}
+    for w in size.workers:
+        shutil.rmtree(root / "out-fixed", ignore_errors=True)
+        fixed[w] = run_child("bench.convert_tag:run_converter",
+                             {"raw": str(raw), "splits": str(first_only),
+                              "out": str(root / "out-fixed"), "workers": w},
+                             preload=PRELOAD["converter"]).seconds
     first_video = sorted((raw / "dataset").iterdir())[0] / "video.mp4"
     return {"seconds": {k: median([r.seconds for r in v]) for k, v in runs.items()},
             "cores": {k: median([r.cores for r in v]) for k, v in runs.items()},
