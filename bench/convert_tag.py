@@ -17,10 +17,9 @@ B-frames): the real captures' GOP is unknown and what seeking gains depends on i
 - floor (decode what is needed): PyAV, per run of consecutive listed frames: seek to the keyframe
   at or before it, decode to its last frame, JPEG-encode the listed frames; nothing written.
 
-All encode at quality 95 (the converter's default). The baseline encodes as the authors'
-extraction does (OpenCV's ``imwrite``); the converter, today's converter and both floors with the
-converter's own encoder (``mvitac.converters.images.encode_jpeg_bgr``: libjpeg-turbo through
-simplejpeg), so that a floor is the work the converter cannot avoid, not a slower encoder.
+All encode with OpenCV at quality 95 (the converter's default); both floors call the converter's
+own encoder (``mvitac.converters.images.encode_jpeg_bgr``), so that a floor is the work the
+converter cannot avoid.
 """
 
 from __future__ import annotations

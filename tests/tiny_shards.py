@@ -6,18 +6,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
+import cv2
 import numpy as np
-import simplejpeg
 
 from mvitac.shards import TarWriter, schema
 from mvitac.shards.tario import Sample
 
 
 def jpeg(rgb: np.ndarray, quality: int = 95) -> bytes:
-    """RGB uint8 array → JPEG bytes, as a converter stores an image (libjpeg-turbo through
-    simplejpeg, 4:2:0 chroma)."""
-    return simplejpeg.encode_jpeg(np.ascontiguousarray(rgb, np.uint8), quality=quality,
-                                  colorspace="RGB", colorsubsampling="420")
+    """RGB uint8 array → JPEG bytes, as a converter stores an image (OpenCV, BGR inside)."""
+    ok, data = cv2.imencode(".jpg", cv2.cvtColor(np.asarray(rgb, np.uint8), cv2.COLOR_RGB2BGR),
+                            [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    return data.tobytes()
 
 
 def write_tars(directory: Path, split: str, chunks: Sequence[Sequence[Sample]]) -> list[Path]:

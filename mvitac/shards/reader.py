@@ -40,9 +40,10 @@ _IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
 def decode_image(data: bytes) -> np.ndarray:
     """JPEG/PNG bytes → H×W×3 uint8 RGB.
 
-    JPEGs go through simplejpeg: libjpeg-turbo with the settings OpenCV uses, so the same pixels,
-    in about two thirds of OpenCV's time, and a truncated file is an error, not a gray-filled image.
-    PNGs, and any JPEG simplejpeg refuses, go through OpenCV."""
+    JPEGs go through simplejpeg: libjpeg-turbo with the settings OpenCV uses, so the same pixels
+    (a test compares them), about 10 % faster than ``cv2.imdecode`` on 640×480 frames (measured
+    interleaved), and a truncated file is an error, not a gray-filled image. PNGs, and any JPEG
+    simplejpeg refuses, go through OpenCV."""
     if data[:2] == JPEG_MAGIC:
         try:
             return simplejpeg.decode_jpeg(data, colorspace="RGB")
