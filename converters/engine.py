@@ -19,7 +19,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, pack_split, schema
+from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
 from mvitac.shards.manifest import retract_manifest, retracted_path, write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
@@ -27,6 +27,7 @@ from mvitac.shards.writer import STAGING
 
 from .errors import BadInputError, ConversionError
 from .options import ConvertOptions
+from .packing import pack_splits
 from .reporter import SILENT, Reporter
 
 Convert = Callable[[object, SkipLog, Callable[[int], None]], Iterable[Sample]]
@@ -251,18 +252,18 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     for set_name, spec in split_sets.items():
         _remove_dropped_splits(schema.shard_set_dir(dataset_dir, set_name), set(spec["splits"]),
                                part)
-    total = sum(len(e) for spec in split_sets.values() for e in spec["splits"].values())
-    with reporter.bar(total=total, desc="packing shards", unit="samples") as bar:
-        for set_name, spec in split_sets.items():
-            directory = schema.shard_set_dir(dataset_dir, set_name)
-            _remove_temporaries(directory, part, shards_only=True)
-            for split, entries in spec["splits"].items():
-                shards = pack_split(
-                    store, [(u, k) for u, k, _ in entries], directory, split, seed=opts.seed,
-                    max_count=opts.max_count, max_bytes=opts.max_bytes, part=part,
-                    previous=previous.get((set_name, split)), progress=bar.update)
-                add_split(manifest, set_name, split, shards, [e for *_, e in entries],
-                          disjoint=spec.get("disjoint", []))
+    jobs = [(set_name, split, entries) for set_name, spec in split_sets.items()
+            for split, entries in spec["splits"].items()]
+    for set_name in split_sets:
+        _remove_temporaries(schema.shard_set_dir(dataset_dir, set_name), part, shards_only=True)
+    with reporter.bar(total=sum(len(e) for *_, e in jobs), desc="packing shards",
+                      unit="samples") as bar:
+        packed = pack_splits(dataset_dir, store, jobs, seed=opts.seed, max_count=opts.max_count,
+                             max_bytes=opts.max_bytes, part=part, previous=previous,
+                             progress=bar.update)
+    for (set_name, split, entries), shards in zip(jobs, packed):
+        add_split(manifest, set_name, split, shards, [e for *_, e in entries],
+                  disjoint=split_sets[set_name].get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
     if opts.num_parts == 1:  # the card and indexes first: manifest.json is the commit record
         write_card(dataset_dir, manifest)

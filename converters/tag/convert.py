@@ -7,7 +7,6 @@ names are staged once, then every split set selects from the staged samples.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Iterator
 
@@ -21,6 +20,7 @@ from .. import engine
 from ..errors import ConversionError, OptionError
 from ..images import encode_jpeg_bgr, resize_short_side
 from ..options import ConvertOptions
+from ..packing import usable_cores
 from ..reporter import SILENT, Reporter
 from .by_video import RULE, assign_videos, profile_videos
 from .frames import TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files, read_pairs
@@ -135,8 +135,7 @@ def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict
 
 def decoder_threads(workers: int) -> int:
     """Decoder threads per worker process: workers x threads fill the usable cores, no more."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, (cores or 1) // workers)
+    return max(1, usable_cores() // workers)
 
 
 def video_jobs(inputs: TagInputs, videos: list[str], *, source: str,

@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -66,6 +68,7 @@ class FragmentStore:
         self.root = Path(dataset_dir) / name
         self._index_cache: dict[str, dict] = {}
         self._open: dict[str, object] = {}
+        self._lock = threading.Lock()
 
     @staticmethod
     def _safe(unit: str) -> str:
@@ -119,17 +122,19 @@ class FragmentStore:
     def keys(self, unit: str) -> list[str]:
         return list(self.index(unit)["offsets"])
 
-    def _handle(self, unit: str):
-        handle = self._open.get(unit)
-        if handle is None:
-            handle = self._open[unit] = open(self.tar_path(unit), "rb")
-        return handle
+    def _fd(self, unit: str) -> int:
+        # positional reads (os.pread) on one descriptor per fragment: threads packing different
+        # splits read the same fragment at once without sharing a file position
+        with self._lock:
+            handle = self._open.get(unit)
+            if handle is None:
+                handle = self._open[unit] = open(self.tar_path(unit), "rb")
+            return handle.fileno()
 
     def read(self, unit: str, key: str) -> Sample:
-        handle, fields = self._handle(unit), {}
+        fd, fields = self._fd(unit), {}
         for field, (offset, size) in self.index(unit)["offsets"][key].items():
-            handle.seek(offset)
-            fields[field] = handle.read(size)
+            fields[field] = os.pread(fd, size, offset)
         return Sample(key, fields)
 
     def read_block(self, unit: str, key: str) -> tuple[bytes, dict[str, tuple[int, int]]]:
@@ -139,17 +144,16 @@ class FragmentStore:
         offsets = self.index(unit)["offsets"][key]
         start = min(offset for offset, _ in offsets.values()) - HEADER
         end = max(offset + padded(size) for offset, size in offsets.values())
-        handle = self._handle(unit)
-        handle.seek(start)
-        block = handle.read(end - start)
+        block = os.pread(self._fd(unit), end - start, start)
         if len(block) != end - start:
             raise ValueError(f"staged fragment {self.tar_path(unit)} is shorter than its index")
         return block, {f: (offset - start, size) for f, (offset, size) in offsets.items()}
 
     def close(self) -> None:
-        for handle in self._open.values():
-            handle.close()
-        self._open.clear()
+        with self._lock:
+            for handle in self._open.values():
+                handle.close()
+            self._open.clear()
 
     def remove(self) -> None:
         self.close()
