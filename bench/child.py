@@ -80,18 +80,25 @@ def tree_rss(pid: int) -> int:
     return total
 
 
+CORES_ENV = "MVITAC_BENCH_CORES"
+
+
 def run_child(target: str, kwargs: dict, *, preload: tuple[str, ...] = (),
-              timeout: float | None = None, sample_every: float = 0.05) -> ChildRun:
+              timeout: float | None = None, sample_every: float = 0.05,
+              cores: int | None = None) -> ChildRun:
     """Run ``module:function(**kwargs)`` in a fresh interpreter and measure it. The modules in
     ``preload`` are imported before the clock starts (library import time is nobody's work).
-    The child's output goes to a log that is shown if it fails."""
+    With ``cores`` the child (and every process it starts) may run on that many of the usable
+    CPUs only, as on a smaller machine. The child's output goes to a log that is shown if it
+    fails."""
     with tempfile.TemporaryDirectory(prefix="mvitac-bench-") as tmp:
         result_path, log_path = Path(tmp) / "result.json", Path(tmp) / "log.txt"
         cmd = [sys.executable, "-m", "bench.child", target, json.dumps(kwargs),
                str(result_path), ",".join(preload)]
         with open(log_path, "wb") as log:
             proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
-                                    env={**os.environ, "TQDM_DISABLE": "1"})
+                                    env={**os.environ, "TQDM_DISABLE": "1",
+                                         CORES_ENV: str(cores or "")})
             peak, stop = [0], threading.Event()
 
             def sample() -> None:
@@ -117,6 +124,8 @@ def run_child(target: str, kwargs: dict, *, preload: tuple[str, ...] = (),
 
 
 def _child_main(target: str, kwargs_json: str, result_path: str, preload: str) -> None:
+    if os.environ.get(CORES_ENV):  # before any import starts a thread pool sized to the CPUs
+        os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:int(os.environ[CORES_ENV])])
     for module in filter(None, preload.split(",")):
         importlib.import_module(module)
     module_name, func_name = target.split(":")

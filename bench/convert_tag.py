@@ -12,6 +12,10 @@ B-frames): the real captures' GOP is unknown and what seeking gains depends on i
 - baseline: step 1 extracts every frame of both videos to JPEG files with OpenCV
   (``VideoCapture.read`` + ``imwrite``, as the authors' extraction script does); step 2 reads the
   frame files each official split file lists and packs them into one tar per split.
+- converter on 1 of the cores: the converter with 1 worker in a process tree restricted to one
+  CPU (its threads then share that core): against 2 workers on 2 cores, what adding a core and a
+  worker gains, which the 1 → 2 workers row cannot show where one worker's threads already
+  use more than one core.
 - floor (decode everything): ``grab`` every frame of both streams up to the last listed one,
   ``retrieve`` and JPEG-encode the listed ones; nothing written.
 - floor (decode what is needed): PyAV, per run of consecutive listed frames: seek to the keyframe
@@ -45,14 +49,17 @@ from .timing import interleaved, median
 QUALITY = 95
 GOP12 = "MPEG-4 GOP 12"
 GOALS = {"baseline": 6.0, "floor": 3.0, "needed": 0.8, "today": 1.0, "scaling": 1.6}
-PRELOAD = {"converter": ("mvitac.converters.cli",), "today": ("mvitac.converters.cli",), "baseline": ("cv2",),
+PRELOAD = {"converter": ("mvitac.converters.cli",), "today": ("mvitac.converters.cli",),
+           "one-core": ("mvitac.converters.cli",), "baseline": ("cv2",),
            "floor": ("cv2", "mvitac.converters.images"),
            "needed": ("av", "mvitac.converters.images")}
 LABELS = {"converter": "mvitac-convert tag (index + seek)",
           "today": "today's converter (sequential decode)",
           "baseline": "two-step baseline (extract all, pack)",
           "floor": "floor: decode everything, encode listed",
-          "needed": "floor: decode what is needed, encode listed"}
+          "needed": "floor: decode what is needed, encode listed",
+          "one-core": "mvitac-convert tag, on 1 of the cores"}
+CORES = {"one-core": 1}  # variants run on fewer CPUs than the machine has
 
 
 @dataclass
@@ -222,7 +229,7 @@ def run_needed(raw: str, splits: str, out: str, workers: int) -> dict:
 
 
 RUNNERS = {"converter": run_converter, "today": run_today, "baseline": run_baseline,
-           "floor": run_floor, "needed": run_needed}
+           "floor": run_floor, "needed": run_needed, "one-core": run_converter}
 
 
 # --- the benchmark -------------------------------------------------------------------------------
@@ -239,7 +246,8 @@ def _measure(encoding: str, size: TagSize, root: Path, repeats: int, density, ru
     made = "reused" if reused else f"written in {time.perf_counter() - started:.0f} s"
     raw, splits = generated / "touch_and_go", generated / "tag_splits"
     variants, values = {}, {}
-    jobs = [(kind, 1) for kind in RUNNERS] + [("converter", w) for w in size.workers if w > 1]
+    jobs = ([(kind, 1) for kind in RUNNERS if kind != "one-core" or len(size.workers) > 1]
+            + [("converter", w) for w in size.workers if w > 1])
     for kind, w in jobs:
         def once(r, kind=kind, w=w):
             # the previous repeat's output goes outside the timing: deleting it is not conversion
@@ -247,7 +255,7 @@ def _measure(encoding: str, size: TagSize, root: Path, repeats: int, density, ru
             result = run_child(f"bench.convert_tag:{RUNNERS[kind].__name__}",
                                {"raw": str(raw), "splits": str(splits),
                                 "out": str(root / f"out-{kind}"), "workers": w},
-                               preload=PRELOAD[kind])
+                               preload=PRELOAD[kind], cores=CORES.get(kind))
             values[(kind, w)] = result.value
             return result
         variants[(kind, w)] = once
@@ -285,6 +293,9 @@ def _targets(encoding: str, m: dict, workers: tuple[int, ...]) -> list[Target]:
     if len(workers) > 1:
         targets.append(Target(f"converter scaling 1 → {workers[-1]} workers{suffix}",
                               conv / s[("converter", workers[-1])], GOALS["scaling"]))
+        targets.append(Target(f"converter scaling with the cores: 1 worker on 1 core → "
+                              f"{workers[-1]} workers on {workers[-1]}{suffix}",
+                              s[("one-core", 1)] / s[("converter", workers[-1])], None))
     return targets
 
 
