@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 
 import pytest
 
@@ -62,4 +64,25 @@ def test_a_failing_split_fails_the_packing_and_leaves_no_partial_shard(tmp_path)
     store = FragmentStore(tmp_path / "staging")  # reads the damaged index
     with pytest.raises(ValueError, match="shorter than its index"):
         pack(store, tmp_path / "out", threads=3)
+    assert not [p for p in (tmp_path / "out").rglob("*") if p.name.startswith(TMP_PREFIX)]
+
+
+def test_ctrl_c_stops_every_packing_thread_after_its_current_shard(tmp_path):
+    """SIGINT reaches the main thread while the packers run: it raises KeyboardInterrupt there,
+    and every thread ends after the shard it is writing (no temporary file is left) instead of
+    packing its split to the end."""
+    store = staged(tmp_path)
+    calls = []
+
+    def progress(n):
+        calls.append(n)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        pack_splits(tmp_path / "out", store, jobs(store), seed=0, max_count=1, max_bytes=1 << 30,
+                    part=None, previous={}, progress=progress, threads=3)
+    total_shards = 3 * 36  # one sample per shard
+    assert len(calls) < total_shards / 2
+    assert len(list((tmp_path / "out").rglob("*.tar"))) < total_shards / 2
     assert not [p for p in (tmp_path / "out").rglob("*") if p.name.startswith(TMP_PREFIX)]
