@@ -350,3 +350,50 @@ def test_a_full_disk_names_the_tar_and_leaves_nothing(tmp_path, monkeypatch, whe
                 tw.write(sample)
     assert error.value.errno == errno.ENOSPC and error.value.filename == str(path)
     assert list(tmp_path.iterdir()) == []
+
+
+class _Recorder:
+    """An opener whose streams log when they are opened and closed (it keeps every stream, so
+    that none is closed by the garbage collector instead)."""
+
+    def __init__(self, fail: set[str] = frozenset()):
+        self.log, self.fail, self.streams = [], fail, []
+
+    def __call__(self, url: str):
+        if url in self.fail:
+            raise OSError(f"cannot open {url}")
+        self.log.append(f"open {url}")
+        recorder = self
+
+        class Stream(io.BytesIO):
+            def close(self):
+                recorder.log.append(f"close {url}")
+                super().close()
+
+        self.streams.append(Stream(url.encode()))
+        return self.streams[-1]
+
+
+def test_open_ahead_opens_the_next_shard_before_handing_on_this_one():
+    from mvitac.shards.reader import open_ahead
+
+    opener = _Recorder()
+    for shard in open_ahead(({"url": u} for u in "abc"), open_url=opener):
+        opener.log.append(f"read {shard['url']} {shard['stream'].read().decode()}")
+    assert opener.log == ["open a", "open b", "read a a", "open c", "read b b", "read c c"]
+
+
+def test_open_ahead_raises_an_opening_error_in_its_turn_and_closes_what_it_opened_ahead():
+    from mvitac.shards.reader import open_ahead
+
+    opener = _Recorder(fail={"b"})
+    shards = open_ahead(({"url": u} for u in "abc"), open_url=opener)
+    assert next(shards)["url"] == "a"  # b failed to open already, but a comes first
+    with pytest.raises(OSError) as raised:
+        next(shards)
+    assert raised.value.args[-1] == "b"
+    opener = _Recorder()
+    shards = open_ahead(({"url": u} for u in "abc"), open_url=opener)
+    next(shards)
+    shards.close()  # the consumer stops early: b, opened ahead, is closed
+    assert opener.log == ["open a", "open b", "close b"]

@@ -14,7 +14,7 @@ import os
 import random
 import tarfile
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -216,6 +216,42 @@ class _SampleShuffle:
         return wds.shuffle(self.bufsize, self.initial, rng=rng)(src)
 
 
+def open_ahead(shards: Iterable[dict], open_url: Callable | None = None) -> Iterator[dict]:
+    """webdataset's ``url_opener``, one shard ahead: shard k+1 is opened before shard k is handed
+    on, so that while shard k is read the next one's request is already under way (over HTTP or
+    an object store its time to first byte passes meanwhile; a local file is only opened early).
+    An opening error is raised in its shard's turn, naming the URL; the shard opened ahead is
+    closed when the consumer stops early."""
+    if open_url is None:
+        from webdataset.gopen import gopen as open_url
+
+    def opened(shard: dict):
+        try:
+            return dict(shard, stream=open_url(shard["url"])), None
+        except Exception as error:  # raised again in this shard's turn, below
+            return shard, error
+
+    pending = None
+    try:
+        for shard in shards:
+            current, pending = pending, opened(shard)
+            if current is not None:
+                yield _handed_on(*current)
+        if pending is not None:
+            current, pending = pending, None
+            yield _handed_on(*current)
+    finally:
+        if pending is not None and "stream" in pending[0]:
+            pending[0]["stream"].close()
+
+
+def _handed_on(shard: dict, error: Exception | None) -> dict:
+    if error is not None:
+        error.args = (*error.args, shard["url"])
+        raise error
+    return shard
+
+
 def shard_pipeline(
     urls: str | Iterable[str],
     *,
@@ -257,7 +293,10 @@ def shard_pipeline(
         if split_by_node:
             stages.append(wds.split_by_node)
         stages.append(wds.split_by_worker)
-    stages.append(wds.tarfile_to_samples())
+    from webdataset.tariterators import group_by_keys, tar_file_expander
+
+    stages += [wds.pipelinefilter(open_ahead)(), wds.pipelinefilter(tar_file_expander)(),
+               wds.pipelinefilter(group_by_keys)()]  # = wds.tarfile_to_samples(), opening ahead
     if shuffle_buffer:
         stages.append(_SampleShuffle(shuffle_buffer, min(shuffle_buffer, 100), seed, worker_seed))
     stages.append(wds.map(lambda s: decode_sample(s, fields)))
