@@ -10,24 +10,23 @@ from pathlib import Path
 from . import REPO
 
 
-def cpu_model() -> str:
+def _proc_value(path: str, key: str) -> str | None:
+    """The value of the first ``key: value`` line of a /proc file; None without /proc (not
+    Linux) or without that line."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:  # no /proc (not Linux): the platform module's guess below
-        pass
-    return platform.processor() or "unknown CPU"
+        lines = Path(path).read_text().splitlines()
+    except OSError:
+        return None
+    return next((line.split(":", 1)[1].strip() for line in lines if line.startswith(key)), None)
+
+
+def cpu_model() -> str:
+    return _proc_value("/proc/cpuinfo", "model name") or platform.processor() or "unknown CPU"
 
 
 def memory_total() -> str:
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal:"):
-                return f"{int(line.split()[1]) / (1 << 20):.1f} GiB"
-    except OSError:  # no /proc (not Linux)
-        pass
-    return "unknown"
+    kib = _proc_value("/proc/meminfo", "MemTotal:")  # "24576000 kB"
+    return f"{int(kib.split()[0]) / (1 << 20):.1f} GiB" if kib else "unknown"
 
 
 def git_revision() -> str:

@@ -22,6 +22,8 @@ import av
 import cv2
 import numpy as np
 
+from mvitac.shards.reader import JPEG_MAGIC
+
 from .packet_index import IndexUnavailable, StreamIndex, build_index
 from .seek_reader import StreamReader
 
@@ -176,7 +178,7 @@ def _reason_past_index(frame: int, indexes: list[StreamIndex]) -> str:
 
 def _is_jpeg(data: bytes) -> bool:
     """Starts like a JPEG and decodes (at 1/8 scale: cheap)."""
-    if data[:2] != b"\xff\xd8":
+    if data[:2] != JPEG_MAGIC:
         return False
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_8)
     return image is not None
