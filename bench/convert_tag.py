@@ -21,9 +21,12 @@ B-frames): the real captures' GOP is unknown and what seeking gains depends on i
 - floor (decode what is needed): PyAV, per run of consecutive listed frames: seek to the keyframe
   at or before it, decode to its last frame, JPEG-encode the listed frames; nothing written.
 
-All encode with OpenCV at quality 95 (the converter's default); both floors call the converter's
-own encoder (``mvitac.converters.images.encode_jpeg_bgr``), so that a floor is the work the
-converter cannot avoid.
+All encode at quality 95 (the converter's default) with the converter's own encoder, each from
+what its decoder gives: the decode-everything floor, like today's converter, has OpenCV's BGR
+arrays (``mvitac.converters.images.encode_jpeg_bgr``); the needed-frames floor, like the
+converter, has PyAV's pictures, which it encodes from their 4:2:0 planes
+(``mvitac.converters.tag.pictures.PictureEncoder``) and decodes with the converter's decoder
+threads (``seek_reader.frame_threads``). A note says what the encoder route alone is worth.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ GOALS = {"baseline": 6.0, "floor": 3.0, "needed": 0.8, "today": 1.0, "scaling": 
 PRELOAD = {"converter": ("mvitac.converters.cli",), "today": ("mvitac.converters.cli",),
            "one-core": ("mvitac.converters.cli",), "baseline": ("cv2",),
            "floor": ("cv2", "mvitac.converters.images"),
-           "needed": ("av", "mvitac.converters.images")}
+           "needed": ("av", "mvitac.converters.tag.pictures")}
 LABELS = {"converter": "mvitac-convert tag (index + seek)",
           "today": "today's converter (sequential decode)",
           "baseline": "two-step baseline (extract all, pack)",
@@ -184,7 +187,10 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
     """Seek to the keyframe at or before each run, decode to its end, encode the run's frames."""
     import av
 
-    from mvitac.converters.images import encode_jpeg_bgr
+    from mvitac.converters.tag.pictures import PictureEncoder
+    from mvitac.converters.tag.seek_reader import frame_threads
+
+    encoder = PictureEncoder(None, QUALITY)
 
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
@@ -192,8 +198,10 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
         pts = sorted(p[0] for p in packets)
         keys = sorted((p[0], p[1]) for p in packets if p[2])
         ctx = stream.codec_context
-        ctx.thread_type, ctx.thread_count = "AUTO", threads
-        stats = {"decoded": 0, "encoded": 0}
+        ctx.thread_count = frame_threads(threads)  # as the converter's reader decodes
+        if ctx.thread_count > 1:
+            ctx.thread_type = "AUTO"
+        stats = {"decoded": 0, "encoded": 0, "encode_s": 0.0}
         for run in _runs(wanted):
             first, last = pts[run[0]], pts[run[-1]]
             key_dts = max((k for k in keys if k[0] <= first), default=keys[0])[1]
@@ -203,8 +211,9 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
                 stats["decoded"] += 1
                 if frame.pts in todo:
                     todo.discard(frame.pts)
-                    bgr = frame.to_ndarray(format="bgr24")  # as the converter converts
-                    encode_jpeg_bgr(bgr, QUALITY)
+                    started = time.perf_counter()
+                    encoder.picture(frame)  # as the converter encodes a picture
+                    stats["encode_s"] += time.perf_counter() - started
                     stats["encoded"] += 1
                 if not todo or frame.pts > last:
                     break
@@ -219,7 +228,7 @@ def run_floor(raw: str, splits: str, out: str, workers: int) -> dict:
 
 def run_needed(raw: str, splits: str, out: str, workers: int) -> dict:
     threads = max(1, len(os.sched_getaffinity(0)) // workers)
-    total = {"decoded": 0, "encoded": 0}
+    total = {"decoded": 0, "encoded": 0, "encode_s": 0.0}
     for video, frames in sorted(listed_frames(Path(splits)).items()):
         for name in ("video.mp4", "gelsight.mp4"):
             for k, v in _needed_stream(Path(raw) / "dataset" / video / name, sorted(frames),
@@ -363,6 +372,16 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
             f"{encode_ms:.2f} ms; {100 * share:.1f} % of the pairs are listed, so even a "
             "converter that decoded only the listed frames and did nothing else could be at most "
             f"{bound:.2f}× faster than this floor (encoding the listed frames is work both do).")
+        planes_ms = 1000 * needed["encode_s"] / needed["encoded"]
+        floor_s = m["seconds"][("floor", 1)]
+        as_converter = floor_s - floor["encode_s"] + floor["encoded_images"] * planes_ms / 1000
+        notes.append(
+            f"{encoding}, the encoder route: the converter encodes PyAV's pictures from their "
+            f"4:2:0 planes, {planes_ms:.2f} ms an image (the needed-frames floor, timed inside), "
+            f"where OpenCV's BGR frames cost the decode-everything floor {encode_ms / 2:.2f} ms; "
+            f"with the converter's route that floor would take about {as_converter:.2f} s, and the "
+            f"converter would be {as_converter / m['seconds'][('converter', 1)]:.2f}× faster "
+            "than it.")
         notes.append(
             f"{encoding}: the converter read every video with {', '.join(readers)} (today's: "
             f"{', '.join(today)}); the needed-frames floor decoded {needed['decoded']:,} frames "

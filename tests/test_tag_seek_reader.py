@@ -16,10 +16,10 @@ from click.testing import CliRunner
 from mvitac.converters.tag import frames as tag_frames
 from mvitac.converters.tag.cli import tag_command
 from mvitac.converters.tag.packet_index import IndexUnavailable, build_index
+from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder
 from mvitac.converters.tag.seek_reader import StreamReader, plan
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import REFERENCE, SPLIT_OF_FILE, faststart_truncated, jpeg_rgb, read_shards
-from tiny_shards import jpeg  # what the converter stores for a frame at quality 95
 from video_helpers import decode_sequential, read_number, write_video
 
 
@@ -35,9 +35,10 @@ STREAMS = {  # keyword arguments of write_video per kind of stream
 }
 
 
-def _tolerant_decode(path: Path) -> dict[int, np.ndarray]:
+def _tolerant_decode(path: Path, store=None) -> dict[int, np.ndarray]:
     """Sequential decode of every packet, skipping packets that fail and frames flagged corrupt;
-    frame number = rank of the pts among all packets, as counted here from the demuxer."""
+    frame number = rank of the pts among all packets, as counted here from the demuxer. Values:
+    RGB arrays, or ``store(picture)``."""
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         pts = sorted(p.pts for p in container.demux(stream) if p.pts is not None)
@@ -49,8 +50,8 @@ def _tolerant_decode(path: Path) -> dict[int, np.ndarray]:
                 pictures = packet.decode()
             except av.FFmpegError:
                 continue
-            out.update({rank[f.pts]: f.to_ndarray(format="rgb24") for f in pictures
-                        if not f.is_corrupt})
+            out.update({rank[f.pts]: store(f) if store else f.to_ndarray(format="rgb24")
+                        for f in pictures if not f.is_corrupt})
     return out
 
 
@@ -67,7 +68,7 @@ def test_index_numbers_frames_as_sequential_decoding_and_seeking_is_exact(kind, 
     assert index.frames == index.header_frames == FRAMES
     # runs of the real shape (a few frames, long gaps), one over a GOP boundary, and the last
     wanted = sorted({f for f in range(FRAMES) if f % 47 < 6} | {28, 29, 30, 31, FRAMES - 1})
-    reader = StreamReader(path, index, threads=2)
+    reader = StreamReader(path, index, cores=4)  # 2 frame threads per stream
     # converted later, in another thread, as the converter does: a decoded picture must keep its
     # pixels while the decoder goes on
     with ThreadPoolExecutor(2) as pool:
@@ -88,7 +89,7 @@ def test_an_edit_list_cuts_frames_off_the_numbering_as_decoding_does(tmp_path):
     index = build_index(path)
     assert (index.frames, index.discarded, index.header_frames) == (115, 5, 120)
     wanted = [0, 1, 2, 40, 41, 114]
-    reader = StreamReader(path, index, threads=1)
+    reader = StreamReader(path, index, cores=1)
     got = dict(reader.read(wanted, to_rgb))
     reader.close()
     for f in wanted:
@@ -245,7 +246,7 @@ def test_every_converted_frame_is_its_frame_exactly(h264_tree, converted):
     cut = _tolerant_decode(raw / "dataset" / ids[4] / "video.mp4")
     cut_frames = len(cut)
     assert 0 < cut_frames < FRAMES and sorted(cut) == list(range(cut_frames))
-    references = {}
+    references, stored = {}, PictureEncoder(None, 95)
     seen = set()
     for split in SPLIT_OF_FILE.values():
         for key, fields in read_shards(dataset, "official", split).items():
@@ -261,8 +262,9 @@ def test_every_converted_frame_is_its_frame_exactly(h264_tree, converted):
                 if VIDEO_KINDS[k][2] == "raw_h264":
                     continue  # decoded by OpenCV (the fallback), checked by number only
                 path = raw / "dataset" / vid / stream
-                reference = references.setdefault(path, _tolerant_decode(path))
-                assert fields[field] == jpeg(reference[frame]), (key, field)
+                # the sequential decode's picture, encoded as the converter encodes a picture
+                reference = references.setdefault(path, _tolerant_decode(path, stored.picture))
+                assert fields[field] == reference[frame], (key, field)
     expected = {(ids[k], f) for k in range(6) for f in listed
                 if _expected_reason(k, f, cut_frames) is None}
     assert seen == expected
@@ -293,8 +295,23 @@ def test_manifest_records_the_reader_and_the_threads(h264_tree, converted):
         else tag_frames.READER_INDEXED for k, v in enumerate(ids)}
     fallback = videos[ids[5]]["streams"]
     assert "timestamp" in fallback["index_unavailable"]
+    # PyAV's yuv420p pictures are encoded from their planes, OpenCV's frames from BGR: every
+    # image of a stored sample once (and in the damaged video, frames encoded before the damage
+    # that costs them was found)
+    dataset = converted[0]
+    stored = {(json.loads(f["json"])["video_id"], json.loads(f["json"])["frame"])
+              for split in SPLIT_OF_FILE.values()
+              for f in read_shards(dataset, "official", split).values()}
+    for k, v in enumerate(ids):
+        route = FROM_BGR if VIDEO_KINDS[k][2] == "raw_h264" else FROM_PLANES
+        images = 2 * sum(1 for vid, _ in stored if vid == v)
+        assert set(videos[v]["jpeg_encoded_from"]) == {route}, k
+        encoded = videos[v]["jpeg_encoded_from"][route]
+        assert encoded > images if k == 3 else encoded == images, k
     indexed = videos[ids[0]]["streams"]
-    assert indexed["decoder_threads"] * 2 <= max(2, len(__import__("os").sched_getaffinity(0)))
+    cores = len(__import__("os").sched_getaffinity(0))  # --workers 2: each has half of them
+    assert indexed["encoder_threads"] == max(1, cores // 2)
+    assert indexed["decoder_threads"] * 2 <= max(2, indexed["encoder_threads"])
     # frame 0..299 of GOP 250: the listed runs after frame 250 start from the second keyframe
     assert indexed["decoding"]["vision"]["decoded_packets"] <= FRAMES
     assert videos[ids[1]]["streams"]["tactile_frames"] == 250
@@ -337,7 +354,7 @@ def test_open_gop_leading_b_frames_decode_from_the_gop_before(tmp_path):
     assert shown_before_key, "the encoder wrote no leading B-frame: the test would prove nothing"
     # each such frame alone (a segment of one), then with its neighbours
     for wanted in ([f] for f in shown_before_key):
-        reader = StreamReader(path, index, threads=1)
+        reader = StreamReader(path, index, cores=1)
         got = dict(reader.read(wanted, to_rgb))
         reader.close()
         assert read_number(got[wanted[0]]) == wanted[0]
@@ -349,7 +366,7 @@ def test_a_seek_that_lands_past_the_keyframe_retries_from_the_start(tmp_path):
     write_video(path, 120, gop=30, bframes=2)
     sequential = decode_sequential(path)
     index = build_index(path)
-    reader = StreamReader(path, index, threads=1)
+    reader = StreamReader(path, index, cores=1)
 
     class Overshooting:  # as a demuxer with a coarse index might: it lands a keyframe later
         def __init__(self, container):

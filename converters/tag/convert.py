@@ -18,7 +18,6 @@ from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 
 from .. import engine
 from ..errors import ConversionError, OptionError
-from ..images import encode_jpeg_bgr, resize_short_side
 from ..options import ConvertOptions
 from ..packing import usable_cores
 from ..reporter import SILENT, Reporter
@@ -26,6 +25,7 @@ from .by_video import RULE, assign_videos, profile_videos
 from .frames import TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files, read_pairs
 from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
+from .pictures import PictureEncoder
 
 DATASET = "tag"
 SOURCES = ("auto", "video", "frames")
@@ -79,30 +79,30 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
         ticked += n
         tick(n)
 
-    def encode_bgr(bgr) -> bytes:
-        return encode_jpeg_bgr(resize_short_side(bgr, resize), quality)
-
+    encoder = PictureEncoder(resize, quality)
     if source == "frames":
         lacking: dict[int, str] = {}
         lack = (lambda f, reason: lacking.__setitem__(f, reason)) if fallback else skip
         for frame, vision, tactile in read_frame_files(video_dir, wanted, lack, count):
             if resize is not None:  # re-encoding only when asked to change the pixels
-                vision, tactile = (encode_bgr(_decode_bgr(b)) for b in (vision, tactile))
+                vision, tactile = (encoder.bgr(_decode_bgr(b)) for b in (vision, tactile))
             yield _sample(video_id, frame, vision, tactile, metas[frame])
         if lacking:
             yield from _frames_from_video(video_id, video_dir, lacking, metas, skip, skips.extra,
-                                          encode_bgr, payload.get("threads", 1))
+                                          encoder, payload.get("cores", 1))
     else:
         facts: dict = {}
         skips.extra["streams"] = facts
-        for frame, vision, tactile in read_pairs(video_dir, wanted, skip, count, facts, encode_bgr,
-                                                 payload.get("threads", 1)):
+        for frame, vision, tactile in read_pairs(video_dir, wanted, skip, count, facts, encoder,
+                                                 payload.get("cores", 1)):
             yield _sample(video_id, frame, vision, tactile, metas[frame])
+    if encoder.routes:
+        skips.extra["jpeg_encoded_from"] = dict(sorted(encoder.routes.items()))
     tick(max(0, wanted[-1] + 1 - ticked))  # frames a broken video never reached
 
 
 def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], metas: dict,
-                       skip, extra: dict, encode_bgr, threads: int) -> Iterator:
+                       skip, extra: dict, encoder: PictureEncoder, cores: int) -> Iterator:
     """``--source auto``: frames missing (or corrupt) in the extracted folders are decoded from
     the video's mp4 files instead of being lost; a frame the mp4 lacks too is skipped with the
     folder's reason."""
@@ -115,7 +115,7 @@ def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], 
     from_video = []
     for frame, vision, tactile in read_pairs(video_dir, sorted(lacking),
                                              lambda f, _: skip(f, lacking[f]), lambda n: None,
-                                             facts, encode_bgr, threads):
+                                             facts, encoder, cores):
         from_video.append(frame)
         yield _sample(video_id, frame, vision, tactile, metas[frame])
     extra["frames_from_video"] = from_video
@@ -133,17 +133,18 @@ def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict
 # --- the whole conversion ----------------------------------------------------------------------
 
 
-def decoder_threads(workers: int) -> int:
-    """Decoder threads per worker process: workers x threads fill the usable cores, no more."""
+def worker_cores(workers: int) -> int:
+    """Each worker process's share of the usable cores (at least 1): its threads (decoders,
+    encoder pool) are sized to it, so workers x share fill the cores, no more."""
     return max(1, usable_cores() // workers)
 
 
 def video_jobs(inputs: TagInputs, videos: list[str], *, source: str,
                opts: ConvertOptions) -> list[tuple[str, dict]]:
     by_video = inputs.frames_by_video()
-    threads = decoder_threads(opts.workers)
+    cores = worker_cores(opts.workers)
     return [(v, {"video_id": v, "dir": str(inputs.raw_root / DATASET_DIR / v), "source": source,
-                 "resize": opts.resize, "quality": opts.quality, "threads": threads,
+                 "resize": opts.resize, "quality": opts.quality, "cores": cores,
                  "metas": [frame_meta(f, inputs.names) for f in by_video[v]]})
             for v in videos]
 
@@ -215,7 +216,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         split_sets["by_video"] = {"disjoint": [["train", "test"]],
                                   "splits": _by_video_splits(assignment, staged, skips)}
         report["by_video"] = used
-    facts = ("source", "streams", "frames_from_video")
+    facts = ("source", "streams", "frames_from_video", "jpeg_encoded_from")
     report["videos"] = {v: {k: extras[v].get(k) for k in facts} for v in videos}
     for v in videos:  # which reader decoded the video (None: it came from the frame folders)
         report["videos"][v]["reader"] = (extras[v].get("streams") or {}).get("reader")

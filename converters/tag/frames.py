@@ -25,14 +25,14 @@ import numpy as np
 from mvitac.shards.reader import JPEG_MAGIC
 
 from .packet_index import IndexUnavailable, StreamIndex, build_index
-from .seek_reader import StreamReader
+from .pictures import PictureEncoder
+from .seek_reader import StreamReader, frame_threads
 
 VISION_VIDEO, TACTILE_VIDEO = "video.mp4", "gelsight.mp4"
 VISION_FRAMES, TACTILE_FRAMES = "video_frame", "gelsight_frame"
 
 Skip = Callable[[int, str], None]
 Tick = Callable[[int], None]
-Convert = Callable[[np.ndarray], bytes]  # BGR array (as decoders give it) -> what a sample stores
 
 READER_INDEXED = "index+seek (PyAV)"
 READER_SEQUENTIAL = "sequential (OpenCV)"
@@ -110,9 +110,10 @@ def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: T
 
 
 def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, facts: dict,
-               convert: Convert, threads: int = 1) -> Iterator[tuple[int, bytes, bytes]]:
-    """Yield ``(frame, convert(vision BGR), convert(tactile BGR))`` for the ``wanted`` frames
-    (sorted, distinct); ``facts`` records which reader read the video and what it found."""
+               encoder: PictureEncoder, cores: int = 1) -> Iterator[tuple[int, bytes, bytes]]:
+    """Yield ``(frame, vision JPEG, tactile JPEG)`` for the ``wanted`` frames (sorted, distinct),
+    encoded by ``encoder`` on this worker's ``cores``; ``facts`` records which reader read the
+    video and what it found."""
     paths = [video_dir / VISION_VIDEO, video_dir / TACTILE_VIDEO]
     indexes, why = None, "FORCE_SEQUENTIAL" if FORCE_SEQUENTIAL else None
     if all(p.is_file() for p in paths) and not FORCE_SEQUENTIAL:
@@ -125,25 +126,26 @@ def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, f
         if why:
             facts["index_unavailable"] = why
         for frame, vision, tactile in read_video_pairs(video_dir, wanted, skip, tick, facts):
-            yield frame, convert(vision), convert(tactile)
+            yield frame, encoder.bgr(vision), encoder.bgr(tactile)
         return
     facts.update(reader=READER_INDEXED, vision_frames=indexes[0].frames,
-                 tactile_frames=indexes[1].frames, decoder_threads=threads,
+                 tactile_frames=indexes[1].frames, decoder_threads=frame_threads(cores),
+                 encoder_threads=cores,
                  index={"vision": indexes[0].facts(), "tactile": indexes[1].facts()})
-    yield from _indexed_pairs(paths, indexes, list(wanted), skip, tick, facts, convert, threads)
+    yield from _indexed_pairs(paths, indexes, list(wanted), skip, tick, facts, encoder, cores)
 
 
 def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[int], skip: Skip,
-                   tick: Tick, facts: dict, convert: Convert, threads: int) -> Iterator:
-    """Pairs from the seeking readers; the listed frames are converted to BGR arrays (swscale)
-    and encoded by ``threads`` threads while decoding goes on (both release the GIL), in order."""
+                   tick: Tick, facts: dict, encoder: PictureEncoder, cores: int) -> Iterator:
+    """Pairs from the seeking readers; the listed frames are encoded (``pictures``) by a pool of
+    ``cores`` threads while decoding goes on (decoders and encoders release the GIL), in order."""
     paired = min(ix.frames for ix in indexes)
     decodable = [f for f in wanted if f < paired]
-    readers = [StreamReader(p, ix, threads) for p, ix in zip(paths, indexes)]
+    readers = [StreamReader(p, ix, cores) for p, ix in zip(paths, indexes)]
     previous = -1
     try:
-        with ThreadPoolExecutor(max(1, threads)) as pool:
-            encode = functools.partial(pool.submit, _convert_picture, convert)
+        with ThreadPoolExecutor(max(1, cores)) as pool:
+            encode = functools.partial(pool.submit, encoder.picture)
             streams = [r.read(decodable, encode) for r in readers]
             for (frame, vision), (_, tactile) in zip(*streams):
                 tick(frame - previous)
@@ -158,12 +160,6 @@ def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[i
             r.close()
     for frame in wanted[len(decodable):]:
         skip(frame, _reason_past_index(frame, indexes))
-
-
-def _convert_picture(convert: Convert, picture: av.VideoFrame) -> bytes:
-    # bgr24 straight from the decoder's frame: the same pixels as OpenCV's VideoCapture gives,
-    # and no colour swap before OpenCV's encoder
-    return convert(picture.to_ndarray(format="bgr24"))
 
 
 def _reason_past_index(frame: int, indexes: list[StreamIndex]) -> str:

@@ -75,18 +75,29 @@ def _decode(ctx, packet) -> list:
         return []
 
 
+def frame_threads(cores: int) -> int:
+    """FFmpeg frame threads for one of a worker's two stream decoders, given the worker's cores.
+    Frame threads refill after every seek, so on a segment of a few dozen frames they cost more
+    than they give where the cores are few: with one worker on 2 cores, single-threaded decoders
+    (the encoder pool using the cores) converted 9–20 % faster than 2 frame threads per stream
+    (interleaved A/B, MPEG-4 GOP 12, H.264 GOP 30 and 250). Beyond 2 cores, not measured, each
+    stream gets half of them."""
+    return 1 if cores <= 2 else cores // 2
+
+
 class StreamReader:
     """One open stream; ``read(wanted, convert)`` yields ``(frame, convert(picture) or None)``
     where ``picture`` is the decoded ``av.VideoFrame`` (``convert`` may hand it to a thread: a
     frame keeps its own buffers while the decoder goes on)."""
 
-    def __init__(self, path: Path, index: StreamIndex, threads: int):
+    def __init__(self, path: Path, index: StreamIndex, cores: int):
         self.index = index
         self.container = av.open(str(path))
         self.stream = self.container.streams.video[0]
         ctx = self.stream.codec_context
-        ctx.thread_type = "AUTO"  # frame threads: the speed of sequential decoding
-        ctx.thread_count = max(1, threads)
+        ctx.thread_count = frame_threads(cores)
+        if ctx.thread_count > 1:
+            ctx.thread_type = "AUTO"
         self.stats = {"segments": 0, "decoded_packets": 0, "seeks_from_start": 0}
 
     def close(self) -> None:

@@ -1,0 +1,88 @@
+"""Decoded video pictures → the JPEG bytes a sample stores.
+
+A JPEG (JFIF) holds full-range BT.601 YCbCr, usually with 4:2:0 chroma: the same planes a 4:2:0
+video decoder gives, up to the range. So a BT.601 4:2:0 picture is encoded from its own planes
+(a range-expanding lookup, no colour conversion), which is cheaper than converting to BGR and
+letting the JPEG encoder convert back, and keeps the chroma samples as decoded instead of
+upsampling and averaging them again. Any other picture (another matrix, subsampling or depth)
+goes through BGR, where swscale applies its own matrix and range.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+
+import av
+import cv2
+import numpy as np
+import simplejpeg
+
+from ..images import encode_jpeg_bgr, resize_short_side
+
+FROM_PLANES, FROM_BGR = "yuv420 planes", "bgr"
+
+_FULL_RANGE_FORMATS = {"yuvj420p"}
+_PLANE_FORMATS = {"yuv420p"} | _FULL_RANGE_FORMATS
+# FFmpeg's AVColorSpace tags whose matrix is JPEG's (BT.601): "unspecified" (2), which swscale
+# converts as BT.601 too, BT.470BG (5) and SMPTE 170M (6)
+_BT601 = {2, 5, 6}
+_JPEG_RANGE = 2  # AVCOL_RANGE_JPEG: the picture is full range already
+
+# limited ("MPEG", Y 16–235, C 16–240) → full range, rounded, as JFIF's YCbCr wants it
+_LUMA_TO_FULL = np.clip(np.round((np.arange(256) - 16) * 255 / 219), 0, 255).astype(np.uint8)
+_CHROMA_TO_FULL = np.clip(np.round((np.arange(256) - 128) * 255 / 224 + 128), 0, 255
+                          ).astype(np.uint8)
+
+
+def _planes(picture: av.VideoFrame) -> list[np.ndarray]:
+    """Views of a planar picture's planes, without their row padding."""
+    return [np.frombuffer(p, np.uint8).reshape(p.height, p.line_size)[:, :p.width]
+            for p in picture.planes]
+
+
+def full_range_planes(picture: av.VideoFrame) -> list[np.ndarray] | None:
+    """Full-range BT.601 Y, Cb, Cr planes of a 4:2:0 picture, or None when it is not one."""
+    if picture.format.name not in _PLANE_FORMATS or picture.colorspace not in _BT601:
+        return None
+    y, u, v = _planes(picture)
+    if picture.format.name in _FULL_RANGE_FORMATS or picture.color_range == _JPEG_RANGE:
+        return [y, u, v]
+    return [cv2.LUT(y, _LUMA_TO_FULL), cv2.LUT(u, _CHROMA_TO_FULL), cv2.LUT(v, _CHROMA_TO_FULL)]
+
+
+def _resize_planes(planes: list[np.ndarray], short: int | None) -> list[np.ndarray]:
+    y, u, v = planes
+    y2 = resize_short_side(y, short)
+    if y2 is y:
+        return planes
+    h, w = y2.shape
+    chroma = ((w + 1) // 2, (h + 1) // 2)
+    return [y2] + [cv2.resize(c, chroma, interpolation=cv2.INTER_AREA) for c in (u, v)]
+
+
+class PictureEncoder:
+    """Encodes decoded frames (from several threads) and counts which route each took."""
+
+    def __init__(self, resize: int | None, quality: int):
+        self.resize, self.quality = resize, quality
+        self.routes: Counter = Counter()
+        self._lock = threading.Lock()
+
+    def bgr(self, image: np.ndarray) -> bytes:
+        """A BGR array (OpenCV's decoders) → JPEG."""
+        self._count(FROM_BGR)
+        return encode_jpeg_bgr(resize_short_side(image, self.resize), self.quality)
+
+    def picture(self, picture: av.VideoFrame) -> bytes:
+        """A PyAV frame → JPEG, from its planes where it has JPEG's own."""
+        planes = full_range_planes(picture)
+        if planes is None:
+            return self.bgr(picture.to_ndarray(format="bgr24"))
+        self._count(FROM_PLANES)
+        y, u, v = _resize_planes(planes, self.resize)
+        return simplejpeg.encode_jpeg_yuv_planes(y, u, v, quality=self.quality)
+
+    def _count(self, route: str) -> None:
+        with self._lock:
+            self.routes[route] += 1

@@ -1,0 +1,90 @@
+"""Decoded pictures → JPEG (``converters.tag.pictures``): the colours come back as the source had
+them whichever route a picture takes (its own 4:2:0 planes, or BGR through swscale)."""
+
+from __future__ import annotations
+
+import av
+import numpy as np
+import pytest
+import simplejpeg
+
+from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder
+
+# flat patches of known colours, 16 px wide, so that the 4:2:0 chroma of a patch's interior is
+# its own colour: black and white test the range, the primaries the matrix
+COLOURS = [(0, 0, 0), (255, 255, 255), (200, 30, 60), (30, 200, 60), (40, 60, 220), (128, 128, 128)]
+
+
+def patches(width: int = 16 * len(COLOURS), height: int = 48) -> np.ndarray:
+    rgb = np.zeros((height, width, 3), np.uint8)
+    for i, colour in enumerate(COLOURS):
+        rgb[:, 16 * i:16 * (i + 1)] = colour
+    return rgb
+
+
+def picture(rgb: np.ndarray, **reformat) -> av.VideoFrame:
+    """What a decoder hands over: the RGB source converted (swscale) to a video format."""
+    return av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(**reformat)
+
+
+def interiors(rgb: np.ndarray) -> np.ndarray:
+    """Mean colour of each patch away from its edges (JPEG blocks and chroma blur them)."""
+    return np.array([rgb[8:-8, 16 * i + 4:16 * (i + 1) - 4].reshape(-1, 3).mean(axis=0)
+                     for i in range(len(COLOURS))])
+
+
+FORMATS = {  # name: (reformat arguments, route the encoder should take)
+    "yuv420p limited": (dict(format="yuv420p"), FROM_PLANES),
+    "yuvj420p": (dict(format="yuvj420p"), FROM_PLANES),
+    "yuv420p tagged full range": (dict(format="yuv420p", dst_color_range="JPEG"), FROM_PLANES),
+    "yuv420p BT.709": (dict(format="yuv420p", dst_colorspace="ITU709"), FROM_BGR),
+    "yuv444p": (dict(format="yuv444p"), FROM_BGR),
+    "yuv422p": (dict(format="yuv422p"), FROM_BGR),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FORMATS))
+def test_colours_survive_every_route(name):
+    reformat, route = FORMATS[name]
+    source = patches()
+    encoder = PictureEncoder(None, 95)
+    data = encoder.picture(picture(source, **reformat))
+    assert dict(encoder.routes) == {route: 1}
+    got = interiors(simplejpeg.decode_jpeg(data))
+    # within 3 levels of the source colour per channel (video formats round; JPEG at q95 too)
+    assert np.abs(got - np.array(COLOURS)).max() <= 3, (name, got.round())
+
+
+def test_planes_and_bgr_routes_store_the_same_picture():
+    """The planes route is only a shortcut: it must decode to what the BGR route gives."""
+    rng = np.random.default_rng(0)
+    source = np.clip(patches() + rng.integers(-20, 20, (48, 96, 1)), 0, 255).astype(np.uint8)
+    frame = picture(source, format="yuv420p")
+    encoder = PictureEncoder(None, 95)
+    via_planes = simplejpeg.decode_jpeg(encoder.picture(frame)).astype(int)
+    via_bgr = simplejpeg.decode_jpeg(encoder.bgr(frame.to_ndarray(format="bgr24"))).astype(int)
+    assert via_planes.shape == via_bgr.shape == source.shape
+    assert np.abs(via_planes - via_bgr).mean() < 2
+    assert encoder.routes == {FROM_PLANES: 1, FROM_BGR: 1}
+
+
+@pytest.mark.parametrize("size, short, expected", [
+    ((65, 49), None, (49, 65)),  # odd sizes: chroma planes round up
+    ((640, 480), 240, (240, 320)),
+    ((65, 49), 20, (20, 27)),
+])
+def test_sizes_and_resizing_from_planes(size, short, expected):
+    width, height = size
+    source = np.zeros((height, width, 3), np.uint8)
+    source[:, : width // 2] = (200, 30, 60)
+    source[:, width // 2:] = (40, 60, 220)
+    frame = picture(source, format="yuv420p")
+    planes = PictureEncoder(short, 95)
+    bgr = PictureEncoder(short, 95)
+    a = simplejpeg.decode_jpeg(planes.picture(frame)).astype(int)
+    b = simplejpeg.decode_jpeg(bgr.bgr(frame.to_ndarray(format="bgr24"))).astype(int)
+    assert a.shape[:2] == b.shape[:2] == expected
+    assert planes.routes == {FROM_PLANES: 1}
+    # the same resized picture; the edge between the halves resamples a little differently
+    assert np.median(np.abs(a - b)) <= 2
+    assert np.abs(a[:, 2: expected[1] // 2 - 4] - (200, 30, 60)).max() <= 6
