@@ -26,7 +26,8 @@ what its decoder gives: the decode-everything floor, like today's converter, has
 arrays (``mvitac.converters.images.encode_jpeg_bgr``); the needed-frames floor, like the
 converter, has PyAV's pictures, which it encodes from their 4:2:0 planes
 (``mvitac.converters.tag.pictures.PictureEncoder``) and decodes with the converter's decoder
-threads (``seek_reader.frame_threads``). A note says what the encoder route alone is worth.
+threads (``seek_reader.frame_threads``). A note measures what the encoder's route alone is
+worth (``tag_analysis.encoder_routes``).
 """
 
 from __future__ import annotations
@@ -201,7 +202,7 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
         ctx.thread_count = frame_threads(threads)  # as the converter's reader decodes
         if ctx.thread_count > 1:
             ctx.thread_type = "AUTO"
-        stats = {"decoded": 0, "encoded": 0, "encode_s": 0.0}
+        stats = {"decoded": 0, "encoded": 0}
         for run in _runs(wanted):
             first, last = pts[run[0]], pts[run[-1]]
             key_dts = max((k for k in keys if k[0] <= first), default=keys[0])[1]
@@ -211,9 +212,7 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
                 stats["decoded"] += 1
                 if frame.pts in todo:
                     todo.discard(frame.pts)
-                    started = time.perf_counter()
                     encoder.picture(frame)  # as the converter encodes a picture
-                    stats["encode_s"] += time.perf_counter() - started
                     stats["encoded"] += 1
                 if not todo or frame.pts > last:
                     break
@@ -228,7 +227,7 @@ def run_floor(raw: str, splits: str, out: str, workers: int) -> dict:
 
 def run_needed(raw: str, splits: str, out: str, workers: int) -> dict:
     threads = max(1, len(os.sched_getaffinity(0)) // workers)
-    total = {"decoded": 0, "encoded": 0, "encode_s": 0.0}
+    total = {"decoded": 0, "encoded": 0}
     for video, frames in sorted(listed_frames(Path(splits)).items()):
         for name in ("video.mp4", "gelsight.mp4"):
             for k, v in _needed_stream(Path(raw) / "dataset" / video / name, sorted(frames),
@@ -284,7 +283,10 @@ def _measure(encoding: str, size: TagSize, root: Path, repeats: int, density, ru
             "values": values, "fixed": fixed, "made": made,
             "listed": sum(len(f) for f in listed_frames(splits).values()),
             "seek": run_child("bench.tag_analysis:seek_cost", {"video": str(first_video)},
-                              preload=("av",)).value, "load": os.getloadavg()}
+                              preload=("av",)).value,
+            "routes": run_child("bench.tag_analysis:encoder_routes", {"video": str(first_video)},
+                                preload=("av", "mvitac.converters.tag.pictures")).value,
+            "load": os.getloadavg()}
 
 
 def _targets(encoding: str, m: dict, workers: tuple[int, ...]) -> list[Target]:
@@ -372,16 +374,19 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
             f"{encode_ms:.2f} ms; {100 * share:.1f} % of the pairs are listed, so even a "
             "converter that decoded only the listed frames and did nothing else could be at most "
             f"{bound:.2f}× faster than this floor (encoding the listed frames is work both do).")
-        planes_ms = 1000 * needed["encode_s"] / needed["encoded"]
-        floor_s = m["seconds"][("floor", 1)]
-        as_converter = floor_s - floor["encode_s"] + floor["encoded_images"] * planes_ms / 1000
+        routes = m["routes"]
+        saved = floor["encoded_images"] * (routes["bgr_ms"] - routes["planes_ms"]) / 1000
+        as_converter = m["seconds"][("floor", 1)] - saved
         notes.append(
-            f"{encoding}, the encoder route: the converter encodes PyAV's pictures from their "
-            f"4:2:0 planes, {planes_ms:.2f} ms an image (the needed-frames floor, timed inside), "
-            f"where OpenCV's BGR frames cost the decode-everything floor {encode_ms / 2:.2f} ms; "
-            f"with the converter's route that floor would take about {as_converter:.2f} s, and the "
-            f"converter would be {as_converter / m['seconds'][('converter', 1)]:.2f}× faster "
-            "than it.")
+            f"{encoding}, the JPEG route: encoding a decoded {routes['size']} picture from its "
+            "4:2:0 planes "
+            f"(the converter) costs {routes['planes_ms']:.2f} ms, through BGR (swscale + OpenCV, "
+            f"as a BGR decoder such as the decode-everything floor's pays it) "
+            f"{routes['bgr_ms']:.2f} ms ({routes['images']} pictures of the first video.mp4, "
+            "alternating, one process). Had the decode-everything floor the converter's route, "
+            f"it would take about {as_converter:.2f} s and the converter would be "
+            f"{as_converter / m['seconds'][('converter', 1)]:.2f}× faster than it: that much of "
+            "the ratio comes from decoding only what is needed, the rest from the JPEG route.")
         notes.append(
             f"{encoding}: the converter read every video with {', '.join(readers)} (today's: "
             f"{', '.join(today)}); the needed-frames floor decoded {needed['decoded']:,} frames "

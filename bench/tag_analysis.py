@@ -1,5 +1,6 @@
-"""Measurements behind the TAG conversion benchmark's notes: what a re-seek costs, and the real
-dataset's conversion time extrapolated from the measured per-frame costs."""
+"""Measurements behind the TAG conversion benchmark's notes: what a re-seek costs, what each JPEG
+route costs, and the real dataset's conversion time extrapolated from the measured per-frame
+costs."""
 
 from __future__ import annotations
 
@@ -17,15 +18,17 @@ def seek_cost(video: str, seeks: int = 12, frames: int = 150) -> dict:
     import av
 
     from mvitac.converters.tag.packet_index import build_index
+    from mvitac.converters.tag.seek_reader import frame_threads
 
     start = time.perf_counter()
     index = build_index(Path(video))
     index_ms = 1000 * (time.perf_counter() - start) / index.frames
-    threads = len(os.sched_getaffinity(0))
     with av.open(video) as container:
         stream = container.streams.video[0]
         ctx = stream.codec_context
-        ctx.thread_type, ctx.thread_count = "AUTO", threads
+        ctx.thread_count = frame_threads(len(os.sched_getaffinity(0)))
+        if ctx.thread_count > 1:
+            ctx.thread_type = "AUTO"
         start, count = time.perf_counter(), 0
         for _ in container.decode(stream):
             count += 1
@@ -44,6 +47,37 @@ def seek_cost(video: str, seeks: int = 12, frames: int = 150) -> dict:
     seek_ms = max(0.0, sum(times) / len(times) - frame_ms)
     return {"seek_ms": seek_ms, "frame_ms": frame_ms, "frames": seek_ms / frame_ms,
             "index_ms_per_frame": index_ms}
+
+
+def encoder_routes(video: str, every: int = 10, images: int = 120) -> dict:
+    """Milliseconds per image of the two ways to JPEG-encode a decoded picture, on the same
+    pictures (every ``every``-th of the video) in one process, alternating which goes first: from
+    its 4:2:0 planes (the converter) and through BGR (swscale's ``bgr24`` + OpenCV's encoder:
+    what a BGR-decoding pipeline pays after the decode)."""
+    import av
+
+    from mvitac.converters.images import encode_jpeg_bgr
+    from mvitac.converters.tag.pictures import FROM_PLANES, PictureEncoder
+
+    encoder = PictureEncoder(None, 95)
+    spent = {"planes": 0.0, "bgr": 0.0}
+    routes = {"planes": encoder.picture,
+              "bgr": lambda p: encode_jpeg_bgr(p.to_ndarray(format="bgr24"), 95)}
+    count, size = 0, None
+    with av.open(video) as container:
+        for i, picture in enumerate(container.decode(video=0)):
+            size = f"{picture.width}×{picture.height}"
+            if i % every:
+                continue
+            for name in (("planes", "bgr") if count % 2 == 0 else ("bgr", "planes")):
+                start = time.perf_counter()
+                routes[name](picture)
+                spent[name] += time.perf_counter() - start
+            count += 1
+            if count == images:
+                break
+    return {"planes_ms": 1000 * spent["planes"] / count, "bgr_ms": 1000 * spent["bgr"] / count,
+            "images": count, "size": size, "all_from_planes": encoder.routes[FROM_PLANES] == count}
 
 
 def extrapolate_notes(measured: dict, size) -> list[str]:

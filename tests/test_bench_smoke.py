@@ -49,9 +49,7 @@ def test_tag_trees_list_runs_at_the_density_and_the_needed_floor_encodes_them(tm
     assert frames == {f for f in range(300) if f % 100 < 10}  # period run / density = 100
     stats = _needed_stream(raw / "dataset" / video / "video.mp4", sorted(frames), threads=1)
     # one keyframe below 250: each run is decoded from frame 0 to its last frame
-    assert stats["encode_s"] > 0
-    assert {k: stats[k] for k in ("encoded", "decoded")} == {"encoded": 30,
-                                                             "decoded": 10 + 110 + 210}
+    assert stats == {"encoded": 30, "decoded": 10 + 110 + 210}
 
 
 def test_latency_server_serves_the_folder_on_loopback_and_stops_by_itself(tmp_path):
