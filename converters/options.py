@@ -19,7 +19,9 @@ PROCESS_ONLY = ("workers", "strict", "keep_staging", "allow_empty_splits")
 
 @dataclass(frozen=True)
 class ConvertOptions:
-    workers: int = option(1, "Parallel worker processes (one unit of work each: a video or a file).")
+    workers: int = option(1, "Parallel worker processes (one unit of work each: a video or a "
+                             "file); a TAG worker's encoder threads use its share of the usable "
+                             "cores (cores // workers).")
     num_parts: int = option(1, "Split the work into this many disjoint parts (for a job array).")
     part: int = option(0, "Which part this run converts (0-based); merge parts with "
                           "'mvitac-convert merge'.")
