@@ -383,7 +383,9 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
             f"(the converter) costs {routes['planes_ms']:.2f} ms, through BGR (swscale + OpenCV, "
             f"as a BGR decoder such as the decode-everything floor's pays it) "
             f"{routes['bgr_ms']:.2f} ms ({routes['images']} pictures of the first video.mp4, "
-            "alternating, one process). Had the decode-everything floor the converter's route, "
+            "alternating, one process"
+            + ("" if routes["all_from_planes"] else "; some of them took the BGR route anyway")
+            + "). Had the decode-everything floor the converter's route, "
             f"it would take about {as_converter:.2f} s and the converter would be "
             f"{as_converter / m['seconds'][('converter', 1)]:.2f}× faster than it: that much of "
             "the ratio comes from decoding only what is needed, the rest from the JPEG route.")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import simplejpeg
 
-from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder
+from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder, encode_yuv420
 
 # flat patches of known colours, 16 px wide, so that the 4:2:0 chroma of a patch's interior is
 # its own colour: black and white test the range, the primaries the matrix
@@ -88,3 +88,31 @@ def test_sizes_and_resizing_from_planes(size, short, expected):
     # the same resized picture; the edge between the halves resamples a little differently
     assert np.median(np.abs(a - b)) <= 2
     assert np.abs(a[:, 2: expected[1] // 2 - 4] - (200, 30, 60)).max() <= 6
+
+
+@pytest.mark.parametrize("width, height", [(65, 49), (299, 224), (64, 49), (65, 48)])
+def test_odd_sized_planes_are_encoded_from_their_own_pixels_only(width, height):
+    """TurboJPEG reads a 4:2:0 luma plane rounded up to even size: what lies just past an odd-sized
+    plane (the next row's start, or memory after the array) must not reach the JPEG."""
+    level = (200, 90, 160)  # flat Y, Cb, Cr
+    chroma = ((height + 1) // 2, (width + 1) // 2)
+    u, v = (np.full(chroma, c, np.uint8) for c in level[1:])
+    outputs = []
+    for beyond in (0, 255):
+        block = np.full((height + 2, width + 2), beyond, np.uint8)
+        block[:height, :width] = level[0]
+        outputs.append(encode_yuv420(block[:height, :width], u, v, 95))
+    assert outputs[0] == outputs[1]
+    decoded = simplejpeg.decode_jpeg(outputs[0], colorspace="GRAY")[..., 0].astype(int)
+    assert decoded.shape == (height, width)
+    # the last column and row are the plane's own value, like every other pixel
+    assert np.abs(decoded - level[0]).max() <= 2
+
+
+def test_an_odd_sized_picture_gives_the_same_jpeg_every_time():
+    source = np.random.default_rng(1).integers(0, 256, (49, 65, 3), dtype=np.uint8)
+    frame = picture(source, format="yuv420p")
+    encoder = PictureEncoder(None, 95)
+    assert len({encoder.picture(frame) for _ in range(20)}) == 1
+    resized = PictureEncoder(33, 95)  # 44×33: odd height after resizing
+    assert len({resized.picture(frame) for _ in range(20)}) == 1

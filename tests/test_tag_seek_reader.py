@@ -310,8 +310,11 @@ def test_manifest_records_the_reader_and_the_threads(h264_tree, converted):
         assert encoded > images if k == 3 else encoded == images, k
     indexed = videos[ids[0]]["streams"]
     cores = len(__import__("os").sched_getaffinity(0))  # --workers 2: each has half of them
-    assert indexed["encoder_threads"] == max(1, cores // 2)
-    assert indexed["decoder_threads"] * 2 <= max(2, indexed["encoder_threads"])
+    share = max(1, cores // 2)
+    assert indexed["encoder_threads"] == share
+    # what the reader set on each stream's decoder: one thread up to a share of 2 cores (frame
+    # threads refill after every seek), beyond that half the share each
+    assert indexed["decoder_threads"] == (1 if share <= 2 else share // 2)
     # frame 0..299 of GOP 250: the listed runs after frame 250 start from the second keyframe
     assert indexed["decoding"]["vision"]["decoded_packets"] <= FRAMES
     assert videos[ids[1]]["streams"]["tactile_frames"] == 250

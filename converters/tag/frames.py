@@ -26,7 +26,7 @@ from mvitac.shards.reader import JPEG_MAGIC
 
 from .packet_index import IndexUnavailable, StreamIndex, build_index
 from .pictures import PictureEncoder
-from .seek_reader import StreamReader, frame_threads
+from .seek_reader import StreamReader
 
 VISION_VIDEO, TACTILE_VIDEO = "video.mp4", "gelsight.mp4"
 VISION_FRAMES, TACTILE_FRAMES = "video_frame", "gelsight_frame"
@@ -129,8 +129,7 @@ def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, f
             yield frame, encoder.bgr(vision), encoder.bgr(tactile)
         return
     facts.update(reader=READER_INDEXED, vision_frames=indexes[0].frames,
-                 tactile_frames=indexes[1].frames, decoder_threads=frame_threads(cores),
-                 encoder_threads=cores,
+                 tactile_frames=indexes[1].frames, encoder_threads=cores,
                  index={"vision": indexes[0].facts(), "tactile": indexes[1].facts()})
     yield from _indexed_pairs(paths, indexes, list(wanted), skip, tick, facts, encoder, cores)
 
@@ -142,6 +141,7 @@ def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[i
     paired = min(ix.frames for ix in indexes)
     decodable = [f for f in wanted if f < paired]
     readers = [StreamReader(p, ix, cores) for p, ix in zip(paths, indexes)]
+    facts["decoder_threads"] = readers[0].stream.codec_context.thread_count  # as set, per stream
     previous = -1
     try:
         with ThreadPoolExecutor(max(1, cores)) as pool:

@@ -61,6 +61,16 @@ def _resize_planes(planes: list[np.ndarray], short: int | None) -> list[np.ndarr
     return [y2] + [cv2.resize(c, chroma, interpolation=cv2.INTER_AREA) for c in (u, v)]
 
 
+def encode_yuv420(y: np.ndarray, u: np.ndarray, v: np.ndarray, quality: int) -> bytes:
+    """Full-range Y, Cb, Cr planes (chroma ceil(w/2) × ceil(h/2)) → JPEG. TurboJPEG reads a 4:2:0
+    luma plane rounded up to even width and height (its ``tjPlaneWidth``): an odd-sized Y is
+    given a replicated last column/row to read, instead of whatever memory follows it."""
+    h, w = y.shape
+    if h % 2 or w % 2:
+        y = cv2.copyMakeBorder(y, 0, h % 2, 0, w % 2, cv2.BORDER_REPLICATE)[:h, :w]
+    return simplejpeg.encode_jpeg_yuv_planes(y, u, v, quality=quality)
+
+
 class PictureEncoder:
     """Encodes decoded frames (from several threads) and counts which route each took."""
 
@@ -80,8 +90,7 @@ class PictureEncoder:
         if planes is None:
             return self.bgr(picture.to_ndarray(format="bgr24"))
         self._count(FROM_PLANES)
-        y, u, v = _resize_planes(planes, self.resize)
-        return simplejpeg.encode_jpeg_yuv_planes(y, u, v, quality=self.quality)
+        return encode_yuv420(*_resize_planes(planes, self.resize), self.quality)
 
     def _count(self, route: str) -> None:
         with self._lock:
