@@ -26,7 +26,7 @@ what its decoder gives: the decode-everything floor, like today's converter, has
 arrays (``mvitac.converters.images.encode_jpeg_bgr``); the needed-frames floor, like the
 converter, has PyAV's pictures, which it encodes from their 4:2:0 planes
 (``mvitac.converters.tag.pictures.PictureEncoder``) and decodes with the converter's decoder
-threads (``seek_reader.frame_threads``). A note measures what the encoder's route alone is
+threads (``seek_reader.set_decoder_threads``). A note measures what the encoder's route alone is
 worth (``tag_analysis.encoder_routes``).
 """
 
@@ -189,7 +189,7 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
     import av
 
     from mvitac.converters.tag.pictures import PictureEncoder
-    from mvitac.converters.tag.seek_reader import frame_threads
+    from mvitac.converters.tag.seek_reader import set_decoder_threads
 
     encoder = PictureEncoder(None, QUALITY)
 
@@ -199,9 +199,7 @@ def _needed_stream(path: Path, wanted: list[int], threads: int) -> dict:
         pts = sorted(p[0] for p in packets)
         keys = sorted((p[0], p[1]) for p in packets if p[2])
         ctx = stream.codec_context
-        ctx.thread_count = frame_threads(threads)  # as the converter's reader decodes
-        if ctx.thread_count > 1:
-            ctx.thread_type = "AUTO"
+        set_decoder_threads(ctx, threads)  # as the converter's reader decodes
         stats = {"decoded": 0, "encoded": 0}
         for run in _runs(wanted):
             first, last = pts[run[0]], pts[run[-1]]

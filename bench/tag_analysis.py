@@ -18,7 +18,7 @@ def seek_cost(video: str, seeks: int = 12, frames: int = 150) -> dict:
     import av
 
     from mvitac.converters.tag.packet_index import build_index
-    from mvitac.converters.tag.seek_reader import frame_threads
+    from mvitac.converters.tag.seek_reader import set_decoder_threads
 
     start = time.perf_counter()
     index = build_index(Path(video))
@@ -26,9 +26,7 @@ def seek_cost(video: str, seeks: int = 12, frames: int = 150) -> dict:
     with av.open(video) as container:
         stream = container.streams.video[0]
         ctx = stream.codec_context
-        ctx.thread_count = frame_threads(len(os.sched_getaffinity(0)))
-        if ctx.thread_count > 1:
-            ctx.thread_type = "AUTO"
+        set_decoder_threads(ctx, len(os.sched_getaffinity(0)))
         start, count = time.perf_counter(), 0
         for _ in container.decode(stream):
             count += 1

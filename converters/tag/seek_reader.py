@@ -85,6 +85,13 @@ def frame_threads(cores: int) -> int:
     return 1 if cores <= 2 else cores // 2
 
 
+def set_decoder_threads(ctx, cores: int) -> None:
+    """Give a stream's codec context the frame threads ``frame_threads(cores)`` says."""
+    ctx.thread_count = frame_threads(cores)
+    if ctx.thread_count > 1:
+        ctx.thread_type = "AUTO"
+
+
 class StreamReader:
     """One open stream; ``read(wanted, convert)`` yields ``(frame, convert(picture) or None)``
     where ``picture`` is the decoded ``av.VideoFrame`` (``convert`` may hand it to a thread: a
@@ -94,10 +101,7 @@ class StreamReader:
         self.index = index
         self.container = av.open(str(path))
         self.stream = self.container.streams.video[0]
-        ctx = self.stream.codec_context
-        ctx.thread_count = frame_threads(cores)
-        if ctx.thread_count > 1:
-            ctx.thread_type = "AUTO"
+        set_decoder_threads(self.stream.codec_context, cores)
         self.stats = {"segments": 0, "decoded_packets": 0, "seeks_from_start": 0}
 
     def close(self) -> None:
