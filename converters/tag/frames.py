@@ -141,7 +141,7 @@ def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[i
     paired = min(ix.frames for ix in indexes)
     decodable = [f for f in wanted if f < paired]
     readers = [StreamReader(p, ix, cores) for p, ix in zip(paths, indexes)]
-    facts["decoder_threads"] = readers[0].stream.codec_context.thread_count  # as set, per stream
+    facts["decoder_threads"] = readers[0].decoder_threads  # as set, per stream
     previous = -1
     try:
         with ThreadPoolExecutor(max(1, cores)) as pool:

@@ -104,6 +104,10 @@ class StreamReader:
         set_decoder_threads(self.stream.codec_context, cores)
         self.stats = {"segments": 0, "decoded_packets": 0, "seeks_from_start": 0}
 
+    @property
+    def decoder_threads(self) -> int:
+        return self.stream.codec_context.thread_count
+
     def close(self) -> None:
         self.container.close()
 
