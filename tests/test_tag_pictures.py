@@ -22,9 +22,20 @@ def patches(width: int = 16 * len(COLOURS), height: int = 48) -> np.ndarray:
     return rgb
 
 
+# FFmpeg's AVColorSpace / AVColorRange values a decoder tags its frames with
+AVCOL_SPC_BT709, AVCOL_RANGE_JPEG = 1, 2
+
+
 def picture(rgb: np.ndarray, **reformat) -> av.VideoFrame:
-    """What a decoder hands over: the RGB source converted (swscale) to a video format."""
-    return av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(**reformat)
+    """What a decoder hands over: the RGB source converted (swscale) to a video format, tagged
+    with the matrix and range it was converted to (as a decoder tags them; PyAV before 15 leaves
+    a reformatted frame untagged)."""
+    frame = av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(**reformat)
+    if reformat.get("dst_colorspace") == "ITU709":
+        frame.colorspace = AVCOL_SPC_BT709
+    if reformat.get("dst_color_range") == "JPEG":
+        frame.color_range = AVCOL_RANGE_JPEG
+    return frame
 
 
 def interiors(rgb: np.ndarray) -> np.ndarray:
@@ -39,6 +50,7 @@ FORMATS = {  # name: (reformat arguments, route the encoder should take)
     "yuv420p tagged full range": (dict(format="yuv420p", dst_color_range="JPEG"), FROM_PLANES),
     "yuv420p BT.709": (dict(format="yuv420p", dst_colorspace="ITU709"), FROM_BGR),
     "yuv444p": (dict(format="yuv444p"), FROM_BGR),
+    "yuv444p tagged full range": (dict(format="yuv444p", dst_color_range="JPEG"), FROM_BGR),
     "yuv422p": (dict(format="yuv422p"), FROM_BGR),
 }
 
@@ -116,3 +128,49 @@ def test_an_odd_sized_picture_gives_the_same_jpeg_every_time():
     assert len({encoder.picture(frame) for _ in range(20)}) == 1
     resized = PictureEncoder(33, 95)  # 44×33: odd height after resizing
     assert len({resized.picture(frame) for _ in range(20)}) == 1
+
+
+TAGGED_VIDEOS = {  # name: (reformat arguments, the stream's AVColorSpace and AVColorRange tags)
+    "BT.709": (dict(format="yuv420p", dst_colorspace="ITU709"), AVCOL_SPC_BT709, 1),
+    "BT.601 full range": (dict(format="yuv420p", dst_color_range="JPEG"), 6, AVCOL_RANGE_JPEG),
+}
+
+
+def write_tagged_video(path, reformat: dict, colorspace: int, color_range: int) -> None:
+    """Eight frames of the colour patches, encoded with the matrix and range the stream is
+    tagged with (as a camera that records BT.709 or full range writes them)."""
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=30)
+        stream.width, stream.height, stream.pix_fmt = 96, 48, "yuv420p"
+        ctx = stream.codec_context
+        ctx.colorspace, ctx.color_range = colorspace, color_range
+        for n in range(8):
+            frame = picture(patches(), **reformat)
+            frame.colorspace, frame.color_range, frame.pts = colorspace, color_range, n
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode(None):
+            container.mux(packet)
+
+
+@pytest.mark.parametrize("sequential", [False, True], ids=["index+seek", "sequential"])
+@pytest.mark.parametrize("name", sorted(TAGGED_VIDEOS))
+def test_both_video_readers_keep_a_tagged_videos_colours(tmp_path, monkeypatch, name,
+                                                         sequential):
+    """The indexed reader (PyAV) and the sequential fallback (OpenCV) must both apply the
+    stream's own matrix and range: OpenCV before 4.13 converted BT.709 as BT.601 (colours
+    ~20 levels off), PyAV before 17 did so for every picture it converted to BGR."""
+    from mvitac.converters.tag import frames
+
+    for stream in (frames.VISION_VIDEO, frames.TACTILE_VIDEO):
+        write_tagged_video(tmp_path / stream, *TAGGED_VIDEOS[name])
+    monkeypatch.setattr(frames, "FORCE_SEQUENTIAL", sequential)
+    facts, skips = {}, []
+    pairs = list(frames.read_pairs(tmp_path, [2, 5], lambda f, r: skips.append((f, r)),
+                                   lambda n: None, facts, PictureEncoder(None, 95)))
+    assert facts["reader"] == (frames.READER_SEQUENTIAL if sequential else frames.READER_INDEXED)
+    assert [f for f, *_ in pairs] == [2, 5] and not skips
+    for _, vision, tactile in pairs:
+        for data in (vision, tactile):
+            got = interiors(simplejpeg.decode_jpeg(data))
+            assert np.abs(got - np.array(COLOURS)).max() <= 4, (name, got.round())
