@@ -364,6 +364,78 @@ def test_open_gop_leading_b_frames_decode_from_the_gop_before(tmp_path):
         assert np.array_equal(got[wanted[0]], sequential[wanted[0]])
 
 
+def _leading_keyframes(index) -> list[int]:
+    """Decode positions of the keyframes (but the last) that have leading pictures: frames decoded
+    after the keyframe but shown before it."""
+    return [k for k in index.keyframes[1:-1]
+            if any(index.packet_pts[p] < index.packet_pts[k]
+                   for p in range(k + 1, min(k + 8, index.packets)))]
+
+
+OPEN_GOPS = {"h264_open_gop": dict(gop=25, bframes=3, open_gop=True),
+             "mpeg4_b": dict(codec="mpeg4", gop=12, bframes=2)}  # FFmpeg's MPEG-4: open GOPs
+
+
+@pytest.mark.parametrize("kind", sorted(OPEN_GOPS))
+def test_frames_after_an_open_gop_keyframe_survive_its_leading_pictures(kind, tmp_path):
+    """A segment that starts at an open GOP's keyframe feeds its leading pictures, which refer to
+    the GOP before and so have no picture after the seek: by design, not damage. The frames shown
+    from the keyframe on must be converted, exactly (they were lost as undecodable_frame)."""
+    path = tmp_path / "open.mp4"
+    write_video(path, 150, **OPEN_GOPS[kind])
+    sequential = decode_sequential(path)
+    index = build_index(path)
+    keys = _leading_keyframes(index)
+    assert keys, "the encoder wrote no leading picture: the test would prove nothing"
+    for key in keys:
+        first = index.frame_of_pts[index.packet_pts[key]]
+        for wanted in ([first], [first + 1], [first, first + 1, first + 2]):
+            reader = StreamReader(path, index, cores=1)
+            got = dict(reader.read(wanted, to_rgb))
+            reader.close()
+            for f in wanted:
+                assert got[f] is not None, (key, f)
+                assert read_number(got[f]) == f and np.array_equal(got[f], sequential[f]), f
+    # every frame listed: long runs are cut into segments of MAX_SEGMENT_FRAMES, each a new seek
+    reader = StreamReader(path, index, cores=1)
+    got = dict(reader.read(list(range(index.frames)), to_rgb))
+    reader.close()
+    assert all(np.array_equal(got[f], sequential[f]) for f in range(index.frames))
+
+
+def _cut_inside_the_b_frames_after_a_p_frame(path: Path) -> int:
+    """Cut a moov-first mp4 half-way into the first packet (past the middle) that follows, in
+    decode order, a complete P-frame and is shown before it: the P-frame is kept, frames shown
+    before it are lost. Returns how many packets are kept whole."""
+    faststart_truncated(path, keep=1.0)
+    with av.open(str(path)) as container:
+        packets = [(p.pts, p.pos, p.size) for p in container.demux(video=0) if p.size]
+    j = next(j for j in range(len(packets) // 2, len(packets) - 1)
+             if packets[j + 1][0] < packets[j][0])
+    with open(path, "r+b") as f:
+        f.truncate(packets[j + 1][1] + packets[j + 1][2] // 2)
+    return j + 1
+
+
+def test_a_cut_inside_b_frames_never_shifts_a_frames_number(tmp_path):
+    """Kept whole, a P-frame whose B-frames were cut off would be numbered as if they had never
+    existed (as a sequential decode numbers it): a frame shown later than the cut may have lost
+    one before it, so it is not numbered and is skipped as truncated, never paired wrongly."""
+    path = tmp_path / "v.mp4"
+    write_video(path, 200, gop=60, bframes=3)
+    kept = _cut_inside_the_b_frames_after_a_p_frame(path)
+    index = build_index(path)
+    assert index.after_cut >= 1 and index.frames + index.after_cut <= kept
+    reader = StreamReader(path, index, cores=1)
+    got = dict(reader.read(list(range(index.frames)), to_rgb))
+    reader.close()
+    assert [read_number(got[f]) for f in range(index.frames)] == list(range(index.frames))
+    # the frames the cut may have shifted, and the lost ones, are reported as truncated
+    for frame in range(index.frames, 200):
+        assert tag_frames._reason_past_index(frame, [index, index]) == "truncated_video"
+    assert index.facts()["frames_after_cut"] == index.after_cut
+
+
 def test_a_seek_that_lands_past_the_keyframe_retries_from_the_start(tmp_path):
     path = tmp_path / "v.mp4"
     write_video(path, 120, gop=30, bframes=2)

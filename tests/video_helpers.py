@@ -65,8 +65,9 @@ def write_video(path: Path, frames: int, *, codec: str = "libx264", gop: int = 3
                               "x264-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:"
                                              f"bframes={bframes}"
                                              + (":open-gop=1" if open_gop else "")}
-        else:
+        else:  # no scene-cut keyframes either: these frames change a lot, GOPs would shrink to 1
             ctx.bit_rate = 400_000
+            stream.options = {"sc_threshold": "1000000000"}
         for number, t in enumerate(pts):
             frame = av.VideoFrame.from_ndarray(coded_image(number, width, height, invert, seed),
                                                format="rgb24")

@@ -36,6 +36,7 @@ class StreamIndex:
     packets: int  # packets in decode order
     discarded: int  # packets an edit list discards
     partial_tail: int  # packets cut off at the end of a truncated file (not numbered)
+    after_cut: int = 0  # frames of a truncated file shown after one the cut may have lost
 
     @property
     def frames(self) -> int:
@@ -53,7 +54,7 @@ class StreamIndex:
     def facts(self) -> dict:
         return {"frames": self.frames, "header_frames": self.header_frames,
                 "keyframes": len(self.keyframes), "discarded_packets": self.discarded,
-                "partial_packets": self.partial_tail}
+                "partial_packets": self.partial_tail, "frames_after_cut": self.after_cut}
 
 
 def build_index(path: Path) -> StreamIndex:
@@ -88,6 +89,16 @@ def _numbered(rows: list[tuple], header: int | None, partial: int) -> StreamInde
     if not rows[0][2]:
         raise IndexUnavailable("the stream does not start with a keyframe")
     shown = sorted((r[0], pos) for pos, r in enumerate(rows) if not r[3])
+    after_cut = 0
+    if partial or (header is not None and len(rows) < header):  # the file was cut short
+        # The packets lost at the cut follow the last one kept in decode order, so their pts lie
+        # above its dts. A kept frame shown later than that (a P-frame whose B-frames were lost,
+        # with B-frames) may come after a lost frame: its number would be off, so it gets none.
+        cut = rows[-1][1]
+        if cut is None:
+            raise IndexUnavailable("a stream cut short without decode timestamps")
+        after_cut = sum(1 for p, _ in shown if p > cut)
+        shown = [(p, pos) for p, pos in shown if p <= cut]
     return StreamIndex(pts=[p for p, _ in shown], packet_pts=[r[0] for r in rows],
                        dts=[r[1] for r in rows], disposable=[r[5] for r in rows],
                        decode_pos=[pos for _, pos in shown],
@@ -95,4 +106,5 @@ def _numbered(rows: list[tuple], header: int | None, partial: int) -> StreamInde
                        frame_of_pts={p: i for i, (p, _) in enumerate(shown)},
                        pos_of_pts={r[0]: pos for pos, r in enumerate(rows)},
                        header_frames=header, packets=len(rows),
-                       discarded=sum(1 for r in rows if r[3]), partial_tail=partial)
+                       discarded=sum(1 for r in rows if r[3]), partial_tail=partial,
+                       after_cut=after_cut)

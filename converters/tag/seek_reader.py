@@ -8,6 +8,13 @@ A damaged packet costs the frames that do not decode: a frame whose packet yield
 one FFmpeg flags as corrupt (concealed errors), and the frames decoded after it up to the next
 keyframe, which may refer to it (only itself if the demuxer marks it disposable). Decoding goes on
 from that keyframe.
+
+Not damage: the leading pictures of the keyframe decoding started at. In an open GOP (x264's
+open-gop, FFmpeg's MPEG-4 encoder by default) the frames shown just before a keyframe come after
+it in decode order and refer to the GOP before; decoded from a seek they have no picture, by
+design. Frames shown from the keyframe on do not refer to them (MPEG-4 B-VOPs are never
+references; an open-GOP I-frame is a recovery point), and a listed leading picture gets a segment
+that starts a keyframe earlier (``_needed_keyframe``), so none of them is ever needed.
 """
 
 from __future__ import annotations
@@ -163,18 +170,19 @@ class StreamReader:
         take(_decode(ctx, None))  # drain the decoder's delayed frames
         ctx.flush_buffers()
         self.stats["decoded_packets"] += len(fed)
-        damaged = self._damaged(fed, clean)
+        damaged = self._damaged(fed, clean, start=0 if from_start else segment.start)
         return {n: v for n, v in converted.items() if index.decode_pos[n] not in damaged}
 
-    def _damaged(self, fed: list[int], clean: set[int]) -> set[int]:
-        """Decode positions that did not decode or may refer to one that did not."""
+    def _damaged(self, fed: list[int], clean: set[int], start: int) -> set[int]:
+        """Decode positions that did not decode or may refer to one that did not, decoding having
+        started at the keyframe at decode position ``start``."""
         index, damaged = self.index, set()
         frame_at = {index.decode_pos[n]: n for n in
                     (index.frame_of_pts.get(index.packet_pts[p]) for p in fed) if n is not None}
         for pos in fed:
             n = frame_at.get(pos)
-            if n is None or n in clean:
-                continue
+            if n is None or n in clean or index.packet_pts[pos] < index.packet_pts[start]:
+                continue  # not a frame, decoded cleanly, or a leading picture of ``start``
             last = pos if index.disposable[pos] else index.next_keyframe(pos) - 1
             damaged.update(range(pos, last + 1))
         return damaged
