@@ -98,6 +98,25 @@ def test_an_edit_list_cuts_frames_off_the_numbering_as_decoding_does(tmp_path):
     assert tag_frames._reason_past_index(115, [index, index]) == "frame_past_end"
 
 
+def test_an_edit_list_that_trims_whole_gops_is_not_a_cut(tmp_path):
+    """Trimming past a keyframe, an edit list makes the demuxer drop the GOPs before it outright
+    (not marked discarded), so the header counts more samples than come: that is no file cut
+    short, and must neither lose the last frames nor call frames past the end truncated."""
+    path = tmp_path / "v.mp4"
+    write_video(path, 120, gop=30, bframes=2, lead_in=40)
+    sequential = decode_sequential(path)
+    assert [read_number(f) for f in sequential] == list(range(40, 120))
+    index = build_index(path)
+    assert index.header_frames == 120 and index.packets < 120  # the first GOP never comes
+    assert (index.frames, index.after_cut, index.cut_short) == (80, 0, False)
+    reader = StreamReader(path, index, cores=1)
+    got = dict(reader.read([0, 78, 79], to_rgb))
+    reader.close()
+    for f in (0, 78, 79):
+        assert read_number(got[f]) == f + 40 and np.array_equal(got[f], sequential[f]), f
+    assert tag_frames._reason_past_index(80, [index, index]) == "frame_past_end"
+
+
 def test_plan_merges_runs_closer_than_a_seek_and_starts_at_the_keyframe(tmp_path):
     path = tmp_path / "v.mp4"
     write_video(path, 120, gop=30)  # keyframes 0, 30, 60, 90; no B-frames

@@ -163,10 +163,12 @@ def _indexed_pairs(paths: list[Path], indexes: list[StreamIndex], wanted: list[i
 
 
 def _reason_past_index(frame: int, indexes: list[StreamIndex]) -> str:
-    """Why a frame at or past the shorter stream's end is missing: a header promised it in both
-    streams (truncated), it exists in one stream only (unpaired), or in neither."""
-    # the header counts the packets an edit list discards too: they are never frames
-    promised = [max(ix.frames, (ix.header_frames or 0) - ix.discarded) for ix in indexes]
+    """Why a frame at or past the shorter stream's end is missing: both streams promised it
+    (truncated), it exists in one stream only (unpaired), or in neither. A stream cut short
+    promised what its header counts, less the packets an edit list discards (never frames); any
+    other stream, its frames (a header may also count samples an edit list trims)."""
+    promised = [max(ix.frames, (ix.header_frames or 0) - ix.discarded) if ix.cut_short
+                else ix.frames for ix in indexes]
     if frame < min(promised):
         return "truncated_video"
     return "frame_past_shorter_stream" if frame < max(promised) else "frame_past_end"

@@ -39,6 +39,13 @@ class StreamIndex:
     after_cut: int = 0  # frames of a truncated file shown after one the cut may have lost
 
     @property
+    def cut_short(self) -> bool:
+        """The file ends inside a packet (a broken download or copy). Only this says so: a header
+        may count more samples than the demuxer gives for other reasons (an edit list that
+        trims the start drops samples without marking them discarded)."""
+        return self.partial_tail > 0
+
+    @property
     def frames(self) -> int:
         return len(self.pts)
 
@@ -90,7 +97,7 @@ def _numbered(rows: list[tuple], header: int | None, partial: int) -> StreamInde
         raise IndexUnavailable("the stream does not start with a keyframe")
     shown = sorted((r[0], pos) for pos, r in enumerate(rows) if not r[3])
     after_cut = 0
-    if partial or (header is not None and len(rows) < header):  # the file was cut short
+    if partial:  # the file was cut short (``StreamIndex.cut_short``)
         # The packets lost at the cut follow the last one kept in decode order, so their pts lie
         # above its dts. A kept frame shown later than that (a P-frame whose B-frames were lost,
         # with B-frames) may come after a lost frame: its number would be off, so it gets none.
