@@ -174,3 +174,100 @@ def test_both_video_readers_keep_a_tagged_videos_colours(tmp_path, monkeypatch, 
         for data in (vision, tactile):
             got = interiors(simplejpeg.decode_jpeg(data))
             assert np.abs(got - np.array(COLOURS)).max() <= 4, (name, got.round())
+
+
+def write_turned_video(path, degrees: int, hflip: bool = False, pix_fmt: str = "yuv420p") -> None:
+    """Six frames of a picture with a distinct corner, coded 96×48, whose display matrix turns it
+    by ``degrees`` counterclockwise (then mirrors it with ``hflip``): a camera held upright."""
+    source = patches()
+    source[:12, :12] = (255, 255, 0)  # the top-left corner: where it ends up shows the turn
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=30)
+        stream.width, stream.height, stream.pix_fmt = 96, 48, pix_fmt
+        stream.set_display_rotation(degrees, hflip=hflip)
+        for n in range(6):
+            frame = av.VideoFrame.from_ndarray(source, format="rgb24")
+            frame.pts = n
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode(None):
+            container.mux(packet)
+
+
+def opencv_first_frame(path) -> np.ndarray:
+    """RGB, as OpenCV's reader shows it (it turns pictures by their display matrix)."""
+    import cv2
+
+    capture = cv2.VideoCapture(str(path))
+    ok, bgr = capture.read()
+    capture.release()
+    assert ok
+    return bgr[..., ::-1].astype(int)
+
+
+@pytest.mark.skipif(not hasattr(av.video.stream.VideoStream, "set_display_rotation"),
+                    reason="writing a display matrix needs PyAV 18")
+@pytest.mark.parametrize("sequential", [False, True], ids=["index+seek", "sequential"])
+@pytest.mark.parametrize("degrees, hflip, pix_fmt, shape, display", [
+    (90, False, "yuv420p", (96, 48), {"turned 90°": 2}),
+    (-90, False, "yuv420p", (96, 48), {"turned 270°": 2}),
+    (180, False, "yuv420p", (48, 96), {"turned 180°": 2}),
+    (90, True, "yuv420p", (96, 48), {"turned 90°": 2, "mirror not applied": 2}),
+    (-90, False, "yuv444p", (96, 48), {"turned 270°": 2}),  # through BGR
+])
+def test_a_turned_video_is_stored_as_shown_by_either_reader(tmp_path, monkeypatch, degrees, hflip,
+                                                            pix_fmt, shape, display, sequential):
+    """Both readers store a video with a display rotation as it is shown: the index+seek reader
+    (PyAV hands over the coded picture) turns it as OpenCV, the fallback, does itself; a mirror
+    is left as OpenCV leaves it, and the manifest's counts say so."""
+    from mvitac.converters.tag import frames
+
+    for stream in (frames.VISION_VIDEO, frames.TACTILE_VIDEO):
+        write_turned_video(tmp_path / stream, degrees, hflip, pix_fmt)
+    shown = opencv_first_frame(tmp_path / frames.VISION_VIDEO)
+    assert shown.shape[:2] == shape  # the reference: OpenCV turned it
+    monkeypatch.setattr(frames, "FORCE_SEQUENTIAL", sequential)
+    encoder = PictureEncoder(None, 95)
+    pairs = list(frames.read_pairs(tmp_path, [1], lambda f, r: None, lambda n: None, {}, encoder))
+    assert [f for f, *_ in pairs] == [1]
+    for data in pairs[0][1:]:
+        got = simplejpeg.decode_jpeg(data).astype(int)
+        assert got.shape[:2] == shape
+        assert np.abs(got - shown).mean() < 3
+    assert dict(encoder.display) == ({} if sequential else display)
+
+
+@pytest.mark.skipif(not hasattr(av.video.stream.VideoStream, "set_display_rotation"),
+                    reason="writing a display matrix needs PyAV 18")
+@pytest.mark.parametrize("sequential", [False, True], ids=["index+seek", "sequential"])
+def test_the_manifest_tells_how_videos_were_turned_and_read(tmp_path, monkeypatch, sequential):
+    import json
+
+    from click.testing import CliRunner
+
+    from mvitac.converters.tag import frames
+    from mvitac.converters.tag.cli import tag_command
+    from mvitac.synthetic.tag import CATEGORY_REFERENCE
+
+    raw, splits, video = tmp_path / "raw", tmp_path / "splits", "20220318_020426"
+    (raw / "dataset" / video).mkdir(parents=True)
+    splits.mkdir()
+    for stream in (frames.VISION_VIDEO, frames.TACTILE_VIDEO):
+        write_turned_video(raw / "dataset" / video / stream, 90)
+    (raw / "category_reference.txt").write_text(CATEGORY_REFERENCE)
+    lines = "\n".join(f"{video}/{f:010d}.jpg,0" for f in (1, 2, 3))
+    (raw / "label.txt").write_text(lines)
+    for name, text in (("train.txt", lines), ("train_rough.txt", lines.replace(",0", ",1")),
+                       ("test.txt", ""), ("test_rough.txt", "")):
+        (splits / name).write_text(text)
+    monkeypatch.setattr(frames, "FORCE_SEQUENTIAL", sequential)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(tag_command, [str(raw), str(out), "--splits", str(splits),
+                                              "--split-set", "official", "--allow-empty-splits"])
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "tag" / "manifest.json").read_text())
+    facts, notes = manifest["tag"]["videos"][video], " ".join(manifest["notes"])
+    # the index+seek reader turned 3 listed pairs; OpenCV turns pictures before we see them
+    assert facts["display_matrix"] == (None if sequential else {"turned 90°": 6})
+    assert ("1 videos carry a display matrix" in notes) == (not sequential)
+    assert ("1 videos could not be indexed and were read sequentially" in notes) == sequential

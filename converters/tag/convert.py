@@ -22,7 +22,14 @@ from ..options import ConvertOptions
 from ..packing import usable_cores
 from ..reporter import SILENT, Reporter
 from .by_video import RULE, assign_videos, profile_videos
-from .frames import TACTILE_VIDEO, VISION_VIDEO, has_frame_folders, read_frame_files, read_pairs
+from .frames import (
+    READER_SEQUENTIAL,
+    TACTILE_VIDEO,
+    VISION_VIDEO,
+    has_frame_folders,
+    read_frame_files,
+    read_pairs,
+)
 from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
 from .labels import hard_soft
 from .pictures import PictureEncoder
@@ -98,6 +105,8 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
             yield _sample(video_id, frame, vision, tactile, metas[frame])
     if encoder.routes:
         skips.extra["jpeg_encoded_from"] = dict(sorted(encoder.routes.items()))
+    if encoder.display:
+        skips.extra["display_matrix"] = dict(sorted(encoder.display.items()))
     tick(max(0, wanted[-1] + 1 - ticked))  # frames a broken video never reached
 
 
@@ -216,7 +225,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
         split_sets["by_video"] = {"disjoint": [["train", "test"]],
                                   "splits": _by_video_splits(assignment, staged, skips)}
         report["by_video"] = used
-    facts = ("source", "streams", "frames_from_video", "jpeg_encoded_from")
+    facts = ("source", "streams", "frames_from_video", "jpeg_encoded_from", "display_matrix")
     report["videos"] = {v: {k: extras[v].get(k) for k in facts} for v in videos}
     for v in videos:  # which reader decoded the video (None: it came from the frame folders)
         report["videos"][v]["reader"] = (extras[v].get("streams") or {}).get("reader")
@@ -316,6 +325,18 @@ def _notes(inputs: TagInputs, split_sets: dict, report: dict) -> list[str]:
     if unequal:
         notes.append(f"{len(unequal)} videos have streams of different length; frames are paired "
                      "up to the shorter stream")
+    turned = sorted(v for v, r in report["videos"].items() if r.get("display_matrix"))
+    if turned:
+        notes.append(f"{len(turned)} videos carry a display matrix: their images are stored as "
+                     "shown, turned as ffmpeg and OpenCV turn them; a mirror or an angle that is "
+                     "no quarter turn is left as coded (tag.videos.<id>.display_matrix)")
+    sequential = sorted(v for v, r in report["videos"].items()
+                        if r["reader"] == READER_SEQUENTIAL)
+    if sequential:
+        notes.append(f"{len(sequential)} videos could not be indexed and were read sequentially "
+                     "with OpenCV: their frames are numbered and paired in decode order, so a "
+                     "packet lost from one stream shifts its pairs, and a change of frame size "
+                     "is scaled to the first size (tag.videos.<id>.streams.index_unavailable)")
     patched = {v: len(r["frames_from_video"]) for v, r in report["videos"].items()
                if r.get("frames_from_video")}
     if patched:

@@ -6,6 +6,11 @@ video decoder gives, up to the range. So a BT.601 4:2:0 picture is encoded from 
 letting the JPEG encoder convert back, and keeps the chroma samples as decoded instead of
 upsampling and averaging them again. Any other picture (another matrix, subsampling or depth)
 goes through BGR, where swscale applies its own matrix and range.
+
+A picture whose display matrix turns it (a camera held upright: ``VideoFrame.rotation``) is stored
+as shown, turned by that many quarter turns, as ffmpeg and OpenCV's video reader (the fallback)
+show it; a mirror or an angle that is no quarter turn is left as coded, as OpenCV leaves it, and
+counted (``PictureEncoder.display``).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import av
 import cv2
 import numpy as np
 import simplejpeg
+from av.sidedata.sidedata import Type as SideData
 
 from ..images import encode_jpeg_bgr, resize_short_side
 
@@ -61,6 +67,25 @@ def _resize_planes(planes: list[np.ndarray], short: int | None) -> list[np.ndarr
     return [y2] + [cv2.resize(c, chroma, interpolation=cv2.INTER_AREA) for c in (u, v)]
 
 
+def display_turns(picture: av.VideoFrame) -> tuple[int, str | None]:
+    """Counterclockwise quarter turns (0–3) that show a picture as its display matrix says, and
+    what of the matrix is not applied (a mirror, an angle that is no quarter turn), if anything."""
+    matrix = picture.side_data.get(SideData.DISPLAYMATRIX)
+    if matrix is None:
+        return 0, None
+    a, b, _, c, d = (int(x) for x in np.frombuffer(bytes(matrix), np.int32)[:5])
+    angle = picture.rotation  # counterclockwise degrees, -180 … 180
+    if a * d - b * c < 0:
+        return (angle // 90) % 4 if angle % 90 == 0 else 0, "mirror"
+    if angle % 90:
+        return 0, f"rotation {angle}°"
+    return (angle // 90) % 4, None
+
+
+def _turned(arrays: list[np.ndarray], turns: int) -> list[np.ndarray]:
+    return [np.ascontiguousarray(np.rot90(a, turns)) for a in arrays] if turns else arrays
+
+
 def encode_yuv420(y: np.ndarray, u: np.ndarray, v: np.ndarray, quality: int) -> bytes:
     """Full-range Y, Cb, Cr planes (chroma ceil(w/2) × ceil(h/2)) → JPEG. TurboJPEG reads a 4:2:0
     luma plane rounded up to even width and height (its ``tjPlaneWidth``): an odd-sized Y is
@@ -72,26 +97,35 @@ def encode_yuv420(y: np.ndarray, u: np.ndarray, v: np.ndarray, quality: int) -> 
 
 
 class PictureEncoder:
-    """Encodes decoded frames (from several threads) and counts which route each took."""
+    """Encodes decoded frames (from several threads) and counts which route each took and how
+    display matrices were applied (``display``: "turned 90°", "mirror not applied", …)."""
 
     def __init__(self, resize: int | None, quality: int):
         self.resize, self.quality = resize, quality
         self.routes: Counter = Counter()
+        self.display: Counter = Counter()
         self._lock = threading.Lock()
 
-    def bgr(self, image: np.ndarray) -> bytes:
-        """A BGR array (OpenCV's decoders) → JPEG."""
-        self._count(FROM_BGR)
-        return encode_jpeg_bgr(resize_short_side(image, self.resize), self.quality)
+    def bgr(self, image: np.ndarray, turns: int = 0) -> bytes:
+        """A BGR array (OpenCV's decoders, which turn pictures themselves) → JPEG."""
+        self._count(self.routes, FROM_BGR)
+        image = _turned([resize_short_side(image, self.resize)], turns)[0]
+        return encode_jpeg_bgr(image, self.quality)
 
     def picture(self, picture: av.VideoFrame) -> bytes:
-        """A PyAV frame → JPEG, from its planes where it has JPEG's own."""
+        """A PyAV frame → JPEG, from its planes where it has JPEG's own, turned as displayed."""
+        turns, not_applied = display_turns(picture)
+        if turns:
+            self._count(self.display, f"turned {90 * turns}°")
+        if not_applied:
+            self._count(self.display, f"{not_applied} not applied")
         planes = full_range_planes(picture)
         if planes is None:
-            return self.bgr(picture.to_ndarray(format="bgr24"))
-        self._count(FROM_PLANES)
-        return encode_yuv420(*_resize_planes(planes, self.resize), self.quality)
+            return self.bgr(picture.to_ndarray(format="bgr24"), turns)
+        self._count(self.routes, FROM_PLANES)
+        planes = _turned(_resize_planes(planes, self.resize), turns)
+        return encode_yuv420(*planes, self.quality)
 
-    def _count(self, route: str) -> None:
+    def _count(self, counter: Counter, key: str) -> None:
         with self._lock:
-            self.routes[route] += 1
+            counter[key] += 1
