@@ -422,28 +422,32 @@ def test_frames_after_an_open_gop_keyframe_survive_its_leading_pictures(kind, tm
     assert all(np.array_equal(got[f], sequential[f]) for f in range(index.frames))
 
 
-def _cut_inside_the_b_frames_after_a_p_frame(path: Path) -> int:
-    """Cut a moov-first mp4 half-way into the first packet (past the middle) that follows, in
-    decode order, a complete P-frame and is shown before it: the P-frame is kept, frames shown
-    before it are lost. Returns how many packets are kept whole."""
+def _cut_after_a_p_frame(path: Path, into_next: float) -> int:
+    """Cut a moov-first mp4 in the first packet (past the middle) that follows, in decode order,
+    a complete P-frame and is shown before it, ``into_next`` of the way into it (0: exactly at
+    its start, so no packet is partial): the P-frame is kept, frames shown before it are lost.
+    Returns how many packets are kept whole."""
     faststart_truncated(path, keep=1.0)
     with av.open(str(path)) as container:
         packets = [(p.pts, p.pos, p.size) for p in container.demux(video=0) if p.size]
     j = next(j for j in range(len(packets) // 2, len(packets) - 1)
              if packets[j + 1][0] < packets[j][0])
     with open(path, "r+b") as f:
-        f.truncate(packets[j + 1][1] + packets[j + 1][2] // 2)
+        f.truncate(packets[j + 1][1] + int(packets[j + 1][2] * into_next))
     return j + 1
 
 
-def test_a_cut_inside_b_frames_never_shifts_a_frames_number(tmp_path):
+@pytest.mark.parametrize("into_next", [0.5, 0.0], ids=["inside a packet", "at a packet's start"])
+def test_a_cut_inside_b_frames_never_shifts_a_frames_number(tmp_path, into_next):
     """Kept whole, a P-frame whose B-frames were cut off would be numbered as if they had never
     existed (as a sequential decode numbers it): a frame shown later than the cut may have lost
-    one before it, so it is not numbered and is skipped as truncated, never paired wrongly."""
+    one before it, so it is not numbered and is skipped as truncated, never paired wrongly. A cut
+    exactly between two packets leaves no partial packet: the missing samples say it."""
     path = tmp_path / "v.mp4"
     write_video(path, 200, gop=60, bframes=3)
-    kept = _cut_inside_the_b_frames_after_a_p_frame(path)
+    kept = _cut_after_a_p_frame(path, into_next)
     index = build_index(path)
+    assert index.cut_short and (index.partial_tail > 0) == (into_next > 0)
     assert index.after_cut >= 1 and index.frames + index.after_cut <= kept
     reader = StreamReader(path, index, cores=1)
     got = dict(reader.read(list(range(index.frames)), to_rgb))
@@ -455,29 +459,55 @@ def test_a_cut_inside_b_frames_never_shifts_a_frames_number(tmp_path):
     assert index.facts()["frames_after_cut"] == index.after_cut
 
 
+class _Overshooting:
+    """A container whose seeks land a keyframe later, as a demuxer with a coarse index might."""
+
+    def __init__(self, container, index):
+        self.container, self.index = container, index
+
+    def seek(self, offset, **kwargs):
+        index = self.index
+        later = [index.packet_pts[k] for k in index.keyframes
+                 if index.dts[k] is not None and index.dts[k] > offset]
+        return self.container.seek(later[0] if later else offset, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self.container, name)
+
+
 def test_a_seek_that_lands_past_the_keyframe_retries_from_the_start(tmp_path):
     path = tmp_path / "v.mp4"
     write_video(path, 120, gop=30, bframes=2)
     sequential = decode_sequential(path)
     index = build_index(path)
     reader = StreamReader(path, index, cores=1)
-
-    class Overshooting:  # as a demuxer with a coarse index might: it lands a keyframe later
-        def __init__(self, container):
-            self.container = container
-
-        def seek(self, offset, **kwargs):
-            later = [index.packet_pts[k] for k in index.keyframes
-                     if index.dts[k] is not None and index.dts[k] > offset]
-            return self.container.seek(later[0] if later else offset, **kwargs)
-
-        def __getattr__(self, name):
-            return getattr(self.container, name)
-
-    reader.container = Overshooting(reader.container)
+    reader.container = _Overshooting(reader.container, index)
     wanted = [31, 32, 61, 100]
     got = dict(reader.read(wanted, to_rgb))
     reader.close()
     assert reader.stats["seeks_from_start"] >= 1
     for f in wanted:
         assert read_number(got[f]) == f and np.array_equal(got[f], sequential[f]), f
+
+
+@pytest.mark.parametrize("kind", sorted(OPEN_GOPS))
+def test_an_open_gops_leading_pictures_are_no_damage_when_read_from_the_start(kind, tmp_path):
+    """Read from the start after a missed seek, a segment still starts decoding at its keyframe
+    (the packets before it are skipped): its leading pictures are no damage there either."""
+    path = tmp_path / "open.mp4"
+    write_video(path, 150, **OPEN_GOPS[kind])
+    sequential = decode_sequential(path)
+    index = build_index(path)
+    keys = _leading_keyframes(index)
+    assert keys, "the encoder wrote no leading picture: the test would prove nothing"
+    for key in keys[:3]:
+        first = index.frame_of_pts[index.packet_pts[key]]
+        wanted = [first, first + 1]
+        reader = StreamReader(path, index, cores=1)
+        reader.container = _Overshooting(reader.container, index)
+        got = dict(reader.read(wanted, to_rgb))
+        reader.close()
+        assert reader.stats["seeks_from_start"] == 1
+        for f in wanted:
+            assert got[f] is not None, (key, f)
+            assert read_number(got[f]) == f and np.array_equal(got[f], sequential[f]), f

@@ -36,14 +36,8 @@ class StreamIndex:
     packets: int  # packets in decode order
     discarded: int  # packets an edit list discards
     partial_tail: int  # packets cut off at the end of a truncated file (not numbered)
+    cut_short: bool = False  # the file lacks the data of samples its header promises
     after_cut: int = 0  # frames of a truncated file shown after one the cut may have lost
-
-    @property
-    def cut_short(self) -> bool:
-        """The file ends inside a packet (a broken download or copy). Only this says so: a header
-        may count more samples than the demuxer gives for other reasons (an edit list that
-        trims the start drops samples without marking them discarded)."""
-        return self.partial_tail > 0
 
     @property
     def frames(self) -> int:
@@ -83,10 +77,21 @@ def build_index(path: Path) -> StreamIndex:
     while rows and rows[-1][4]:
         rows.pop()
         partial += 1
-    return _numbered(rows, header, partial)
+    cut = partial > 0 or (header is not None and len(rows) < header
+                          and _samples_with_data(path) < header)
+    return _numbered(rows, header, partial, cut)
 
 
-def _numbered(rows: list[tuple], header: int | None, partial: int) -> StreamIndex:
+def _samples_with_data(path: Path) -> int:
+    """Packets of the first video stream, edit lists ignored. A header may count more samples
+    than the demuxer gives without a cut: an edit list that trims whole GOPs off the start drops
+    them unmarked. Ignoring it, every sample whose data the file holds comes."""
+    with av.open(str(path), options={"ignore_editlist": "1"}) as container:
+        return sum(1 for packet in container.demux(container.streams.video[0]) if packet.size)
+
+
+def _numbered(rows: list[tuple], header: int | None, partial: int,
+              cut: bool = False) -> StreamIndex:
     if not rows:
         raise IndexUnavailable("no packets")
     if any(r[0] is None for r in rows):
@@ -97,15 +102,15 @@ def _numbered(rows: list[tuple], header: int | None, partial: int) -> StreamInde
         raise IndexUnavailable("the stream does not start with a keyframe")
     shown = sorted((r[0], pos) for pos, r in enumerate(rows) if not r[3])
     after_cut = 0
-    if partial:  # the file was cut short (``StreamIndex.cut_short``)
+    if cut:  # the file was cut short: a packet ends at the cut, or whole samples are missing
         # The packets lost at the cut follow the last one kept in decode order, so their pts lie
         # above its dts. A kept frame shown later than that (a P-frame whose B-frames were lost,
         # with B-frames) may come after a lost frame: its number would be off, so it gets none.
-        cut = rows[-1][1]
-        if cut is None:
+        last_dts = rows[-1][1]
+        if last_dts is None:
             raise IndexUnavailable("a stream cut short without decode timestamps")
-        after_cut = sum(1 for p, _ in shown if p > cut)
-        shown = [(p, pos) for p, pos in shown if p <= cut]
+        after_cut = sum(1 for p, _ in shown if p > last_dts)
+        shown = [(p, pos) for p, pos in shown if p <= last_dts]
     return StreamIndex(pts=[p for p, _ in shown], packet_pts=[r[0] for r in rows],
                        dts=[r[1] for r in rows], disposable=[r[5] for r in rows],
                        decode_pos=[pos for _, pos in shown],
@@ -114,4 +119,4 @@ def _numbered(rows: list[tuple], header: int | None, partial: int) -> StreamInde
                        pos_of_pts={r[0]: pos for pos, r in enumerate(rows)},
                        header_frames=header, packets=len(rows),
                        discarded=sum(1 for r in rows if r[3]), partial_tail=partial,
-                       after_cut=after_cut)
+                       cut_short=cut, after_cut=after_cut)

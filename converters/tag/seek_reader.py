@@ -170,7 +170,8 @@ class StreamReader:
         take(_decode(ctx, None))  # drain the decoder's delayed frames
         ctx.flush_buffers()
         self.stats["decoded_packets"] += len(fed)
-        damaged = self._damaged(fed, clean, start=0 if from_start else segment.start)
+        # from the start too, packets before the segment's keyframe were skipped, not fed
+        damaged = self._damaged(fed, clean, start=segment.start)
         return {n: v for n, v in converted.items() if index.decode_pos[n] not in damaged}
 
     def _damaged(self, fed: list[int], clean: set[int], start: int) -> set[int]:
