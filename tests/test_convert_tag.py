@@ -252,6 +252,8 @@ def test_rerun_after_a_video_changed_is_not_complete(tree, lists, tmp_path):
     again, manifest = convert(raw, split_dir, tmp_path / "out", "--source", "video")
     assert again.exit_code == 0 and "already complete" not in again.output
     assert manifest["skipped"]["counts"] == {"missing_video": len(_distinct_frames(lists, video))}
+    # a missing video was not read at all: no note calls it read by the sequential fallback
+    assert not any("read sequentially" in note for note in manifest["notes"])
 
 
 def _distinct_frames(lists, video):

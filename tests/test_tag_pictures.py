@@ -7,6 +7,7 @@ import av
 import numpy as np
 import pytest
 import simplejpeg
+from av.sidedata.sidedata import Type as SideData
 
 from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder, encode_yuv420
 
@@ -28,7 +29,7 @@ AVCOL_SPC_BT709, AVCOL_RANGE_JPEG = 1, 2
 
 def picture(rgb: np.ndarray, **reformat) -> av.VideoFrame:
     """What a decoder hands over: the RGB source converted (swscale) to a video format, tagged
-    with the matrix and range it was converted to (as a decoder tags them; PyAV before 15 leaves
+    with the matrix and range it was converted to (as a decoder tags them; PyAV before 17 leaves
     a reformatted frame untagged)."""
     frame = av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(**reformat)
     if reformat.get("dst_colorspace") == "ITU709":
@@ -176,15 +177,16 @@ def test_both_video_readers_keep_a_tagged_videos_colours(tmp_path, monkeypatch, 
             assert np.abs(got - np.array(COLOURS)).max() <= 4, (name, got.round())
 
 
-def write_turned_video(path, degrees: int, hflip: bool = False, pix_fmt: str = "yuv420p") -> None:
+def write_turned_video(path, degrees: int, hflip: bool = False, pix_fmt: str = "yuv420p",
+                       vflip: bool = False) -> None:
     """Six frames of a picture with a distinct corner, coded 96×48, whose display matrix turns it
-    by ``degrees`` counterclockwise (then mirrors it with ``hflip``): a camera held upright."""
+    by ``degrees`` counterclockwise (then mirrors it): a camera held upright."""
     source = patches()
     source[:12, :12] = (255, 255, 0)  # the top-left corner: where it ends up shows the turn
     with av.open(str(path), "w") as container:
         stream = container.add_stream("libx264", rate=30)
         stream.width, stream.height, stream.pix_fmt = 96, 48, pix_fmt
-        stream.set_display_rotation(degrees, hflip=hflip)
+        stream.set_display_rotation(degrees, hflip=hflip, vflip=vflip)
         for n in range(6):
             frame = av.VideoFrame.from_ndarray(source, format="rgb24")
             frame.pts = n
@@ -205,40 +207,73 @@ def opencv_first_frame(path) -> np.ndarray:
     return bgr[..., ::-1].astype(int)
 
 
-@pytest.mark.skipif(not hasattr(av.video.stream.VideoStream, "set_display_rotation"),
-                    reason="writing a display matrix needs PyAV 18")
-@pytest.mark.parametrize("sequential", [False, True], ids=["index+seek", "sequential"])
-@pytest.mark.parametrize("degrees, hflip, pix_fmt, shape, display", [
-    (90, False, "yuv420p", (96, 48), {"turned 90°": 2}),
-    (-90, False, "yuv420p", (96, 48), {"turned 270°": 2}),
-    (180, False, "yuv420p", (48, 96), {"turned 180°": 2}),
-    (90, True, "yuv420p", (96, 48), {"turned 90°": 2, "mirror not applied": 2}),
-    (-90, False, "yuv444p", (96, 48), {"turned 270°": 2}),  # through BGR
-])
-def test_a_turned_video_is_stored_as_shown_by_either_reader(tmp_path, monkeypatch, degrees, hflip,
-                                                            pix_fmt, shape, display, sequential):
-    """Both readers store a video with a display rotation as it is shown: the index+seek reader
-    (PyAV hands over the coded picture) turns it as OpenCV, the fallback, does itself; a mirror
-    is left as OpenCV leaves it, and the manifest's counts say so."""
+def shown_by_matrix(coded: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """The picture as FFmpeg's display matrix says to show it, pixel by pixel: libavutil's
+    display.h maps a coded pixel (x, y) to (a·x + c·y, b·x + d·y) (then translated into view)."""
+    a, b, _, c, d = (int(v) >> 16 for v in matrix[:5])
+    h, w = coded.shape[:2]
+    y, x = np.mgrid[0:h, 0:w]
+    x2, y2 = a * x + c * y, b * x + d * y
+    x2, y2 = x2 - x2.min(), y2 - y2.min()
+    shown = np.zeros((y2.max() + 1, x2.max() + 1) + coded.shape[2:], coded.dtype)
+    shown[y2, x2] = coded[y, x]
+    return shown
+
+
+DISPLAY = [(90, False, False), (-90, False, False), (180, False, False), (0, True, False),
+           (0, False, True), (90, True, False), (90, False, True), (-90, True, True)]
+WRITES_MATRICES = pytest.mark.skipif(
+    not hasattr(av.video.stream.VideoStream, "set_display_rotation"),
+    reason="writing a display matrix needs PyAV 18")
+
+
+@WRITES_MATRICES
+@pytest.mark.parametrize("pix_fmt", ["yuv420p", "yuv444p"], ids=["planes", "bgr"])
+@pytest.mark.parametrize("degrees, hflip, vflip", DISPLAY)
+def test_the_index_reader_stores_a_picture_as_its_display_matrix_shows_it(
+        tmp_path, degrees, hflip, vflip, pix_fmt):
+    """Every quarter turn and mirror, on both JPEG routes: the stored image is the coded one
+    moved pixel by pixel where the matrix says (computed here from libavutil's definition)."""
     from mvitac.converters.tag import frames
 
     for stream in (frames.VISION_VIDEO, frames.TACTILE_VIDEO):
-        write_turned_video(tmp_path / stream, degrees, hflip, pix_fmt)
-    shown = opencv_first_frame(tmp_path / frames.VISION_VIDEO)
-    assert shown.shape[:2] == shape  # the reference: OpenCV turned it
-    monkeypatch.setattr(frames, "FORCE_SEQUENTIAL", sequential)
+        write_turned_video(tmp_path / stream, degrees, hflip, pix_fmt, vflip)
+    with av.open(str(tmp_path / frames.VISION_VIDEO)) as container:
+        picture = next(container.decode(video=0))
+        matrix = np.frombuffer(bytes(picture.side_data.get(SideData.DISPLAYMATRIX)), np.int32)
+        expected = shown_by_matrix(picture.to_ndarray(format="rgb24"), matrix).astype(int)
     encoder = PictureEncoder(None, 95)
     pairs = list(frames.read_pairs(tmp_path, [1], lambda f, r: None, lambda n: None, {}, encoder))
-    assert [f for f, *_ in pairs] == [1]
     for data in pairs[0][1:]:
         got = simplejpeg.decode_jpeg(data).astype(int)
-        assert got.shape[:2] == shape
-        assert np.abs(got - shown).mean() < 3
-    assert dict(encoder.display) == ({} if sequential else display)
+        assert got.shape == expected.shape
+        assert np.abs(got - expected).mean() < 3
+    assert sum(encoder.display.values()) == 2
 
 
-@pytest.mark.skipif(not hasattr(av.video.stream.VideoStream, "set_display_rotation"),
-                    reason="writing a display matrix needs PyAV 18")
+@WRITES_MATRICES
+@pytest.mark.parametrize("degrees", [90, -90, 180])
+def test_both_readers_turn_a_turned_video_alike(tmp_path, monkeypatch, degrees):
+    """The fallback (OpenCV) turns pictures itself: for a turn, both readers store the picture
+    OpenCV shows (an independent reference); OpenCV ignores a mirror (see docs/convert-tag.md)."""
+    from mvitac.converters.tag import frames
+
+    for stream in (frames.VISION_VIDEO, frames.TACTILE_VIDEO):
+        write_turned_video(tmp_path / stream, degrees)
+    shown = opencv_first_frame(tmp_path / frames.VISION_VIDEO)
+    for sequential in (False, True):
+        monkeypatch.setattr(frames, "FORCE_SEQUENTIAL", sequential)
+        encoder = PictureEncoder(None, 95)
+        pairs = list(frames.read_pairs(tmp_path, [1], lambda f, r: None, lambda n: None, {},
+                                       encoder))
+        for data in pairs[0][1:]:
+            got = simplejpeg.decode_jpeg(data).astype(int)
+            assert got.shape == shown.shape and np.abs(got - shown).mean() < 3, sequential
+        turned = f"turned {degrees % 360}°"
+        assert dict(encoder.display) == ({} if sequential else {turned: 2})
+
+
+@WRITES_MATRICES
 @pytest.mark.parametrize("sequential", [False, True], ids=["index+seek", "sequential"])
 def test_the_manifest_tells_how_videos_were_turned_and_read(tmp_path, monkeypatch, sequential):
     import json
@@ -269,5 +304,6 @@ def test_the_manifest_tells_how_videos_were_turned_and_read(tmp_path, monkeypatc
     facts, notes = manifest["tag"]["videos"][video], " ".join(manifest["notes"])
     # the index+seek reader turned 3 listed pairs; OpenCV turns pictures before we see them
     assert facts["display_matrix"] == (None if sequential else {"turned 90°": 6})
-    assert ("1 videos carry a display matrix" in notes) == (not sequential)
+    assert facts["streams"].get("display_rotation") == ([270, 270] if sequential else None)
+    assert "1 videos carry a display matrix" in notes
     assert ("1 videos could not be indexed and were read sequentially" in notes) == sequential

@@ -325,13 +325,16 @@ def _notes(inputs: TagInputs, split_sets: dict, report: dict) -> list[str]:
     if unequal:
         notes.append(f"{len(unequal)} videos have streams of different length; frames are paired "
                      "up to the shorter stream")
-    turned = sorted(v for v, r in report["videos"].items() if r.get("display_matrix"))
+    turned = sorted(v for v, r in report["videos"].items() if r.get("display_matrix")
+                    or (r["streams"] or {}).get("display_rotation"))
     if turned:
         notes.append(f"{len(turned)} videos carry a display matrix: their images are stored as "
-                     "shown, turned as ffmpeg and OpenCV turn them; a mirror or an angle that is "
-                     "no quarter turn is left as coded (tag.videos.<id>.display_matrix)")
+                     "shown, turned (and mirrored) as ffmpeg shows them; the sequential reader "
+                     "turns but does not mirror (tag.videos.<id>.display_matrix, "
+                     "streams.display_rotation)")
     sequential = sorted(v for v, r in report["videos"].items()
-                        if r["reader"] == READER_SEQUENTIAL)
+                        if r["reader"] == READER_SEQUENTIAL
+                        and not {"missing", "unreadable"} & set(r["streams"] or {}))
     if sequential:
         notes.append(f"{len(sequential)} videos could not be indexed and were read sequentially "
                      "with OpenCV: their frames are numbered and paired in decode order, so a "

@@ -85,6 +85,9 @@ def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: T
             return
         lengths = [_header_count(c) for c in captures]
         facts["vision_frames"], facts["tactile_frames"] = lengths
+        turns = [int(c.get(cv2.CAP_PROP_ORIENTATION_META)) for c in captures]
+        if any(turns):  # OpenCV turns these pictures itself (and ignores a mirror)
+            facts["display_rotation"] = turns
         position = 0  # index of the next frame pair that grab() will return
         grabbed = [True, True]
         for f in wanted:

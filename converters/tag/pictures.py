@@ -7,10 +7,10 @@ letting the JPEG encoder convert back, and keeps the chroma samples as decoded i
 upsampling and averaging them again. Any other picture (another matrix, subsampling or depth)
 goes through BGR, where swscale applies its own matrix and range.
 
-A picture whose display matrix turns it (a camera held upright: ``VideoFrame.rotation``) is stored
-as shown, turned by that many quarter turns, as ffmpeg and OpenCV's video reader (the fallback)
-show it; a mirror or an angle that is no quarter turn is left as coded, as OpenCV leaves it, and
-counted (``PictureEncoder.display``).
+A picture whose display matrix turns or mirrors it (a camera held upright) is stored as ffmpeg and
+players show it; OpenCV's video reader (the fallback) turns pictures itself but ignores a mirror.
+A matrix that is no quarter turn or mirror is left as coded. ``PictureEncoder.display`` counts
+what was applied.
 """
 
 from __future__ import annotations
@@ -67,23 +67,31 @@ def _resize_planes(planes: list[np.ndarray], short: int | None) -> list[np.ndarr
     return [y2] + [cv2.resize(c, chroma, interpolation=cv2.INTER_AREA) for c in (u, v)]
 
 
-def display_turns(picture: av.VideoFrame) -> tuple[int, str | None]:
-    """Counterclockwise quarter turns (0–3) that show a picture as its display matrix says, and
-    what of the matrix is not applied (a mirror, an angle that is no quarter turn), if anything."""
+# How ffmpeg shows a picture whose display matrix has these signs (a, b, c, d: a coded pixel
+# (x, y) is shown at (a·x + c·y, b·x + d·y)), as the array operation that does it: quarter turns
+# counterclockwise after an optional left-right mirror (np.rot90(np.fliplr(image), k))
+_SHOWN_AS = {(1, 0, 0, 1): (0, False), (-1, 0, 0, -1): (2, False),
+             (0, -1, 1, 0): (1, False), (0, 1, -1, 0): (3, False),
+             (-1, 0, 0, 1): (0, True), (1, 0, 0, -1): (2, True),
+             (0, 1, 1, 0): (1, True), (0, -1, -1, 0): (3, True)}
+
+
+def display_transform(picture: av.VideoFrame) -> tuple[int, bool] | None:
+    """(quarter turns, mirror first) that show a picture as its display matrix says; (0, False)
+    without one; None for a matrix that is no quarter turn or mirror (left as coded)."""
     matrix = picture.side_data.get(SideData.DISPLAYMATRIX)
     if matrix is None:
-        return 0, None
+        return 0, False
     a, b, _, c, d = (int(x) for x in np.frombuffer(bytes(matrix), np.int32)[:5])
-    angle = picture.rotation  # counterclockwise degrees, -180 … 180
-    if a * d - b * c < 0:
-        return (angle // 90) % 4 if angle % 90 == 0 else 0, "mirror"
-    if angle % 90:
-        return 0, f"rotation {angle}°"
-    return (angle // 90) % 4, None
+    return _SHOWN_AS.get((a >> 16, b >> 16, c >> 16, d >> 16)
+                         if all(x in (0, 1 << 16, -1 << 16) for x in (a, b, c, d)) else None)
 
 
-def _turned(arrays: list[np.ndarray], turns: int) -> list[np.ndarray]:
-    return [np.ascontiguousarray(np.rot90(a, turns)) for a in arrays] if turns else arrays
+def _shown(arrays: list[np.ndarray], transform: tuple[int, bool]) -> list[np.ndarray]:
+    turns, mirror = transform
+    if not turns and not mirror:
+        return arrays
+    return [np.ascontiguousarray(np.rot90(np.fliplr(x) if mirror else x, turns)) for x in arrays]
 
 
 def encode_yuv420(y: np.ndarray, u: np.ndarray, v: np.ndarray, quality: int) -> bytes:
@@ -106,25 +114,27 @@ class PictureEncoder:
         self.display: Counter = Counter()
         self._lock = threading.Lock()
 
-    def bgr(self, image: np.ndarray, turns: int = 0) -> bytes:
+    def bgr(self, image: np.ndarray, transform: tuple[int, bool] = (0, False)) -> bytes:
         """A BGR array (OpenCV's decoders, which turn pictures themselves) → JPEG."""
         self._count(self.routes, FROM_BGR)
-        image = _turned([resize_short_side(image, self.resize)], turns)[0]
+        image = _shown([resize_short_side(image, self.resize)], transform)[0]
         return encode_jpeg_bgr(image, self.quality)
 
     def picture(self, picture: av.VideoFrame) -> bytes:
-        """A PyAV frame → JPEG, from its planes where it has JPEG's own, turned as displayed."""
-        turns, not_applied = display_turns(picture)
-        if turns:
-            self._count(self.display, f"turned {90 * turns}°")
-        if not_applied:
-            self._count(self.display, f"{not_applied} not applied")
+        """A PyAV frame → JPEG, from its planes where it has JPEG's own, as displayed."""
+        transform = display_transform(picture)
+        if transform is None:
+            self._count(self.display, "matrix not applied (no quarter turn)")
+            transform = (0, False)
+        elif transform != (0, False):
+            turns, mirror = transform
+            self._count(self.display, ", ".join(["mirrored"] * mirror
+                                                + [f"turned {90 * turns}°"] * (turns > 0)))
         planes = full_range_planes(picture)
         if planes is None:
-            return self.bgr(picture.to_ndarray(format="bgr24"), turns)
+            return self.bgr(picture.to_ndarray(format="bgr24"), transform)
         self._count(self.routes, FROM_PLANES)
-        planes = _turned(_resize_planes(planes, self.resize), turns)
-        return encode_yuv420(*planes, self.quality)
+        return encode_yuv420(*_shown(_resize_planes(planes, self.resize), transform), self.quality)
 
     def _count(self, counter: Counter, key: str) -> None:
         with self._lock:
