@@ -232,6 +232,22 @@ def test_interrupted_run_resumes(tree, from_video, tmp_path, monkeypatch):
     assert again.exit_code == 0 and "already complete" in again.output
 
 
+def test_a_rerun_after_the_video_reader_changed_converts_again(tree, tmp_path, monkeypatch):
+    """Staged videos and a finished conversion made by an older reader (another VIDEO_READER)
+    are not reused: what a video converts to may have changed."""
+    out = tmp_path / "out"
+    monkeypatch.setattr(tag_convert, "VIDEO_READER", tag_convert.VIDEO_READER - 1)
+    _interrupt(tree, out, monkeypatch)
+    monkeypatch.undo()
+    result, _ = convert(*tree, out, "--source", "video")
+    assert result.exit_code == 0, result.output
+    assert "staging them again" in result.output and "resuming" not in result.output
+    monkeypatch.setattr(tag_convert, "VIDEO_READER", tag_convert.VIDEO_READER + 1)
+    again, manifest = convert(*tree, out, "--source", "video")
+    assert again.exit_code == 0 and "already complete" not in again.output
+    assert manifest["options"]["video_reader"] == tag_convert.VIDEO_READER
+
+
 def test_staged_videos_of_other_options_are_not_reused(tree, tmp_path, monkeypatch):
     out = tmp_path / "out"
     _interrupt(tree, out, monkeypatch)

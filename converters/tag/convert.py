@@ -41,7 +41,13 @@ OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
 BY_VIDEO_FILE = "tag/by_video.json"
 STAGING_MARKER = "tag-options.json"
 # what a staged fragment depends on
-STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256", "videos_fingerprint")
+STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256", "videos_fingerprint",
+                   "video_reader")
+# What a video converts to, as this code reads it: bump whenever that changes (frame numbering,
+# damage rules, pixels), so that a rerun after an upgrade neither reuses staged videos nor calls
+# an older finished conversion complete. 2: open-GOP leading pictures, cuts inside B-frames,
+# display matrices.
+VIDEO_READER = 2
 
 
 # --- one video (runs in worker processes) ------------------------------------------------------
@@ -193,7 +199,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     videos = engine.select_part(all_videos, opts.num_parts, opts.part)
     options = {**opts.output_options(), "source": source, "split_set": split_set,
                "inputs_sha256": {s["file"]: s["sha256"] for s in inputs.sources if "file" in s},
-               "videos_fingerprint": videos_fingerprint(inputs.raw_root, all_videos)}
+               "videos_fingerprint": videos_fingerprint(inputs.raw_root, all_videos),
+               "video_reader": VIDEO_READER}
     done = engine.already_complete(dataset_dir, options, opts)
     if done is not None:
         reporter.echo(f"{dataset_dir} is already complete with these options and inputs")
