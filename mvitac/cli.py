@@ -143,9 +143,9 @@ def index_command(directory: Path) -> None:
     for dataset_dir in datasets:
         try:
             manifest = read_manifest(dataset_dir)
+            indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
         except (FileNotFoundError, ValueError) as e:
             raise click.ClickException(str(e))
-        indexes = write_wids_indexes(dataset_dir, manifest)
         card = write_card(dataset_dir, manifest)
         click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
 

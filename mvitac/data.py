@@ -155,6 +155,10 @@ class _ReadInPlace:
         weakref.finalize(self, _remove_dir, self.dir, os.getpid())
 
     def __call__(self, url: str) -> str:
+        # only shard files the manifest lists come here: a missing one must not make wids fetch
+        # the url (it runs "pipe:" urls as shell commands)
+        if not os.path.isfile(url):
+            raise FileNotFoundError(f"shard {url} is missing")
         digest = hashlib.sha256(url.encode()).hexdigest()[:16]
         link = os.path.join(self.dir, f"{digest}-{os.path.basename(url)}")
         if not os.path.lexists(link):
@@ -174,13 +178,13 @@ class IndexedSplit(Dataset):
     def __init__(self, split: Split, maker: SampleMaker, labelled: Labelled | None):
         import wids
 
-        if not split.wids_index.is_file():
-            raise FileNotFoundError(f"no wids index {split.wids_index}: run 'mvitac index "
-                                    f"{split.dataset_dir}' (folders converted before mvitac wrote one)")
         self.split, self.maker = split, maker
+        # the shard list comes from the manifest (names checked to lie inside the folder), never
+        # from the .wids.json beside it: that file is data too, and wids runs a "pipe:" url in it
+        shards = [{"url": str(s.path), "nsamples": s.count} for s in split.shards]
         with contextlib.redirect_stderr(io.StringIO()):  # wids prints a banner on every open
-            self.wids = wids.ShardListDataset(str(split.wids_index), localname=_ReadInPlace(),
-                                              transformations=[])
+            self.wids = wids.ShardListDataset(shards, localname=_ReadInPlace(),
+                                              dataset_name=split.name, transformations=[])
         starts = np.cumsum([0] + [s.count for s in split.shards])
         self.indices = (np.concatenate([np.asarray(p, dtype=np.int64) + starts[i]
                                         for i, p in enumerate(labelled.positions)])

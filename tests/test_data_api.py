@@ -250,3 +250,50 @@ def test_read_split_has_the_manifests_length_and_names_valid_splits(folders):
 def count_of(folder, split_set, split):
     manifest = json.loads((folder / "manifest.json").read_text())
     return manifest["split_sets"][split_set]["splits"][split]["count"]
+
+
+def test_map_access_reads_the_manifests_shards_not_urls_from_the_wids_index(folders, tmp_path):
+    """A .wids.json is data from whoever made the folder: wids runs a "pipe:" url in it as a
+    shell command. Map access takes its shard list from the manifest instead."""
+    copy = tmp_path / "tag"
+    shutil.copytree(folders["tag"], copy)
+    index_path = copy / "by_video" / "train.wids.json"
+    index = json.loads(index_path.read_text())
+    marker = tmp_path / "ran"
+    index["shardlist"][0]["url"] = f"pipe:touch {marker}; cat /dev/null"
+    index_path.write_text(json.dumps(index))
+    dataset = load_split(copy, "by_video", "train", access="map")
+    first_shard = sorted((copy / "by_video").glob("train-*.tar"))[:1]
+    assert dataset[0]["key"] == next(iter(tar_samples(first_shard)))
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("where, name", [("shard", "../../outside.tar"), ("shard", "/etc/passwd"),
+                                         ("split", "../../escaped"), ("split set", "a/../..")])
+def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where, name):
+    """Names in a manifest become paths: one that is no plain name inside the folder is refused
+    by every reader, by validate, and by index, which would otherwise write outside the folder."""
+    from mvitac.shards.resolve import UnsafeNameError
+    from mvitac.shards.validate import validate_dataset
+
+    copy = tmp_path / "data" / "tag"
+    shutil.copytree(folders["tag"], copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    sets = manifest["split_sets"]
+    if where == "shard":
+        sets["by_video"]["splits"]["train"]["shards"][0]["name"] = name
+    elif where == "split":
+        sets["by_video"]["splits"][name] = sets["by_video"]["splits"].pop("train")
+    else:
+        sets[name] = sets.pop("by_video")
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    before = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    problems = validate_dataset(copy, progress=False)
+    assert len(problems) == 1 and "not a plain name inside the dataset folder" in str(problems[0])
+    result = CliRunner().invoke(main, ["index", str(copy)])
+    assert result.exit_code == 1 and "not a plain name inside" in result.output
+    assert sorted(p for p in tmp_path.rglob("*") if p.is_file()) == before  # nothing written
+    with pytest.raises(UnsafeNameError):
+        split_set, split = ("by_video", "train") if where == "shard" else (
+            ("by_video", name) if where == "split" else (name, "train"))
+        load_split(copy, split_set, split)

@@ -21,6 +21,20 @@ class UnknownSplitError(ValueError):
     """A split set or split that the dataset folder does not hold (the message lists those it does)."""
 
 
+class UnsafeNameError(ValueError):
+    """A manifest names a split set, split or shard that is no plain name inside the folder."""
+
+
+def plain_name(name: object, what: str, dataset_dir: Path) -> str:
+    """``name`` if it names something inside the dataset folder (no folder part, not ``..``):
+    a manifest is data from whoever made the folder, and its names become paths."""
+    if (not isinstance(name, str) or not name or name in (".", "..") or "/" in name
+            or "\\" in name or "\0" in name):
+        raise UnsafeNameError(f"{dataset_dir}/manifest.json names {what} {name!r}, which is not a "
+                              "plain name inside the dataset folder: refusing to use it")
+    return name
+
+
 @dataclass(frozen=True)
 class Shard:
     path: Path
@@ -90,9 +104,11 @@ def resolve_split(dataset_dir: Path, split_set: str, split: str, manifest: dict 
         raise UnknownSplitError(f"no split {split!r} in {dataset_dir}/{set_name}; it has: "
                                 f"{', '.join(sorted(splits))}")
     info = splits[split]
+    plain_name(set_name, "the split set", dataset_dir)
+    plain_name(split, "the split", dataset_dir)
     directory = schema.shard_set_dir(dataset_dir, set_name)
-    shards = tuple(Shard(directory / s["name"], s["count"], s.get("bytes", 0), s["sha256"])
-                   for s in info["shards"])
+    shards = tuple(Shard(directory / plain_name(s["name"], "the shard", dataset_dir), s["count"],
+                         s.get("bytes", 0), s["sha256"]) for s in info["shards"])
     return Split(dataset_dir, manifest["dataset"], set_name, split, shards, info.get("episodes", 0))
 
 

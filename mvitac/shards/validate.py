@@ -11,7 +11,7 @@ from tqdm import tqdm
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .reader import decode_image
-from .resolve import Shard, resolve_split
+from .resolve import Shard, resolve_split, resolve_splits
 from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
 from .wids_index import wids_index
 
@@ -32,6 +32,7 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
     dataset_dir = Path(dataset_dir)
     try:
         manifest = read_manifest(dataset_dir)
+        list(resolve_splits(dataset_dir, manifest))  # every name it holds must lie inside
     except (FileNotFoundError, ValueError) as e:
         return [Problem(str(dataset_dir), str(e))]
     problems: list[Problem] = []
