@@ -53,9 +53,11 @@ def validate_command(directory: Path, quiet: bool) -> None:
     """Re-read every shard under DIRECTORY and check it against manifest.json.
 
     DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Checks
-    sha256 and sample counts, that every sample has the manifest's fields, that images decode,
-    that keys are unique, that splits declared disjoint share no episode (video or object) and
-    that the wids indexes match the manifest.
+    sha256 and sample counts, that every sample has the manifest's fields, that images decode
+    (none over 100 megapixels), that keys and members are unique plain names, that every label is
+    null or one of the manifest's, that splits declared disjoint share no episode (video or
+    object), that the manifest names nothing outside DIRECTORY and that the wids indexes match
+    the manifest.
     Exits with status 1 and names every bad shard or sample."""
     from .shards.validate import find_datasets, unfinished_conversions, validate_dataset
 

@@ -297,3 +297,78 @@ def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where,
         split_set, split = ("by_video", "train") if where == "shard" else (
             ("by_video", name) if where == "split" else (name, "train"))
         load_split(copy, split_set, split)
+
+
+def _rewrite_first_train_shard(copy, change) -> None:
+    """Rewrite tag/by_video/train's first shard through ``change(members) -> members`` (a list
+    of (name, bytes)) and give the manifest its new sha256 and size, so only the change is wrong."""
+    import hashlib
+    import io
+    import tarfile
+
+    manifest = json.loads((copy / "manifest.json").read_text())
+    entry = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"][0]
+    path = copy / "by_video" / entry["name"]
+    with tarfile.open(path) as tar:
+        members = [(m.name, tar.extractfile(m).read()) for m in tar]
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        for name, data in change(members):
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    path.write_bytes(buffer.getvalue())
+    entry["sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    entry["bytes"] = len(buffer.getvalue())
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _with_json(members, update):
+    first = next(n for n, _ in members if n.endswith(".json"))
+    return [(n, json.dumps({**json.loads(d), **update}).encode() if n == first else d)
+            for n, d in members]
+
+
+def _bomb_jpeg() -> bytes:
+    """A small JPEG whose header claims 60000×60000 pixels (a decompression bomb)."""
+    import numpy as np
+    import simplejpeg
+
+    data = bytearray(simplejpeg.encode_jpeg(np.zeros((8, 8, 3), np.uint8)))
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5:sof + 9] = (60000).to_bytes(2, "big") * 2
+    return bytes(data)
+
+
+HOSTILE = {  # what a hostile shard holds, and what validate must say about it
+    "material out of range": (lambda m: _with_json(m, {"material": 999}), "outside"),
+    "material a string": (lambda m: _with_json(m, {"material": "3"}), "not an integer"),
+    "material missing": (lambda m: [(n, json.dumps({k: v for k, v in json.loads(d).items()
+                                                    if k != "material"}).encode()
+                                     if n.endswith(".json") else d) for n, d in m],
+                         "lacks the label 'material'"),
+    "a second json member": (lambda m: m[:1] + m[:1] + m[1:], "occurs twice"),
+    "a member that is a path": (lambda m: [("../" + m[0][0], m[0][1])] + m[1:], "is a path"),
+    "a decompression bomb": (lambda m: [(n, _bomb_jpeg() if n == m[1][0] else d) for n, d in m],
+                             "does not decode"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_validate_names_what_a_hostile_shard_holds(folders, tmp_path, case):
+    from mvitac.shards.validate import validate_dataset
+
+    copy = tmp_path / "tag"
+    shutil.copytree(folders["tag"], copy)
+    change, expected = HOSTILE[case]
+    _rewrite_first_train_shard(copy, change)
+    problems = [str(p) for p in validate_dataset(copy, progress=False)]
+    assert problems and all("by_video" in p for p in problems), problems
+    assert any(expected in p for p in problems), problems
+
+
+def test_a_decompression_bomb_is_refused_before_it_is_decoded():
+    from mvitac.shards.reader import decode_image
+
+    with pytest.raises(ValueError, match="60000×60000 pixels is larger than"):
+        decode_image(_bomb_jpeg())

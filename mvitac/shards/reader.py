@@ -33,6 +33,9 @@ class UnsafeFieldError(ValueError):
 
 
 JPEG_MAGIC = b"\xff\xd8"
+# A JPEG's header may claim any size (a decompression bomb: 60000×60000 asks for 10 GiB); the
+# datasets' images are at most a few megapixels
+MAX_IMAGE_PIXELS = 100_000_000
 # OpenCV ≥ 4.11 decodes straight to RGB (same pixels as BGR + cvtColor, one pass fewer)
 _IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
 
@@ -45,6 +48,13 @@ def decode_image(data: bytes) -> np.ndarray:
     interleaved), and a truncated file is an error, not a gray-filled image. PNGs, and any JPEG
     simplejpeg refuses, go through OpenCV."""
     if data[:2] == JPEG_MAGIC:
+        try:
+            height, width = simplejpeg.decode_jpeg_header(data)[:2]
+        except ValueError:
+            height = width = 0  # no readable header: OpenCV's turn below
+        if height * width > MAX_IMAGE_PIXELS:
+            raise ValueError(f"image of {width}×{height} pixels is larger than "
+                             f"{MAX_IMAGE_PIXELS:,} (refused: a decompression bomb?)")
         try:
             return simplejpeg.decode_jpeg(data, colorspace="RGB")
         except ValueError:

@@ -191,13 +191,16 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
 
 def iter_tar_samples(path: Path) -> Iterator[Sample]:
     """Group a tar's members into samples by key (the name up to the first dot), in tar order.
-    Raises ``ValueError`` for members that are not regular files or that repeat a key."""
+    Raises ``ValueError`` for members that are not regular files, are paths, or repeat a key or
+    a field (a later copy must not silently replace the first)."""
     with tarfile.open(path, mode="r:") as tar:
         key, fields, seen = None, {}, set()
         for member in tar:
             if not member.isfile():
                 raise ValueError(f"member {member.name!r} is not a regular file")
-            base = os.path.basename(member.name)
+            if "/" in member.name or member.name.startswith(".."):
+                raise ValueError(f"member {member.name!r} is a path, not a plain name")
+            base = member.name
             k, dot, field = base.partition(".")
             if not dot:
                 raise ValueError(f"member {member.name!r} has no field suffix")
@@ -208,6 +211,8 @@ def iter_tar_samples(path: Path) -> Iterator[Sample]:
                     raise ValueError(f"key {k!r} occurs twice")
                 seen.add(k)
                 key, fields = k, {}
+            if field in fields:
+                raise ValueError(f"member {member.name!r} occurs twice")
             fields[field] = tar.extractfile(member).read()
         if key is not None:
             yield Sample(key, fields)

@@ -55,7 +55,7 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
             for shard in resolved.shards:
                 listed.add(shard.path.name)
                 count += _check_shard(shard, manifest["dataset"], fields, seen_keys,
-                                      episodes[split], problems)
+                                      episodes[split], problems, manifest.get("labels", {}))
                 bar.update(1)
             if count != info["count"]:
                 problems.append(Problem(f"{set_name}/{split}", f"{count} samples read, manifest "
@@ -97,7 +97,7 @@ def _check_wids_index(split) -> list[Problem]:
 
 
 def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[str],
-                 episodes: set[str], problems: list[Problem]) -> int:
+                 episodes: set[str], problems: list[Problem], labels: dict) -> int:
     """Check one shard against its manifest entry (re-hashing it: that is what validate is for);
     returns how many samples it holds."""
     path = shard.path
@@ -112,7 +112,8 @@ def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[st
         for sample in iter_tar_samples(path):
             count += 1
             local += [Problem(f"{path}:{sample.key}", what)
-                      for what in _check_sample(sample, dataset, fields, seen_keys, episodes)]
+                      for what in _check_sample(sample, dataset, fields, seen_keys, episodes,
+                                                labels)]
     except Exception as e:  # a truncated or corrupt tar: name the shard, keep going
         local.append(Problem(str(path), f"unreadable tar after {count} samples: {e}"))
     problems += local[:MAX_PER_SHARD]
@@ -124,7 +125,7 @@ def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[st
 
 
 def _check_sample(sample, dataset: str, fields: set[str], seen_keys: set[str],
-                  episodes: set[str]) -> list[str]:
+                  episodes: set[str], labels: dict) -> list[str]:
     found = []
     if sample.key in seen_keys:
         found.append("duplicate key")
@@ -155,6 +156,25 @@ def _check_sample(sample, dataset: str, fields: set[str], seen_keys: set[str],
         found.append("json has no episode")
     else:
         episodes.add(str(meta["episode"]))
+    return found + _label_problems(meta, labels)
+
+
+def _label_problems(meta: dict, labels: dict) -> list[str]:
+    """Each label the manifest declares must be in the json, null (unknown), an index into its
+    names or one of them (Calandra's phase): a probe would otherwise learn from a label that
+    means nothing."""
+    found = []
+    for name, names in labels.items():
+        if name not in meta:
+            found.append(f"json lacks the label {name!r}")
+            continue
+        value = meta[name]
+        if value is None or (isinstance(value, str) and value in names):
+            continue
+        if isinstance(value, bool) or not isinstance(value, int):
+            found.append(f"label {name}={value!r} is not an integer")
+        elif not 0 <= value < len(names):
+            found.append(f"label {name}={value} is outside 0…{len(names) - 1}")
     return found
 
 
