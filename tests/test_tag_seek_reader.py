@@ -395,17 +395,23 @@ OPEN_GOPS = {"h264_open_gop": dict(gop=25, bframes=3, open_gop=True),
              "mpeg4_b": dict(codec="mpeg4", gop=12, bframes=2)}  # FFmpeg's MPEG-4: open GOPs
 
 
+def _open_gop_video(tmp_path: Path, kind: str):
+    """An open-GOP video, its sequential decode, its index and its keyframes with leading
+    pictures (there must be some, or a test would prove nothing)."""
+    path = tmp_path / "open.mp4"
+    write_video(path, 150, **OPEN_GOPS[kind])
+    index = build_index(path)
+    keys = _leading_keyframes(index)
+    assert keys, "the encoder wrote no leading picture: the test would prove nothing"
+    return path, decode_sequential(path), index, keys
+
+
 @pytest.mark.parametrize("kind", sorted(OPEN_GOPS))
 def test_frames_after_an_open_gop_keyframe_survive_its_leading_pictures(kind, tmp_path):
     """A segment that starts at an open GOP's keyframe feeds its leading pictures, which refer to
     the GOP before and so have no picture after the seek: by design, not damage. The frames shown
     from the keyframe on must be converted, exactly (they were lost as undecodable_frame)."""
-    path = tmp_path / "open.mp4"
-    write_video(path, 150, **OPEN_GOPS[kind])
-    sequential = decode_sequential(path)
-    index = build_index(path)
-    keys = _leading_keyframes(index)
-    assert keys, "the encoder wrote no leading picture: the test would prove nothing"
+    path, sequential, index, keys = _open_gop_video(tmp_path, kind)
     for key in keys:
         first = index.frame_of_pts[index.packet_pts[key]]
         for wanted in ([first], [first + 1], [first, first + 1, first + 2]):
@@ -494,12 +500,7 @@ def test_a_seek_that_lands_past_the_keyframe_retries_from_the_start(tmp_path):
 def test_an_open_gops_leading_pictures_are_no_damage_when_read_from_the_start(kind, tmp_path):
     """Read from the start after a missed seek, a segment still starts decoding at its keyframe
     (the packets before it are skipped): its leading pictures are no damage there either."""
-    path = tmp_path / "open.mp4"
-    write_video(path, 150, **OPEN_GOPS[kind])
-    sequential = decode_sequential(path)
-    index = build_index(path)
-    keys = _leading_keyframes(index)
-    assert keys, "the encoder wrote no leading picture: the test would prove nothing"
+    path, sequential, index, keys = _open_gop_video(tmp_path, kind)
     for key in keys[:3]:
         first = index.frame_of_pts[index.packet_pts[key]]
         wanted = [first, first + 1]
