@@ -372,3 +372,14 @@ def test_a_decompression_bomb_is_refused_before_it_is_decoded():
 
     with pytest.raises(ValueError, match="60000×60000 pixels is larger than"):
         decode_image(_bomb_jpeg())
+
+
+@pytest.mark.parametrize("data", [b"", b"\xff\xd8", b"not an image"], ids=["empty", "jpeg magic only",
+                                                                          "text"])
+def test_undecodable_image_bytes_are_a_value_error(data):
+    """Every reader turns a ValueError into its one-line message; OpenCV's own error on an empty
+    buffer was a traceback in inspect, the API and the trainer."""
+    from mvitac.shards.reader import decode_image
+
+    with pytest.raises(ValueError, match="empty|do not decode"):
+        decode_image(data)

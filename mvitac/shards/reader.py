@@ -59,10 +59,13 @@ def decode_image(data: bytes) -> np.ndarray:
             return simplejpeg.decode_jpeg(data, colorspace="RGB")
         except ValueError:
             pass  # OpenCV decodes what can be decoded, else returns None: an error below
-    image = cv2.imdecode(np.frombuffer(data, np.uint8),
-                         _IMREAD_RGB if _IMREAD_RGB is not None else cv2.IMREAD_COLOR)
+    try:  # OpenCV raises (not returns None) for an empty buffer, among others
+        image = cv2.imdecode(np.frombuffer(data, np.uint8),
+                             _IMREAD_RGB if _IMREAD_RGB is not None else cv2.IMREAD_COLOR)
+    except cv2.error:
+        image = None
     if image is None:
-        raise ValueError("image bytes do not decode")
+        raise ValueError("image bytes do not decode" if data else "image is empty (0 bytes)")
     return image if _IMREAD_RGB is not None else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
