@@ -11,7 +11,7 @@ with a task; ``tactile`` has 6 channels for Calandra: left then right finger), w
 reading the json members once (images are not read). By default the split streams (an
 ``IterableDataset`` whose shards are divided between DDP ranks and DataLoader workers without
 duplicates; ``len()`` is this rank's or worker's share); ``access="map"`` gives random access
-through the split's wids index (use a ``DistributedSampler`` under DDP).
+through wids, over the shards the manifest lists (use a ``DistributedSampler`` under DDP).
 """
 
 from __future__ import annotations

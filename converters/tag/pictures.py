@@ -83,8 +83,9 @@ def display_transform(picture: av.VideoFrame) -> tuple[int, bool] | None:
     if matrix is None:
         return 0, False
     a, b, _, c, d = (int(x) for x in np.frombuffer(bytes(matrix), np.int32)[:5])
-    return _SHOWN_AS.get((a >> 16, b >> 16, c >> 16, d >> 16)
-                         if all(x in (0, 1 << 16, -1 << 16) for x in (a, b, c, d)) else None)
+    if any(x not in (0, 1 << 16, -1 << 16) for x in (a, b, c, d)):  # 16.16 fixed point
+        return None
+    return _SHOWN_AS.get((a >> 16, b >> 16, c >> 16, d >> 16))
 
 
 def _shown(arrays: list[np.ndarray], transform: tuple[int, bool]) -> list[np.ndarray]:
@@ -106,7 +107,8 @@ def encode_yuv420(y: np.ndarray, u: np.ndarray, v: np.ndarray, quality: int) -> 
 
 class PictureEncoder:
     """Encodes decoded frames (from several threads) and counts which route each took and how
-    display matrices were applied (``display``: "turned 90°", "mirror not applied", …)."""
+    display matrices were applied (``display``: "turned 90°", "mirrored, turned 270°",
+    "matrix not applied (no quarter turn)", …)."""
 
     def __init__(self, resize: int | None, quality: int):
         self.resize, self.quality = resize, quality
@@ -115,7 +117,8 @@ class PictureEncoder:
         self._lock = threading.Lock()
 
     def bgr(self, image: np.ndarray, transform: tuple[int, bool] = (0, False)) -> bytes:
-        """A BGR array (OpenCV's decoders, which turn pictures themselves) → JPEG."""
+        """A BGR array → JPEG, shown by ``transform`` (OpenCV's decoders turn pictures
+        themselves: none is passed for theirs)."""
         self._count(self.routes, FROM_BGR)
         image = _shown([resize_short_side(image, self.resize)], transform)[0]
         return encode_jpeg_bgr(image, self.quality)

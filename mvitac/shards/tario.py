@@ -200,8 +200,7 @@ def iter_tar_samples(path: Path) -> Iterator[Sample]:
                 raise ValueError(f"member {member.name!r} is not a regular file")
             if "/" in member.name or member.name.startswith(".."):
                 raise ValueError(f"member {member.name!r} is a path, not a plain name")
-            base = member.name
-            k, dot, field = base.partition(".")
+            k, dot, field = member.name.partition(".")
             if not dot:
                 raise ValueError(f"member {member.name!r} has no field suffix")
             if k != key:
