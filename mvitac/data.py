@@ -37,6 +37,7 @@ from torch.utils.data import Dataset, IterableDataset, get_worker_info
 from .distributed import rank_and_world
 from .seeding import derive_seed
 from .shards import schema
+from .shards.intact import ShardChangedError, TarSamples, check_size
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, tactile_image
 from .shards.resolve import Split, UnknownSplitError, resolve_split
@@ -45,7 +46,7 @@ from .tasks import Task, check_dataset, get_task, task_labels
 
 MODALITIES = ("vision", "tactile")
 __all__ = ["load_split", "resolve_split", "SplitDataset", "IndexedSplit", "UnknownSplitError",
-           "to_tensor", "MODALITIES"]
+           "ShardChangedError", "to_tensor", "MODALITIES"]
 
 
 def to_tensor(image: np.ndarray) -> torch.Tensor:
@@ -136,7 +137,7 @@ class SplitDataset(IterableDataset):
         if self.shuffle:
             rng.shuffle(shards)
         stages = [wds.SimpleShardList([self.split.urls[i] for i in shards]),
-                  wds.tarfile_to_samples()]
+                  TarSamples({self.split.urls[i]: self.split.shards[i] for i in shards})]
         if self.shuffle:
             stages.append(wds.shuffle(1000, initial=100, rng=rng))
         for raw in wds.DataPipeline(*stages):
@@ -195,7 +196,14 @@ class IndexedSplit(Dataset):
         return len(self.indices)
 
     def __getitem__(self, index: int) -> dict:
-        raw = self.wids[int(self.indices[index])]
+        try:
+            raw = self.wids[int(self.indices[index])]
+        except IndexError:  # past the end of a shard that holds fewer samples than listed
+            if not 0 <= index < len(self):
+                raise
+            raise ShardChangedError(f"sample {index} of {self.split.dataset_dir}/{self.split.name}"
+                                    " is missing: a shard holds fewer samples than the manifest "
+                                    "says (run 'mvitac validate' on the dataset folder)") from None
         # wids names fields ".vision.jpg" and hands out file-like views of the mapped tar
         fields = {k.lstrip("."): v.read() if hasattr(v, "read") else bytes(v)
                   for k, v in raw.items() if not k.startswith("__")}
@@ -239,6 +247,8 @@ def load_split(folder: str | Path, split_set: str, split: str, *, task: str | No
     folder = Path(folder)
     manifest = read_manifest(folder)
     resolved = resolve_split(folder, split_set, split, manifest)
+    for shard in resolved.shards:  # a cut or changed shard fails here, not halfway through
+        check_size(shard)
     fields = manifest["fields"]
     the_task = None
     if task is not None:

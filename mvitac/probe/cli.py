@@ -6,6 +6,8 @@ from __future__ import annotations
 import click
 
 from ..cli_options import build, click_options
+from ..shards.intact import ShardChangedError
+from ..worker_errors import one_line_message
 from .config import ProbeConfig, ProbeError
 
 
@@ -20,8 +22,9 @@ def main(no_cache: bool, **options) -> None:
     config = build(ProbeConfig, options, **({"cache_dir": ""} if no_cache else {}))
     try:
         results = probe(config)
-    except (ProbeError, FileNotFoundError) as exc:  # e.g. shards of an unfinished conversion
-        raise click.ClickException(str(exc)) from None
+    except (ProbeError, FileNotFoundError, ShardChangedError) as exc:
+        # e.g. shards of an unfinished conversion, a shard cut short (maybe from a worker)
+        raise click.ClickException(one_line_message(exc)) from None
     acc = results["accuracy"]
     click.echo(f"{results['method']} | {config.modality} | {config.task}: top-1 "
                f"{100 * acc['mean']:.1f} ± {100 * acc['std']:.1f} % over {acc['n']} seed(s); "

@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from ..augment import resize_size, test_transform
 from ..shards import schema
+from ..shards.intact import TarSamples
 from ..shards.reader import count_samples, decode_sample, tactile_image
 from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
@@ -137,7 +138,7 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
     for net in backbones.values():
         net.eval()
     pipeline = wds.DataPipeline(wds.SimpleShardList(list(urls)), wds.split_by_worker,
-                                wds.tarfile_to_samples(), wds.map(_Prepare(task, streams, image_size)))
+                                TarSamples.of(urls), wds.map(_Prepare(task, streams, image_size)))
     loader = DataLoader(pipeline, batch_size=None, num_workers=workers)
     keys, metas, chunks, pending = [], [], {s: [] for s in streams}, []
     excluded: dict[str, int] = {}

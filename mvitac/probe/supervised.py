@@ -25,6 +25,7 @@ from tqdm import tqdm
 from ..augment import GRAYSCALE_P, test_transform, train_transform
 from ..seeding import derive_seed, seeded
 from ..shards import schema
+from ..shards.intact import TarSamples
 from ..shards.reader import tactile_image
 from ..tasks import Task, task_labels
 from ..worker_errors import reraise_one_line
@@ -57,7 +58,7 @@ def scan_labels(urls: Sequence[str], task: Task, where: str) -> tuple[dict[str, 
     """({key: label} of the usable samples, {key: episode}, {reason: count} excluded), from the
     json of every sample (images are not decoded)."""
     metas, excluded = [], {}
-    for raw in wds.DataPipeline(wds.SimpleShardList(list(urls)), wds.tarfile_to_samples()):
+    for raw in wds.DataPipeline(wds.SimpleShardList(list(urls)), TarSamples.of(urls)):
         meta = json.loads(raw[schema.META])
         check_phase(meta, task, raw.get("__url__"))
         if task.phase is not None and meta.get("phase") != task.phase:
@@ -103,7 +104,7 @@ def _loader(urls, labels, transform, fields, batch_size, workers, shuffle_seed=N
     stages = [wds.SimpleShardList(list(urls))]
     if shuffle_seed is not None:
         stages.append(wds.shuffle(len(urls), initial=len(urls), seed=shuffle_seed))
-    stages += [wds.split_by_worker, wds.tarfile_to_samples()]
+    stages += [wds.split_by_worker, TarSamples.of(urls)]
     if shuffle_seed is not None:
         stages.append(wds.shuffle(1000, initial=100, seed=shuffle_seed))
     stages += [wds.map(_Prepare(labels, transform, fields)),

@@ -4,6 +4,7 @@ Converters, the trainer and the probe all import from here; the schema lives in 
 """
 
 from . import schema
+from .intact import ShardChangedError
 from .manifest import SkipLog, add_split, new_manifest, read_manifest, write_card, write_manifest
 from .reader import (
                      UnsafeFieldError,
@@ -26,5 +27,5 @@ __all__ = [
     "expand_urls", "read_split", "shard_pipeline", "stack_tactile", "tactile_image", "Sample",
     "TarWriter", "iter_tar_samples", "sha256_file", "FragmentStore", "ShardInfo", "encode_meta",
     "make_sample", "pack_split", "plan_shards", "Shard", "Split", "UnknownSplitError",
-    "resolve_split", "resolve_splits",
+    "resolve_split", "resolve_splits", "ShardChangedError",
 ]

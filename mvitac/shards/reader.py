@@ -306,10 +306,10 @@ def shard_pipeline(
         if split_by_node:
             stages.append(wds.split_by_node)
         stages.append(wds.split_by_worker)
-    from webdataset.tariterators import group_by_keys, tar_file_expander
+    from .intact import StreamSamples, listed_shards
 
-    stages += [wds.pipelinefilter(open_ahead)(), wds.pipelinefilter(tar_file_expander)(),
-               wds.pipelinefilter(group_by_keys)()]  # = wds.tarfile_to_samples(), opening ahead
+    # = wds.tarfile_to_samples(), opening ahead, checked against the manifest (``intact``)
+    stages += [wds.pipelinefilter(open_ahead)(), StreamSamples(listed_shards(urls))]
     if shuffle_buffer:
         stages.append(_SampleShuffle(shuffle_buffer, min(shuffle_buffer, 100), seed, worker_seed))
     stages.append(wds.map(lambda s: decode_sample(s, fields)))

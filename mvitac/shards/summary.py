@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Iterator
 
 from . import schema
+from .intact import check_size
 from .resolve import resolve_splits
 
 
@@ -46,6 +47,8 @@ def label_histograms(manifest: dict, metas) -> dict[str, Counter]:
 def summary_rows(dataset_dir: Path, manifest: dict):
     """(split set, split, shards, samples, episodes, histograms) per split."""
     for split in resolve_splits(dataset_dir, manifest):  # counts from the manifest, labels read
+        for shard in split.shards:  # histograms of a cut shard would not add up to its count
+            check_size(shard)
         hist = label_histograms(manifest, iter_meta(split.paths))
         yield split.split_set, split.split, len(split.shards), split.count, split.episodes, hist
 

@@ -15,6 +15,7 @@ from ..config_fields import cli_fields, flag_of
 from ..distributed import DeviceError
 from ..encoders import EncoderLoadError
 from ..model import InitError
+from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
 from .checkpoint import CHECKPOINT, load_checkpoint
 from .config import SECTIONS, ConfigError, TrainConfig
@@ -27,7 +28,7 @@ FIELDS = {f.name: (section, flag_of(f, spec)) for section, kind in SECTIONS.item
 RESUMABLE = {f.name for kind in SECTIONS.values() for f, spec, _ in cli_fields(kind)
              if spec.resumable}
 USER_ERRORS = (ConfigError, InitError, EncoderLoadError, DataError, NonFiniteLossError,
-               DeviceError, FileNotFoundError)
+               DeviceError, FileNotFoundError, ShardChangedError)
 
 
 def _config_from_options(o: dict) -> TrainConfig:

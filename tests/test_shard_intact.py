@@ -1,0 +1,164 @@
+"""A shard that is not what its manifest lists is an error in every reader, never silently fewer
+or repeated samples: a copy cut at a member boundary (which plain tarfile reads as a shorter,
+valid tar), a manifest whose size matches but whose count does not, a key repeated later in a
+shard. Intact shards read whole, read again (resampled) or read in part raise nothing."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import tarfile
+from itertools import islice
+
+import pytest
+from click.testing import CliRunner
+
+from converted_helpers import convert_tag, manifest_paths
+from mvitac.cli import main as mvitac_command
+from mvitac.data import ShardChangedError, load_split
+from mvitac.probe.cli import main as probe_command
+from mvitac.shards import read_split, shard_pipeline
+from mvitac.train.cli import main as train_main
+
+SPLIT = ("by_video", "train")
+
+
+@pytest.fixture(scope="module")
+def converted(tmp_path_factory):
+    return convert_tag(tmp_path_factory.mktemp("intact"))
+
+
+@pytest.fixture
+def dataset(converted, tmp_path):
+    folder = tmp_path / "tag"
+    shutil.copytree(converted, folder)
+    return folder
+
+
+def _keys(path):
+    with tarfile.open(path) as tar:
+        members = tar.getmembers()
+    return members, list(dict.fromkeys(m.name.partition(".")[0] for m in members))
+
+
+def cut_after_samples(shard, keep: int) -> int:
+    """Cut ``shard`` right after the last member of its ``keep``-th sample; returns the new size."""
+    members, keys = _keys(shard)
+    last = [m for m in members if m.name.partition(".")[0] == keys[keep - 1]][-1]
+    end = last.offset_data + -(-last.size // 512) * 512
+    shard.write_bytes(shard.read_bytes()[:end])
+    return end
+
+
+def set_manifest_bytes(folder, name: str, size: int) -> None:
+    path = folder / "manifest.json"
+    manifest = json.loads(path.read_text())
+    for info in manifest["split_sets"][SPLIT[0]]["splits"].values():
+        for shard in info["shards"]:
+            if shard["name"] == name:
+                shard["bytes"] = size
+    path.write_text(json.dumps(manifest))
+
+
+def listed_count(folder, name: str) -> int:
+    manifest = json.loads((folder / "manifest.json").read_text())
+    return next(s["count"] for info in manifest["split_sets"][SPLIT[0]]["splits"].values()
+                for s in info["shards"] if s["name"] == name)
+
+
+def _run_train(shards: str, tmp_path, workers: int):
+    return train_main([shards, "--steps", "40", "--batch-size",
+                       "4", "--image-size", "32", "--workers", str(workers), "--backbone", "tiny",
+                       "--init", "random", "--device", "cpu", "--out", str(tmp_path / "run"),
+                       "--no-progress"])
+
+
+def test_a_cut_shard_still_reads_as_a_valid_tar_without_the_check(dataset):
+    # the premise: plain tarfile (as webdataset uses it) sees no error in a cut at a member
+    # boundary, only fewer samples
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    cut_after_samples(shard, 3)
+    assert len(_keys(shard)[1]) == 3 < listed_count(dataset, shard.name)
+
+
+def test_every_reader_refuses_a_shard_cut_at_a_member_boundary(dataset, tmp_path, capsys):
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    cut_after_samples(shard, 3)
+    readers = [lambda: load_split(dataset, *SPLIT), lambda: load_split(dataset, *SPLIT, access="map"),
+               lambda: read_split(dataset, *SPLIT),
+               lambda: shard_pipeline([str(p) for p in manifest_paths(dataset, *SPLIT)])]
+    for make in readers:
+        with pytest.raises(ShardChangedError, match=rf"{shard.name} is [\d,]+ bytes, its manifest"):
+            make()
+    assert _run_train(str(dataset / SPLIT[0] / "train-*.tar"), tmp_path, workers=0) == 1
+    err = capsys.readouterr().err
+    assert "cut short or changed" in err and "Traceback" not in err
+    inspected = CliRunner().invoke(mvitac_command, ["inspect", str(dataset), "--sheet",
+                                                    str(tmp_path / "sheet.png")])
+    assert inspected.exit_code == 1 and "cut short or changed" in inspected.output
+    assert "label histograms" not in inspected.output  # they would not add up to the counts
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_a_count_the_manifest_does_not_match_fails_the_reading(dataset, tmp_path, capsys, workers):
+    # the size check passes (the manifest was edited to the cut size): the count check must catch it
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    set_manifest_bytes(dataset, shard.name, cut_after_samples(shard, 3))
+    want = listed_count(dataset, shard.name)
+    message = f"{shard.name} holds 3 samples, its manifest says {want}"
+    with pytest.raises(ShardChangedError, match=message):
+        list(load_split(dataset, *SPLIT))
+    with pytest.raises(ShardChangedError, match=message):
+        list(read_split(dataset, *SPLIT))
+    assert _run_train(str(shard), tmp_path, workers) == 1  # the cut shard, read first
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    indexed = load_split(dataset, *SPLIT, access="map")
+    with pytest.raises(ShardChangedError, match="holds fewer samples than the manifest says"):
+        [indexed[i] for i in range(len(indexed))]
+
+
+def test_the_probe_refuses_a_count_the_manifest_does_not_match(dataset, tmp_path):
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    set_manifest_bytes(dataset, shard.name, cut_after_samples(shard, 3))
+    result = CliRunner().invoke(probe_command, [
+        "--encoders", "random", "--arch", "tiny", "--train", str(dataset / SPLIT[0] / "train-*.tar"),
+        "--test", str(dataset / SPLIT[0] / "test-*.tar"), "--task", "material", "--out",
+        str(tmp_path / "probe"), "--seeds", "0", "--epochs", "1", "--workers", "0",
+        "--image-size", "32", "--no-cache", "--device", "cpu", "--batch-size", "8"])
+    assert result.exit_code == 1
+    assert f"{shard.name} holds 3 samples" in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+
+
+def _tar(members: list[tuple[str, bytes]]) -> bytes:
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        for name, data in members:
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    return buffer.getvalue()
+
+
+def test_a_key_repeated_later_in_a_shard_is_refused(tmp_path):
+    # a loose tar (no manifest): the repeated key is still caught; a webdataset-style reader would
+    # yield "a" twice
+    loose = tmp_path / "loose.tar"
+    loose.write_bytes(_tar([("a.txt", b"1"), ("b.txt", b"2"), ("a.txt", b"3")]))
+    with pytest.raises(ShardChangedError, match="sample key 'a' appears twice in shard"):
+        list(shard_pipeline([str(loose)]))
+
+
+def test_intact_shards_read_whole_again_and_in_part_without_error(dataset):
+    shards = manifest_paths(dataset, *SPLIT)
+    total = sum(listed_count(dataset, p.name) for p in shards)
+    assert sum(1 for _ in read_split(dataset, *SPLIT)) == total
+    one = str(shards[0])
+    count = listed_count(dataset, shards[0].name)
+    # resampled over a single shard: the same shard back to back, each read counted on its own,
+    # and the last read stopped early (islice) is not checked against the whole count
+    drawn = list(islice(iter(shard_pipeline([one], resampled=True)), 3 * count + 1))
+    assert len(drawn) == 3 * count + 1
+    assert len({s["__key__"] for s in drawn}) == count
