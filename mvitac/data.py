@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
-import json
 import os
 import random
 import shutil
@@ -37,9 +36,9 @@ from torch.utils.data import Dataset, IterableDataset, get_worker_info
 from .distributed import rank_and_world
 from .seeding import derive_seed
 from .shards import schema
-from .shards.intact import ShardChangedError, TarSamples, check_size
+from .shards.intact import ShardChangedError, TarSamples, check_count, check_size
 from .shards.manifest import read_manifest
-from .shards.reader import decode_sample, tactile_image
+from .shards.reader import decode_sample, sample_meta, tactile_image
 from .shards.resolve import Split, UnknownSplitError, resolve_split
 from .shards.summary import iter_meta
 from .tasks import Task, check_dataset, get_task, task_labels
@@ -66,7 +65,7 @@ class SampleMaker:
     def __call__(self, raw: dict) -> dict | None:
         out = {"key": raw["__key__"]}
         if self.task is not None:
-            label = json.loads(raw[schema.META])[self.task.label]
+            label = sample_meta(raw[schema.META])[self.task.label]
             if label is None:
                 return None
             out["label"] = int(label)
@@ -93,6 +92,7 @@ def labelled_positions(split: Split, task: Task) -> Labelled:
     positions, dropped = [], Counter()
     for shard in split.shards:
         metas = list(iter_meta([shard.path]))
+        check_count(shard.path, len(metas), shard.count)
         phases = {m.get("phase") for m in metas} - {task.phase}
         if task.phase is not None and phases:
             raise ValueError(f"{split.name} holds phase {sorted(map(str, phases))[0]!r}; task "
@@ -191,19 +191,18 @@ class IndexedSplit(Dataset):
                                         for i, p in enumerate(labelled.positions)])
                         if labelled else np.arange(split.count))
         self.dropped = labelled.dropped if labelled else {}
+        self._counted: set[str] = set()  # shards whose sample count matched the manifest's
 
     def __len__(self) -> int:
         return len(self.indices)
 
     def __getitem__(self, index: int) -> dict:
-        try:
-            raw = self.wids[int(self.indices[index])]
-        except IndexError:  # past the end of a shard that holds fewer samples than listed
-            if not 0 <= index < len(self):
-                raise
-            raise ShardChangedError(f"sample {index} of {self.split.dataset_dir}/{self.split.name}"
-                                    " is missing: a shard holds fewer samples than the manifest "
-                                    "says (run 'mvitac validate' on the dataset folder)") from None
+        position = int(self.indices[index])
+        shard, _, desc = self.wids.get_shard(position)
+        if desc["url"] not in self._counted:  # else an index would land in the wrong sample
+            check_count(desc["url"], len(shard), desc["nsamples"])
+            self._counted.add(desc["url"])
+        raw = self.wids[position]
         # wids names fields ".vision.jpg" and hands out file-like views of the mapped tar
         fields = {k.lstrip("."): v.read() if hasattr(v, "read") else bytes(v)
                   for k, v in raw.items() if not k.startswith("__")}

@@ -351,7 +351,15 @@ HOSTILE = {  # what a hostile shard holds, and what validate must say about it
     "a member that is a path": (lambda m: [("../" + m[0][0], m[0][1])] + m[1:], "is a path"),
     "a decompression bomb": (lambda m: [(n, _bomb_jpeg() if n == m[1][0] else d) for n, d in m],
                              "does not decode"),
+    "json nested too deep": (lambda m: _replace_json(m, b"[" * 100_000 + b"]" * 100_000),
+                             "json nested too deep to parse"),
+    "json a list": (lambda m: _replace_json(m, b"[1, 2]"), "json is a list, not an object"),
 }
+
+
+def _replace_json(members, data: bytes):
+    first = next(n for n, _ in members if n.endswith(".json"))
+    return [(n, data if n == first else d) for n, d in members]
 
 
 @pytest.mark.parametrize("case", sorted(HOSTILE))
@@ -383,3 +391,86 @@ def test_undecodable_image_bytes_are_a_value_error(data):
 
     with pytest.raises(ValueError, match="empty|do not decode"):
         decode_image(data)
+
+
+@pytest.mark.parametrize("case", ["json nested too deep", "json a list"])
+def test_every_reader_of_labels_names_a_json_that_is_no_object(folders, tmp_path, case):
+    """inspect, the API and the probe read every sample's json: one that Python's parser cannot
+    take (RecursionError) or that is no object was a traceback in each."""
+    from mvitac.probe.cli import main as probe_command
+
+    copy = tmp_path / "tag"
+    shutil.copytree(folders["tag"], copy)
+    change, expected = HOSTILE[case]
+    _rewrite_first_train_shard(copy, change)
+    inspected = CliRunner().invoke(main, ["inspect", str(copy), "--sheet", str(tmp_path / "s.png")])
+    assert inspected.exit_code == 1 and expected in inspected.output, inspected.output
+    with pytest.raises(ValueError, match=expected):
+        load_split(copy, "by_video", "train", task="material")
+    probed = CliRunner().invoke(probe_command, [
+        "--encoders", "random", "--arch", "tiny", "--train", str(copy / "by_video" / "train-*.tar"),
+        "--test", str(copy / "by_video" / "test-*.tar"), "--task", "material", "--out",
+        str(tmp_path / "probe"), "--seeds", "0", "--epochs", "1", "--workers", "0",
+        "--image-size", "32", "--no-cache", "--device", "cpu", "--batch-size", "8"])
+    assert probed.exit_code == 1 and expected in probed.output, probed.output
+    assert isinstance(probed.exception, SystemExit)  # click's exit, not an uncaught error
+
+
+def test_a_json_member_that_is_a_link_is_named_by_inspect_and_the_api(folders, tmp_path):
+    """A hard link (or device) member has no data of its own: tarfile resolved the link (a
+    KeyError for a target not in the archive) or returned None (an AttributeError)."""
+    import hashlib
+    import io
+    import tarfile
+
+    copy = tmp_path / "tag"
+    shutil.copytree(folders["tag"], copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    entry = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"][0]
+    path = copy / "by_video" / entry["name"]
+    with tarfile.open(path) as tar:
+        members = [(m, tar.extractfile(m).read()) for m in tar]
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        for i, (member, data) in enumerate(members):
+            if member.name.endswith(".json") and i < 4:
+                link = tarfile.TarInfo(member.name)
+                link.type, link.linkname = tarfile.LNKTYPE, "/etc/passwd"
+                tar.addfile(link)
+            else:
+                tar.addfile(member, io.BytesIO(data))
+    path.write_bytes(buffer.getvalue())
+    entry["sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    entry["bytes"] = len(buffer.getvalue())
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    inspected = CliRunner().invoke(main, ["inspect", str(copy), "--sheet", str(tmp_path / "s.png")])
+    assert inspected.exit_code == 1 and "is not a regular file" in inspected.output, inspected.output
+    with pytest.raises(ValueError, match="is not a regular file"):
+        load_split(copy, "by_video", "train", task="material")
+
+
+MALFORMED_MANIFESTS = {  # what the manifest is made into, and what every reader must say
+    "a list": (lambda m: [m], "it is a json list, not an object"),
+    "no fields": (lambda m: {k: v for k, v in m.items() if k != "fields"}, "no 'fields' list"),
+    "a shard without sha256": (
+        lambda m: {**m, "split_sets": {**m["split_sets"], "by_video": {"splits": {"train": {
+            "count": 1, "shards": [{"name": "train-000000.tar", "count": 1}]}}}}},
+        "by_video/train lists a shard without a name, count and sha256"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED_MANIFESTS))
+def test_a_malformed_manifest_is_one_line_in_every_reader(folders, tmp_path, case):
+    """A manifest is data from whoever made the folder: a wrong shape was an AttributeError or
+    KeyError traceback in validate, inspect and the API."""
+    copy = tmp_path / "tag"
+    shutil.copytree(folders["tag"], copy)
+    change, expected = MALFORMED_MANIFESTS[case]
+    manifest = json.loads((copy / "manifest.json").read_text())
+    (copy / "manifest.json").write_text(json.dumps(change(manifest)))
+    for command in (["validate", str(copy)], ["inspect", str(copy), "--sheet", str(tmp_path / "s.png")]):
+        result = CliRunner().invoke(main, command)
+        assert result.exit_code == 1 and expected in result.output, result.output
+        assert isinstance(result.exception, SystemExit)
+    with pytest.raises(ValueError, match=expected):
+        load_split(copy, "by_video", "train")

@@ -115,8 +115,34 @@ def test_a_count_the_manifest_does_not_match_fails_the_reading(dataset, tmp_path
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     indexed = load_split(dataset, *SPLIT, access="map")
-    with pytest.raises(ShardChangedError, match="holds fewer samples than the manifest says"):
+    with pytest.raises(ShardChangedError, match=message):
         [indexed[i] for i in range(len(indexed))]
+
+
+def set_manifest_count(folder, name: str, count: int) -> None:
+    path = folder / "manifest.json"
+    manifest = json.loads(path.read_text())
+    for info in manifest["split_sets"][SPLIT[0]]["splits"].values():
+        for shard in info["shards"]:
+            if shard["name"] == name:
+                info["count"] += count - shard["count"]
+                shard["count"] = count
+    path.write_text(json.dumps(manifest))
+
+
+def test_a_manifest_that_lists_fewer_samples_than_a_shard_holds_is_refused(dataset):
+    # with random access, index i would otherwise silently land in a later shard's samples
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    held = listed_count(dataset, shard.name)
+    set_manifest_count(dataset, shard.name, 2)
+    message = f"{shard.name} holds {held} samples, its manifest says 2"
+    with pytest.raises(ShardChangedError, match=message):
+        list(load_split(dataset, *SPLIT))
+    indexed = load_split(dataset, *SPLIT, access="map")
+    with pytest.raises(ShardChangedError, match=message):
+        indexed[0]
+    with pytest.raises(ShardChangedError, match=message):
+        load_split(dataset, *SPLIT, task="material", access="map")
 
 
 def test_the_probe_refuses_a_count_the_manifest_does_not_match(dataset, tmp_path):

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from ..augment import resize_size, test_transform
 from ..shards import schema
 from ..shards.intact import TarSamples
-from ..shards.reader import count_samples, decode_sample, tactile_image
+from ..shards.reader import count_samples, decode_sample, sample_meta, tactile_image
 from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.urls import is_remote
@@ -93,6 +93,17 @@ def check_phase(meta: dict, task: Task, where) -> None:
                          f"needs {task.dataset} shards ({', '.join(task.tactile_fields)})")
 
 
+def meta_of(raw: dict) -> dict:
+    """A raw sample's json, checked: a json that does not parse or is no object stops the probe,
+    named."""
+    if schema.META not in raw:
+        raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')} has no json")
+    try:
+        return sample_meta(raw[schema.META])
+    except ValueError as exc:
+        raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')}: {exc}") from None
+
+
 def decode_images(raw: dict, fields: Sequence[str]) -> dict:
     """Decode ``fields`` of a raw sample; an image that does not decode stops the probe, named."""
     try:
@@ -110,10 +121,7 @@ class _Prepare:
         self.transform = test_transform(image_size)
 
     def __call__(self, raw: dict) -> dict:
-        key = raw["__key__"]
-        if schema.META not in raw:
-            raise ProbeError(f"sample {key!r} in {raw.get('__url__')} has no json")
-        meta = json.loads(raw[schema.META])
+        key, meta = raw["__key__"], meta_of(raw)
         check_phase(meta, self.task, raw.get("__url__"))
         if self.task.phase is not None and meta["phase"] != self.task.phase:
             return {"key": key, "meta": meta, "images": None}

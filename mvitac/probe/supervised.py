@@ -12,7 +12,6 @@ from train by episode; the test set is evaluated once, at the end.
 from __future__ import annotations
 
 import copy
-import json
 from typing import Sequence
 
 import numpy as np
@@ -32,7 +31,7 @@ from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders, resolve_image_size
 from .config import ProbeConfig, ProbeError
-from .features import check_phase, decode_images
+from .features import check_phase, decode_images, meta_of
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .validation import carve_validation
 
@@ -59,7 +58,7 @@ def scan_labels(urls: Sequence[str], task: Task, where: str) -> tuple[dict[str, 
     json of every sample (images are not decoded)."""
     metas, excluded = [], {}
     for raw in wds.DataPipeline(wds.SimpleShardList(list(urls)), TarSamples.of(urls)):
-        meta = json.loads(raw[schema.META])
+        meta = meta_of(raw)
         check_phase(meta, task, raw.get("__url__"))
         if task.phase is not None and meta.get("phase") != task.phase:
             reason = f"phase is {meta.get('phase')!r}, task {task.name} uses {task.phase!r}"

@@ -43,6 +43,13 @@ def listed_shards(urls: Sequence[str]) -> dict[str, Shard]:
     return listed
 
 
+def check_count(url: object, count: int, listed: int) -> None:
+    """A shard read to its end held ``count`` samples; its manifest lists ``listed``."""
+    if count != listed:
+        raise ShardChangedError(f"shard {url} holds {count:,} samples, its manifest says "
+                                f"{listed:,} ({_VALIDATE})")
+
+
 def _counted(samples: Iterable[dict], url: str, shard: Shard | None) -> Iterator[dict]:
     count, keys = 0, set()
     for sample in samples:
@@ -53,9 +60,8 @@ def _counted(samples: Iterable[dict], url: str, shard: Shard | None) -> Iterator
         keys.add(key)
         count += 1
         yield sample
-    if shard is not None and count != shard.count:
-        raise ShardChangedError(f"shard {url} holds {count:,} samples, its manifest says "
-                                f"{shard.count:,} ({_VALIDATE})")
+    if shard is not None:
+        check_count(url, count, shard.count)
 
 
 class StreamSamples:

@@ -22,6 +22,7 @@ from pathlib import Path
 from .. import __version__
 from . import schema
 from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
+from .manifest_shape import shape_problem
 from .tario import write_bytes_atomic
 
 MAX_SKIP_EXAMPLES = 20
@@ -140,9 +141,15 @@ def read_manifest(dataset_dir: Path) -> dict:
             raise FileNotFoundError(f"{dataset_dir}: conversion in progress or interrupted (no "
                                     f"{schema.MANIFEST} yet): rerun it")
         raise FileNotFoundError(f"no {schema.MANIFEST} in {dataset_dir}")
-    manifest = json.loads(path.read_text())
-    version = manifest.get("format_version")
-    if version != schema.FORMAT_VERSION:
+    try:
+        manifest = json.loads(path.read_text())
+    except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
+        raise ValueError(f"{path}: not a manifest: {e}") from None
+    version = manifest.get("format_version") if isinstance(manifest, dict) else None
+    if isinstance(manifest, dict) and version != schema.FORMAT_VERSION:
         raise ValueError(f"{path}: format_version {version!r}, this mvitac reads "
                          f"{schema.FORMAT_VERSION}")
+    problem = shape_problem(manifest)
+    if problem:
+        raise ValueError(f"{path}: not a manifest mvitac can read: {problem}")
     return manifest

@@ -69,13 +69,30 @@ def decode_image(data: bytes) -> np.ndarray:
     return image if _IMREAD_RGB is not None else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
+def load_json(data: bytes):
+    """A json member's value; ValueError (never RecursionError) for bytes that are not json,
+    json nested too deep for Python's parser included."""
+    try:
+        return json.loads(data)
+    except RecursionError:
+        raise ValueError("json nested too deep to parse") from None
+
+
+def sample_meta(data: bytes) -> dict:
+    """A sample's json member (``schema.META``) → its object; ValueError for anything else."""
+    meta = load_json(data)
+    if not isinstance(meta, dict):
+        raise ValueError(f"json is a {type(meta).__name__}, not an object")
+    return meta
+
+
 def decode_field(name: str, data: bytes):
     """Decode one field by its extension, allowing only safe types."""
     ext = name.rsplit(".", 1)[-1].lower()
     if ext in ("jpg", "jpeg", "png"):
         return decode_image(data)
     if ext == "json":
-        return json.loads(data)
+        return load_json(data)
     if ext == "cls":
         return int(data.decode().strip())
     if ext == "npy":
@@ -151,7 +168,7 @@ def expand_urls(specs: str | Iterable[str]) -> list[str]:
 def dataset_folder_hint(folder: Path) -> str | None:
     """The error for a dataset folder (or a folder of datasets) given where shards are expected:
     what is inside and an example of what to pass; None for any other folder."""
-    import json
+    from .manifest import read_manifest
 
     if not (folder / schema.MANIFEST).is_file():
         inside = sorted(p.name for p in folder.iterdir() if (p / schema.MANIFEST).is_file())
@@ -161,7 +178,7 @@ def dataset_folder_hint(folder: Path) -> str | None:
                 f"pass one split's shards, e.g. '{folder}/{inside[0]}/<split-set>/<split>-*.tar'")
 
     try:
-        sets = json.loads((folder / schema.MANIFEST).read_text()).get("split_sets", {})
+        sets = read_manifest(folder)["split_sets"]
     except (OSError, ValueError):
         sets = {}
     listed = "; ".join(f"{name}/ ({', '.join(sorted(e.get('splits', {})))})"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import tarfile
 from collections import Counter
 from pathlib import Path
@@ -10,6 +9,7 @@ from typing import Iterator
 
 from . import schema
 from .intact import check_size
+from .reader import sample_meta
 from .resolve import resolve_splits
 
 
@@ -21,7 +21,9 @@ def iter_meta(paths: list[Path]) -> Iterator[dict]:
             with tarfile.open(path, mode="r:") as tar:
                 for member in tar:
                     if member.name.endswith("." + schema.META):
-                        yield json.loads(tar.extractfile(member).read())
+                        if not member.isfile():  # a link or device: nothing to read
+                            raise ValueError(f"member {member.name!r} is not a regular file")
+                        yield sample_meta(tar.extractfile(member).read())
         except (OSError, tarfile.TarError, ValueError) as e:
             raise ValueError(f"cannot read {path}: {getattr(e, 'strerror', None) or e} "
                              "(run 'mvitac validate' on the dataset)") from None

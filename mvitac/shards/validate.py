@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
-from .reader import decode_image
+from .reader import decode_image, sample_meta
 from .resolve import Shard, resolve_split, resolve_splits
 from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
 from .wids_index import wids_index
@@ -145,9 +145,11 @@ def _check_sample(sample, dataset: str, fields: set[str], seen_keys: set[str],
             except ValueError:
                 found.append(f"{name} does not decode")
     try:
-        meta = json.loads(sample.fields.get(schema.META, b""))
+        meta = sample_meta(sample.fields.get(schema.META, b""))
     except (json.JSONDecodeError, UnicodeDecodeError):
         return found + ["json does not parse"]
+    except ValueError as e:  # nested too deep to parse, or not an object
+        return found + [f"json: {e}"]
     if meta.get("key") != sample.key:
         found.append(f"json key {meta.get('key')!r} differs from the sample key")
     if meta.get("dataset") != dataset:
