@@ -51,13 +51,15 @@ def cut_after_samples(shard, keep: int) -> int:
     return end
 
 
-def set_manifest_bytes(folder, name: str, size: int) -> None:
+def set_manifest_shard(folder, name: str, **values) -> None:
+    """Give the manifest's entry of shard ``name`` these values (its split's count follows)."""
     path = folder / "manifest.json"
     manifest = json.loads(path.read_text())
     for info in manifest["split_sets"][SPLIT[0]]["splits"].values():
         for shard in info["shards"]:
             if shard["name"] == name:
-                shard["bytes"] = size
+                info["count"] += values.get("count", shard["count"]) - shard["count"]
+                shard.update(values)
     path.write_text(json.dumps(manifest))
 
 
@@ -104,7 +106,7 @@ def test_every_reader_refuses_a_shard_cut_at_a_member_boundary(dataset, tmp_path
 def test_a_count_the_manifest_does_not_match_fails_the_reading(dataset, tmp_path, capsys, workers):
     # the size check passes (the manifest was edited to the cut size): the count check must catch it
     shard = manifest_paths(dataset, *SPLIT)[0]
-    set_manifest_bytes(dataset, shard.name, cut_after_samples(shard, 3))
+    set_manifest_shard(dataset, shard.name, bytes=cut_after_samples(shard, 3))
     want = listed_count(dataset, shard.name)
     message = f"{shard.name} holds 3 samples, its manifest says {want}"
     with pytest.raises(ShardChangedError, match=message):
@@ -119,22 +121,11 @@ def test_a_count_the_manifest_does_not_match_fails_the_reading(dataset, tmp_path
         [indexed[i] for i in range(len(indexed))]
 
 
-def set_manifest_count(folder, name: str, count: int) -> None:
-    path = folder / "manifest.json"
-    manifest = json.loads(path.read_text())
-    for info in manifest["split_sets"][SPLIT[0]]["splits"].values():
-        for shard in info["shards"]:
-            if shard["name"] == name:
-                info["count"] += count - shard["count"]
-                shard["count"] = count
-    path.write_text(json.dumps(manifest))
-
-
 def test_a_manifest_that_lists_fewer_samples_than_a_shard_holds_is_refused(dataset):
     # with random access, index i would otherwise silently land in a later shard's samples
     shard = manifest_paths(dataset, *SPLIT)[0]
     held = listed_count(dataset, shard.name)
-    set_manifest_count(dataset, shard.name, 2)
+    set_manifest_shard(dataset, shard.name, count=2)
     message = f"{shard.name} holds {held} samples, its manifest says 2"
     with pytest.raises(ShardChangedError, match=message):
         list(load_split(dataset, *SPLIT))
@@ -147,7 +138,7 @@ def test_a_manifest_that_lists_fewer_samples_than_a_shard_holds_is_refused(datas
 
 def test_the_probe_refuses_a_count_the_manifest_does_not_match(dataset, tmp_path):
     shard = manifest_paths(dataset, *SPLIT)[0]
-    set_manifest_bytes(dataset, shard.name, cut_after_samples(shard, 3))
+    set_manifest_shard(dataset, shard.name, bytes=cut_after_samples(shard, 3))
     result = CliRunner().invoke(probe_command, [
         "--encoders", "random", "--arch", "tiny", "--train", str(dataset / SPLIT[0] / "train-*.tar"),
         "--test", str(dataset / SPLIT[0] / "test-*.tar"), "--task", "material", "--out",
