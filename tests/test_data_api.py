@@ -456,6 +456,17 @@ MALFORMED_MANIFESTS = {  # what the manifest is made into, and what every reader
         lambda m: {**m, "split_sets": {**m["split_sets"], "by_video": {"splits": {"train": {
             "count": 1, "shards": [{"name": "train-000000.tar", "count": 1}]}}}}},
         "by_video/train lists a shard without a name, count and sha256"),
+    "no tool_version": (lambda m: {k: v for k, v in m.items() if k != "tool_version"},
+                        "no 'tool_version' string"),
+    "a split without count": (
+        lambda m: {**m, "split_sets": {**m["split_sets"], "by_video": {"splits": {"train": {
+            k: v for k, v in m["split_sets"]["by_video"]["splits"]["train"].items()
+            if k != "count"}}}}}, "split by_video/train has no 'count'"),
+    "disjoint not pairs": (
+        lambda m: {**m, "split_sets": {**m["split_sets"], "by_video": {
+            **m["split_sets"]["by_video"], "disjoint": "ab"}}}, "no list of split pairs"),
+    "label names that are numbers": (lambda m: {**m, "labels": {**m["labels"], "material": [1, 2]}},
+                                     "'labels' is not an object of lists of names"),
 }
 
 

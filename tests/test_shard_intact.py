@@ -76,6 +76,15 @@ def _run_train(shards: str, tmp_path, workers: int):
                        "--no-progress"])
 
 
+def run_probe(dataset, tmp_path, train: str, *cache: str):
+    """mvitac-probe on random encoders (no cache unless ``cache`` gives ``--cache-dir DIR``)."""
+    return CliRunner().invoke(probe_command, [
+        "--encoders", "random", "--arch", "tiny", "--train", train,
+        "--test", str(dataset / SPLIT[0] / "test-*.tar"), "--task", "material", "--out",
+        str(tmp_path / "probe"), "--seeds", "0", "--epochs", "1", "--workers", "0",
+        "--image-size", "32", *(cache or ["--no-cache"]), "--device", "cpu", "--batch-size", "8"])
+
+
 def test_a_cut_shard_still_reads_as_a_valid_tar_without_the_check(dataset):
     # the premise: plain tarfile (as webdataset uses it) sees no error in a cut at a member
     # boundary, only fewer samples
@@ -139,11 +148,7 @@ def test_a_manifest_that_lists_fewer_samples_than_a_shard_holds_is_refused(datas
 def test_the_probe_refuses_a_count_the_manifest_does_not_match(dataset, tmp_path):
     shard = manifest_paths(dataset, *SPLIT)[0]
     set_manifest_shard(dataset, shard.name, bytes=cut_after_samples(shard, 3))
-    result = CliRunner().invoke(probe_command, [
-        "--encoders", "random", "--arch", "tiny", "--train", str(dataset / SPLIT[0] / "train-*.tar"),
-        "--test", str(dataset / SPLIT[0] / "test-*.tar"), "--task", "material", "--out",
-        str(tmp_path / "probe"), "--seeds", "0", "--epochs", "1", "--workers", "0",
-        "--image-size", "32", "--no-cache", "--device", "cpu", "--batch-size", "8"])
+    result = run_probe(dataset, tmp_path, str(dataset / SPLIT[0] / "train-*.tar"))
     assert result.exit_code == 1
     assert f"{shard.name} holds 3 samples" in result.output
     assert result.exception is None or isinstance(result.exception, SystemExit)
@@ -179,3 +184,78 @@ def test_intact_shards_read_whole_again_and_in_part_without_error(dataset):
     drawn = list(islice(iter(shard_pipeline([one], resampled=True)), 3 * count + 1))
     assert len(drawn) == 3 * count + 1
     assert len({s["__key__"] for s in drawn}) == count
+
+
+def test_a_cut_shard_is_found_by_a_relative_path_and_through_a_symlink(dataset, tmp_path,
+                                                                       monkeypatch):
+    """The manifest is looked up from the path made absolute ("train-*.tar" given in the
+    split-set folder) and, failing that, from where a symlink points."""
+    shards = manifest_paths(dataset, *SPLIT)
+    cut_after_samples(shards[1], 2)
+    links = tmp_path / "links"
+    links.mkdir()
+    for shard in shards:
+        (links / shard.name).symlink_to(shard)
+    monkeypatch.chdir(dataset / SPLIT[0])
+    for given in ("train-*.tar", f"./{shards[1].name}", str(links)):
+        with pytest.raises(ShardChangedError, match=f"{shards[1].name} is [\\d,]+ bytes"):
+            shard_pipeline(given)
+
+
+def test_inspect_refuses_a_count_or_a_repeated_key_the_manifest_does_not_list(dataset, tmp_path):
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    held = listed_count(dataset, shard.name)
+    set_manifest_shard(dataset, shard.name, count=held + 1)
+    inspected = CliRunner().invoke(mvitac_command, ["inspect", str(dataset), "--sheet",
+                                                    str(tmp_path / "sheet.png")])
+    assert inspected.exit_code == 1
+    assert f"holds {held} samples, its manifest says {held + 1}" in inspected.output
+    set_manifest_shard(dataset, shard.name, count=held)
+    with tarfile.open(shard) as tar:
+        members = [(m.name, tar.extractfile(m).read()) for m in tar]
+    first_json = next(m for m in members if m[0].endswith(".json"))
+    shard.write_bytes(_tar(members + [first_json]))  # the first sample's json again, at the end
+    set_manifest_shard(dataset, shard.name, bytes=shard.stat().st_size)
+    inspected = CliRunner().invoke(mvitac_command, ["inspect", str(dataset), "--sheet",
+                                                    str(tmp_path / "sheet.png")])
+    assert inspected.exit_code == 1
+    assert f"sample key {first_json[0].partition('.')[0]!r} appears twice" in inspected.output
+
+
+def test_the_pipelines_pickle_for_workers_started_by_spawn(dataset):
+    """macOS starts DataLoader workers by spawn, which pickles the dataset: a lambda in a
+    pipeline made every multi-worker run there fail."""
+    import pickle
+
+    from mvitac.train.data import train_loader
+
+    urls = [str(p) for p in manifest_paths(dataset, *SPLIT)]
+    loader = train_loader(urls, image_size=32, batch_size=4, shuffle_buffer=8, workers=1,
+                          grayscale_p=0.5, tactile_channels=3, seed=0)
+    # (read_split is for iterating in-process: webdataset's with_length makes its class on the fly)
+    for pipeline in (loader.dataset, load_split(dataset, *SPLIT),
+                     load_split(dataset, *SPLIT, access="map")):
+        pickle.loads(pickle.dumps(pipeline))
+
+
+def test_the_probe_finds_a_cut_shard_on_a_feature_cache_hit(dataset, tmp_path):
+    def probe():
+        return run_probe(dataset, tmp_path, str(dataset / SPLIT[0] / "train-*.tar"),
+                         "--cache-dir", str(tmp_path / "cache"))
+
+    assert probe().exit_code == 0  # features cached from the intact shards
+    cut_after_samples(manifest_paths(dataset, *SPLIT)[0], 3)
+    result = probe()
+    assert result.exit_code == 1 and "cut short or changed" in result.output
+
+
+def test_a_member_twice_in_a_row_is_one_line_in_the_probe(dataset, tmp_path):
+    """webdataset's own ValueError for it was a traceback in the probe."""
+    shard = manifest_paths(dataset, *SPLIT)[0]
+    with tarfile.open(shard) as tar:
+        members = [(m.name, tar.extractfile(m).read()) for m in tar]
+    shard.write_bytes(_tar(members[:1] + members))  # the first member twice
+    set_manifest_shard(dataset, shard.name, bytes=shard.stat().st_size)
+    result = run_probe(dataset, tmp_path, str(shard))
+    assert result.exit_code == 1 and isinstance(result.exception, SystemExit)
+    assert f"cannot read shard {shard}: {members[0][0]}: duplicate file name" in result.output

@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from ..augment import resize_size, test_transform
 from ..shards import schema
-from ..shards.intact import TarSamples
+from ..shards.intact import TarSamples, check_size
 from ..shards.reader import count_samples, decode_sample, sample_meta, tactile_image
 from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
@@ -57,10 +57,11 @@ class FeatureSet:
 def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
     """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards. A shard its dataset's
     manifest lists takes the manifest's sha256 (``mvitac validate`` checks it) instead of being
-    re-hashed."""
+    re-hashed, once its size matches the manifest's (so a cut shard is found on a cache hit too)."""
     out = []
     for url, listed in zip(urls, shards_of_urls([str(u) for u in urls])):
         if listed is not None and listed.path.is_file():
+            check_size(listed)
             out.append({"url": str(url), "sha256": listed.sha256})
         elif is_remote(url):
             out.append({"url": url, "sha256": None})

@@ -12,6 +12,7 @@ as they are; ``mvitac validate`` checks every byte against the manifest's sha256
 from __future__ import annotations
 
 import os
+import tarfile
 from typing import Iterable, Iterator, Mapping, Sequence
 
 from .resolve import Shard, shards_of_urls
@@ -78,8 +79,15 @@ class StreamSamples:
 
         for shard in shards:
             url = shard["url"]
-            yield from _counted(group_by_keys(tar_file_expander([shard])), url,
-                                self.listed.get(url))
+            try:
+                yield from _counted(group_by_keys(tar_file_expander([shard])), url,
+                                    self.listed.get(url))
+            except ShardChangedError:
+                raise
+            except (ValueError, tarfile.TarError) as exc:  # a member twice, a cut member, ...
+                # webdataset appends the stream and url to the args: keep the message
+                reason = exc.args[0] if exc.args and isinstance(exc.args[0], str) else exc
+                raise ShardChangedError(f"cannot read shard {url}: {reason}") from None
 
 
 class TarSamples(StreamSamples):

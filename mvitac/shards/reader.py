@@ -7,6 +7,7 @@ every rank so that distributed training never waits on a rank that ran out of da
 
 from __future__ import annotations
 
+import functools
 import glob
 import io
 import json
@@ -329,7 +330,8 @@ def shard_pipeline(
     stages += [wds.pipelinefilter(open_ahead)(), StreamSamples(listed_shards(urls))]
     if shuffle_buffer:
         stages.append(_SampleShuffle(shuffle_buffer, min(shuffle_buffer, 100), seed, worker_seed))
-    stages.append(wds.map(lambda s: decode_sample(s, fields)))
+    # no lambdas in a pipeline: DataLoader workers started by spawn (macOS) get it pickled
+    stages.append(wds.map(functools.partial(decode_sample, fields=fields)))
     if map_fn is not None:
         stages.append(wds.map(map_fn))
     if batch_size is not None:

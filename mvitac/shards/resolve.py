@@ -9,6 +9,7 @@ is ``by_video``).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -129,50 +130,61 @@ def shards_of_urls(urls: Sequence[str]) -> list[Shard | None]:
     """For each local shard path, what its dataset's manifest says about it (count, sha256), or
     None where no manifest lists it (a loose tar, a URL, a renamed file). The manifest of a shard
     ``D/<split-set>/<name>.tar`` is ``D/manifest.json``."""
-    return [shard for _, shard in _lookup(urls)]
+    return [shard for _, shard, _ in _lookup(urls)]
 
 
 def dataset_of_urls(urls: Sequence[str]) -> dict[str, str]:
     """``{dataset name: dataset folder}`` of the manifests that list any of ``urls``."""
     out: dict[str, str] = {}
-    for manifest, shard in _lookup(urls):
+    for manifest, shard, dataset_dir in _lookup(urls):
         if shard is not None:
-            out.setdefault(manifest["dataset"], str(shard.path.parent.parent))
+            out.setdefault(manifest["dataset"], str(dataset_dir))
     return out
 
 
-def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None]]:
-    """Raises FileNotFoundError for a shard of a dataset folder whose conversion is in progress or
-    was interrupted: its shards may be of two runs at once."""
-    from .manifest import conversion_unfinished, read_manifest
-
+def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None, Path | None]]:
+    """(manifest, its entry for the url, the dataset folder) per url. Raises FileNotFoundError
+    for a shard of a dataset folder whose conversion is in progress or was interrupted: its
+    shards may be of two runs at once."""
     manifests: dict[Path, dict | None] = {}
     found = []
     for url in urls:
         if is_remote(url):
-            found.append((None, None))
+            found.append((None, None, None))
             continue
-        path = Path(url)
-        dataset_dir = path.parent.parent
-        if dataset_dir not in manifests:
-            try:
-                manifests[dataset_dir] = read_manifest(dataset_dir)
-            except (FileNotFoundError, ValueError, OSError):
-                if conversion_unfinished(dataset_dir):
-                    raise
-                manifests[dataset_dir] = None
-        manifest = manifests[dataset_dir]
-        found.append((manifest, _listed(manifest, path)))
+        # as given made absolute ("train-*.tar" run in the split-set folder), else where a
+        # symlink points (a folder of links to shards)
+        for where in dict.fromkeys((Path(os.path.abspath(url)), Path(url).resolve())):
+            dataset_dir = where.parent.parent
+            manifest = _manifest_of(dataset_dir, manifests)
+            shard = _listed(manifest, where, Path(url))
+            if shard is not None:
+                break
+        found.append((manifest, shard, dataset_dir))
     return found
 
 
-def _listed(manifest: dict | None, path: Path) -> Shard | None:
+def _manifest_of(dataset_dir: Path, manifests: dict[Path, dict | None]) -> dict | None:
+    from .manifest import conversion_unfinished, read_manifest
+
+    if dataset_dir not in manifests:
+        try:
+            manifests[dataset_dir] = read_manifest(dataset_dir)
+        except (FileNotFoundError, ValueError, OSError):
+            if conversion_unfinished(dataset_dir):
+                raise
+            manifests[dataset_dir] = None
+    return manifests[dataset_dir]
+
+
+def _listed(manifest: dict | None, where: Path, path: Path) -> Shard | None:
+    """The manifest's entry for the shard at ``where`` (absolute), as a Shard at ``path``."""
     if manifest is None:
         return None
-    entry = manifest["split_sets"].get(path.parent.name)
+    entry = manifest["split_sets"].get(where.parent.name)
     for info in (entry or {}).get("splits", {}).values():
         for s in info["shards"]:
-            if s["name"] == path.name:
+            if s["name"] == where.name:
                 return Shard(path, s["count"], s.get("bytes", 0), s["sha256"])
     return None
 

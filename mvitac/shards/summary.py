@@ -8,21 +8,27 @@ from pathlib import Path
 from typing import Iterator
 
 from . import schema
-from .intact import check_size
+from .intact import check_count, check_size
 from .reader import sample_meta
-from .resolve import resolve_splits
+from .resolve import Shard, resolve_splits
 
 
 def iter_meta(paths: list[Path]) -> Iterator[dict]:
     """The json of every sample in ``paths``, reading only the json members (images are skipped
-    by seeking, so this is cheap even for large shards)."""
+    by seeking, so this is cheap even for large shards); a key whose json appears twice in a
+    shard is a ValueError."""
     for path in paths:
         try:
             with tarfile.open(path, mode="r:") as tar:
+                keys = set()
                 for member in tar:
                     if member.name.endswith("." + schema.META):
                         if not member.isfile():  # a link or device: nothing to read
                             raise ValueError(f"member {member.name!r} is not a regular file")
+                        key = member.name[:-len(schema.META) - 1]
+                        if key in keys:
+                            raise ValueError(f"sample key {key!r} appears twice")
+                        keys.add(key)
                         yield sample_meta(tar.extractfile(member).read())
         except (OSError, tarfile.TarError, ValueError) as e:
             raise ValueError(f"cannot read {path}: {getattr(e, 'strerror', None) or e} "
@@ -46,12 +52,22 @@ def label_histograms(manifest: dict, metas) -> dict[str, Counter]:
     return hist
 
 
+def listed_meta(shards: list[Shard]) -> Iterator[dict]:
+    """``iter_meta`` over shards a manifest lists, each checked against it (``intact``): else
+    the histograms of a cut or changed shard would not add up to the counts printed beside."""
+    for shard in shards:
+        check_size(shard)
+        count = 0
+        for meta in iter_meta([shard.path]):
+            count += 1
+            yield meta
+        check_count(shard.path, count, shard.count)
+
+
 def summary_rows(dataset_dir: Path, manifest: dict):
     """(split set, split, shards, samples, episodes, histograms) per split."""
     for split in resolve_splits(dataset_dir, manifest):  # counts from the manifest, labels read
-        for shard in split.shards:  # histograms of a cut shard would not add up to its count
-            check_size(shard)
-        hist = label_histograms(manifest, iter_meta(split.paths))
+        hist = label_histograms(manifest, listed_meta(list(split.shards)))
         yield split.split_set, split.split, len(split.shards), split.count, split.episodes, hist
 
 
