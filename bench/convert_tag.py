@@ -407,7 +407,10 @@ def _notes(measured: dict, size: TagSize) -> list[str]:
                 "; the load average above is other users' work on the same cores). One worker's "
                 "decoder and encoder threads already keep that many cores busy, so more workers "
                 f"can gain at most {len(os.sched_getaffinity(0)) / m['cores'][('converter', w1)]:.2f}"
-                "× here; they pay off where cores outnumber what one video's threads use.")
+                "× here; they pay off where cores outnumber what one video's threads use. With the "
+                f"cores, {w1} worker on 1 core → {w2} workers on {w2}, without the fixed cost of a "
+                "run (taken as the 1-worker one's on all cores): "
+                f"{(s[('one-core', 1)] - fixed[w1]) / (s[('converter', w2)] - fixed[w2]):.2f}×.")
     return notes
 
 
