@@ -221,9 +221,35 @@ def corrupt_first_chunk(path, dataset: str) -> None:
         f.write(b"\xff" * min(info.size, 64))
 
 
-BAD_CASES = {
+def _replace(group, name: str, **dataset) -> None:
+    del group[name]
+    group.create_dataset(name, **dataset)
+
+
+def _partly_written(group, name: str) -> None:
+    _replace(group, name, shape=(48, 64, 3), dtype=np.uint8, chunks=(16, 64, 3))
+    group[name][:16] = 200  # the first of three chunks; the others would read as black
+
+
+BAD_CASES = {  # edit, skip reason, skips, samples lost
     "missing dataset": (lambda f: f["data/i3"].__delitem__("gelsightB_during"),
                         "missing dataset gelsightB_<phase>", 1),
+    "never written": (lambda f: _replace(f["data/i3"], "gelsightA_during", shape=(48, 64, 3),
+                                         dtype=np.uint8), "image data never written", 1),
+    "partly written": (lambda f: _partly_written(f["data/i3"], "gelsightB_before"),
+                       "image data partly never written (chunks missing)", 1),
+    "too wide for JPEG": (lambda f: _replace(f["data/i4"], "kinectA_rgb_after",
+                                             data=np.zeros((1, 70_000, 3), np.uint8)),
+                          "image side over 65,535 px (JPEG's limit; after --resize)", 1),
+    "a broken link": (lambda f: f["data"].__setitem__("i99", h5py.SoftLink("/nowhere")),
+                      "unreadable /data node (a broken link?)", 1, 0),
+    "a name that is not UTF-8": (lambda f: f["data"].create_group(b"i3\xe9"),
+                                 "not a grasp group (want /data/i<N>)", 1, 0),
+    "one index twice": (lambda f: f.copy(f["data/i3"], f["data"], "i03"),
+                        "two grasp groups with one index (e.g. i3 and i03)", 2, 3),
+    "object name not UTF-8": (lambda f: f["data/i5"].attrs.__setitem__("object_name",
+                                                                      "lim\xe9".encode("latin-1")),
+                              "object_name is not text", 1, 3),
     "missing attribute": (lambda f: f["data/i4"].attrs.__delitem__("is_gripping"),
                           "missing attribute is_gripping", 1),
     "wrong shape": (lambda f: (f["data/i5"].__delitem__("kinectA_rgb_before"),
@@ -243,19 +269,19 @@ BAD_CASES = {
 
 @pytest.mark.parametrize("case", sorted(BAD_CASES))
 def test_bad_input_is_a_counted_skip_or_a_strict_failure(raw_copy, tmp_path, case):
-    edit, reason, n = BAD_CASES[case]
+    edit, reason, n, *lost = BAD_CASES[case]
     target = raw_copy / "calandra_corl2017_001.h5"
     with h5py.File(target, "r+") as f:
         edit(f)
     run(raw_copy, tmp_path / "out", "--split", "objects")
     manifest = json.loads((tmp_path / "out" / "calandra" / "manifest.json").read_text())
     assert manifest["skipped"]["counts"] == {reason: n}
-    assert manifest["skipped"]["examples"][reason][0].startswith("calandra_corl2017_001.h5:/data/i")
+    assert manifest["skipped"]["examples"][reason][0].startswith("calandra_corl2017_001.h5:/data/")
     total = sum(i["count"] for i in manifest["split_sets"]["objects"]["splits"].values())
-    lost = 3 if case in ("missing attribute", "unknown object", "not a bool") else 1
+    lost = lost[0] if lost else 3 if case in ("missing attribute", "unknown object", "not a bool") else 1
     assert total == 37 * 3 - lost
     strict = run(raw_copy, tmp_path / "strict", "--split", "objects", "--strict", expect=1)
-    assert reason in error_line(strict) and "calandra_corl2017_001.h5:/data/i" in error_line(strict)
+    assert reason in error_line(strict) and "calandra_corl2017_001.h5:/data/" in error_line(strict)
 
 
 def test_truncated_and_corrupt_files_do_not_stop_the_others(raw_copy, tmp_path):
@@ -286,6 +312,37 @@ def test_user_mistakes_get_one_line_errors(raw, tmp_path):
     run(raw, tmp_path / "o", "--split", "objects", "--phases", "during")
     result = run(raw, tmp_path / "o", "--split", "mvitac-40", expect=1)
     assert "already holds the split set(s) objects" in error_line(result)
+
+
+def _successes(dataset_dir: Path) -> dict[str, int]:
+    return {key: json.loads(fields["json"])["success"]
+            for split in shard_samples(dataset_dir / "objects").values()
+            for key, fields in split.items()}
+
+
+def test_a_file_replaced_by_one_of_the_same_size_is_converted_again(raw_copy, tmp_path):
+    """A re-download of the same size (a corrected release, a re-fetched corrupt file) must not
+    pass for the file converted: the run compared sources by name and size only."""
+    run(raw_copy, tmp_path, "--split", "objects", "--phases", "during")
+    target = raw_copy / "calandra_corl2017_001.h5"
+    size = target.stat().st_size
+    with h5py.File(target, "r+") as f:
+        attrs = f["data/i0"].attrs
+        old = attrs["is_gripping"]
+        attrs["is_gripping"] = (1 - old).astype(old.dtype)  # same type: same file size
+    assert target.stat().st_size == size
+    result = run(raw_copy, tmp_path, "--split", "objects", "--phases", "during")
+    assert "already complete" not in result.output
+    assert _successes(tmp_path / "calandra")["corl2017_001-000000-during"] == 1 - int(old)
+
+
+def test_two_files_whose_grasps_would_share_keys_are_refused_up_front(raw_copy, tmp_path):
+    shutil.copy(raw_copy / "calandra_corl2017_001.h5", raw_copy / "corl2017_001.h5")
+    result = run(raw_copy, tmp_path, "--split", "objects", expect=1)
+    assert error_line(result) == ("Error: calandra_corl2017_001.h5 and corl2017_001.h5 would give "
+                                  "their grasps the same sample keys (the 'calandra_' prefix is "
+                                  "not part of them): keep one of the two")
+    assert not (tmp_path / "calandra").exists()  # refused before anything was staged
 
 
 # --- memory on a real-size file --------------------------------------------------------------

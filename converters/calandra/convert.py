@@ -37,6 +37,7 @@ from .report import completeness, merge_completeness, report_lines
 from .splits import CalandraSplit, load_calandra_split, published_objects, published_totals
 
 DATASET = "calandra"
+JPEG_MAX_SIDE = 65_535
 FIELDS = [schema.META, schema.TACTILE_LEFT, schema.TACTILE_RIGHT, schema.VISION]
 
 
@@ -78,8 +79,8 @@ def convert_file(job: FileJob, skips: SkipLog, tick) -> Iterator[Sample]:
             skips.add("unreadable HDF5 file (truncated or corrupt)", f"{path.name}: {e}")
             return
         facts["readable"] = True
-        for name in others:
-            skips.add("not a grasp group (want /data/i<N>)", f"{path.name}:/data/{name}")
+        for reason, name in others:
+            skips.add(reason, f"{path.name}:/data/{name}")
         for index, name in grasps:
             yield from _grasp_samples(h5, path, index, name, job, skips, facts)
             tick(1)
@@ -111,8 +112,13 @@ def _grasp_samples(h5, path: Path, index: int, name: str, job: FileJob, skips: S
             skips.add(images.reason, f"{where} {images.detail}".strip())
             continue
         key = schema.calandra_key(path.stem, index, phase)
-        jpegs = {field: encode_jpeg(resize_short_side(image, job.resize), job.quality)
-                 for field, image in images.items()}
+        images = {field: resize_short_side(image, job.resize) for field, image in images.items()}
+        too_large = sorted(f for f, image in images.items() if max(image.shape[:2]) > JPEG_MAX_SIDE)
+        if too_large:
+            skips.add(f"image side over {JPEG_MAX_SIDE:,} px (JPEG's limit; after --resize)",
+                      f"{where} {phase}: {', '.join(too_large)}")
+            continue
+        jpegs = {field: encode_jpeg(image, job.quality) for field, image in images.items()}
         meta = {"dataset": DATASET, "episode": obj, "object": obj, "success": success,
                 "file": path.name, "index": index, "phase": phase}
         facts["samples"].append([key, obj])
@@ -126,12 +132,18 @@ def find_files(raw_dir: Path) -> list[Path]:
     files = sorted(p for p in Path(raw_dir).glob("*.h5") if p.is_file())
     if not files:
         raise ConverterError(f"no .h5 files in {raw_dir} (expected calandra_corl2017_NNN.h5)")
+    by_key: dict[str, Path] = {}
     for p in files:
         try:
-            schema.calandra_key(p.stem, 0, "during")
+            key = schema.calandra_key(p.stem, 0, "during")
         except ValueError:
             raise ConverterError(f"file name {p.name!r} cannot be part of a sample key: "
                                        "rename it using letters, digits, '_' and '-'") from None
+        if key in by_key:
+            raise ConverterError(f"{by_key[key].name} and {p.name} would give their grasps the "
+                                 "same sample keys (the 'calandra_' prefix is not part of them): "
+                                 "keep one of the two")
+        by_key[key] = p
     return files
 
 
@@ -232,7 +244,10 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     check_output(dataset_dir, split, opts)
     part_stems = set(select_part([p.stem for p in files], opts.num_parts, opts.part))
     mine = [p for p in files if p.stem in part_stems]
-    sources = [{"file": p.name, "bytes": p.stat().st_size} for p in mine]
+    # size and mtime, as in the staging units: a file replaced by one of the same size (a
+    # re-download) must not be taken for the one converted
+    sources = [{"file": p.name, "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+               for p, st in ((p, p.stat()) for p in mine)]
     done = already_complete(dataset_dir, options_json, opts)
     if done is not None and done.get("sources") == sources:
         reporter.echo(f"{dataset_dir} is already complete with these options and files; "

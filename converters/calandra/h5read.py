@@ -38,20 +38,44 @@ class BadGrasp(Exception):
         self.reason, self.detail = reason, detail
 
 
-def grasp_groups(h5: h5py.File) -> tuple[list[tuple[int, str]], list[str]]:
-    """``([(index, name), ...] in numeric order, [names that are not grasps])`` of ``/data``.
+NOT_A_GRASP = "not a grasp group (want /data/i<N>)"
+BROKEN_NODE = "unreadable /data node (a broken link?)"
+SAME_INDEX = "two grasp groups with one index (e.g. i3 and i03)"
 
-    The index is the integer in the name (``i17`` → 17): h5py lists ``i0, i1, i10, …``."""
+
+def _node_class(group: h5py.Group, name: str):
+    try:
+        return group.get(name, getclass=True)
+    except (KeyError, OSError, RuntimeError, ValueError):  # a dangling soft or external link
+        return None
+
+
+def grasp_groups(h5: h5py.File) -> tuple[list[tuple[int, str]], list[tuple[str, str]]]:
+    """``([(index, name), ...] in numeric order, [(skip reason, name), ...])`` of ``/data``.
+
+    The index is the integer in the name (``i17`` → 17): h5py lists ``i0, i1, i10, …``. Groups
+    that share an index are all skipped: which of them is the grasp cannot be told."""
     if DATA_GROUP not in h5 or not isinstance(h5[DATA_GROUP], h5py.Group):
         raise BadGrasp("no /data group in file")
-    data, grasps, others = h5[DATA_GROUP], [], []
+    data, by_index, others = h5[DATA_GROUP], {}, []
     for name in data:
-        m = GRASP_RE.match(name)
-        if m and data.get(name, getclass=True) is h5py.Group:
-            grasps.append((int(m[1]), name))
+        if not isinstance(name, str):  # h5py gives a name that is not UTF-8 as bytes
+            others.append((NOT_A_GRASP, ascii(name)))
+            continue
+        m, kind = GRASP_RE.match(name), _node_class(data, name)
+        if kind is None:
+            others.append((BROKEN_NODE, str(name)))
+        elif m and kind is h5py.Group:
+            by_index.setdefault(int(m[1]), []).append(name)
         else:
-            others.append(name)
-    return sorted(grasps), others
+            others.append((NOT_A_GRASP, str(name)))
+    grasps = []
+    for index, names in sorted(by_index.items()):
+        if len(names) == 1:
+            grasps.append((index, names[0]))
+        else:
+            others += [(SAME_INDEX, name) for name in names]
+    return grasps, others
 
 
 def as_text(value) -> str:
@@ -64,7 +88,10 @@ def as_text(value) -> str:
         except UnicodeDecodeError:
             raise BadGrasp("object_name is not text", repr(value)) from None
     if isinstance(value, (str, np.str_)):
-        return str(value).strip()
+        try:  # h5py decodes non-UTF-8 bytes of a str attribute to lone surrogates
+            return str(value).encode("utf-8").decode("utf-8").strip()
+        except UnicodeEncodeError:
+            raise BadGrasp("object_name is not text", ascii(str(value))) from None
     raise BadGrasp("object_name is not text", f"{type(value).__name__} {value!r}")
 
 
@@ -103,7 +130,23 @@ def check_image(group: h5py.Group, dataset: str) -> h5py.Dataset:
     if node.ndim != 3 or node.shape[2] != 3 or min(node.shape) == 0:
         raise BadGrasp("wrong shape (want H x W x 3)", f"{dataset} {node.shape}")
     check_filters(node)
+    check_written(node)
     return node
+
+
+def check_written(node: h5py.Dataset) -> None:
+    """A dataset created but never (or only partly) written reads as its fill value, a black
+    image, without any error: refuse it from the storage HDF5 allocated (in the file: virtual
+    datasets and external storage keep their data elsewhere)."""
+    plist = node.id.get_create_plist()
+    if plist.get_layout() == h5py.h5d.VIRTUAL or plist.get_external_count():
+        return
+    if node.id.get_storage_size() == 0:
+        raise BadGrasp("image data never written", node.name)
+    if node.chunks is not None:
+        expected = int(np.prod([-(-n // c) for n, c in zip(node.shape, node.chunks)]))
+        if node.id.get_num_chunks() < expected:
+            raise BadGrasp("image data partly never written (chunks missing)", node.name)
 
 
 def check_filters(node: h5py.Dataset) -> None:
