@@ -141,3 +141,29 @@ def test_test_split_shards_are_refused_unless_allowed(tmp_path, capsys):
     error = one_line_error(capsys)
     assert "test split" in error and "material_test-000000.tar" in error
     assert main([*args, "--allow-test-shards"]) == 0
+
+
+def test_resume_refuses_what_it_cannot_continue_with_one_line(tmp_path, capsys):
+    tag = write_shards(tmp_path / "tag", "tag", samples=8, shards=1)
+    calandra = write_shards(tmp_path / "cal", "calandra", samples=8, shards=1)
+    run = tmp_path / "run"
+    assert main([str(tag[0]), "--out", str(run), "--steps", "3", "--backbone", "tiny", *FAST]) == 0
+    capsys.readouterr()
+    saved = load_checkpoint(run / "checkpoint.pt")["step"]
+    # fewer steps than done: the weights are step 3's, which must never be called step 1's
+    assert main(["--resume", str(run), "--steps", "1"]) == 1
+    assert "has done 3 steps already" in one_line_error(capsys)
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == saved == 3
+    assert json.loads((run / "config.json").read_text())["run"]["steps"] == 3
+    # shards of the other dataset: a model that does not fit them
+    assert main(["--resume", str(run), str(calandra[0]), "--steps", "4"]) == 1
+    assert "has a model these shards do not fit" in one_line_error(capsys)
+    good = (run / "checkpoint.pt").read_bytes()
+    for damaged, expected in ((b"", "empty or cut short"), (b"hello\n", "damaged or not a torch"),
+                              (good[:len(good) // 2], "damaged or not a torch")):
+        (run / "checkpoint.pt").write_bytes(damaged)
+        assert main(["--resume", str(run), "--steps", "4"]) == 1
+        assert expected in one_line_error(capsys)
+    torch.save({"format": 1, "meta": {}, "vision": {}, "tactile": {}}, run / "checkpoint.pt")
+    assert main(["--resume", str(run), "--steps", "4"]) == 1
+    assert "not an mvitac-train checkpoint (an encoders.pt" in one_line_error(capsys)

@@ -4,6 +4,7 @@ objects)."""
 
 from __future__ import annotations
 
+import pickle
 import random
 from pathlib import Path
 
@@ -47,6 +48,9 @@ def split_model_state(state: dict) -> tuple[dict, dict]:
     return online, momentum
 
 
+CHECKPOINT_KEYS = {"format", "config", "step", "online", "momentum", "optimizer", "rng"}
+
+
 def save_checkpoint(path: Path, *, config: dict, step: int, model_state: dict,
                     optimizer_state: dict) -> Path:
     online, momentum = split_model_state(model_state)
@@ -60,9 +64,20 @@ def save_checkpoint(path: Path, *, config: dict, step: int, model_state: dict,
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> dict:
-    payload = torch.load(Path(path), map_location=map_location, weights_only=True)
-    if payload.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not an mvitac-train checkpoint")
+    """The checkpoint at ``path``; ValueError for a file that is none (damaged, empty, another
+    torch file)."""
+    try:
+        payload = torch.load(Path(path), map_location=map_location, weights_only=True)
+    except EOFError:
+        raise ValueError(f"{path}: empty or cut short, not a checkpoint") from None
+    except (pickle.UnpicklingError, RuntimeError, ValueError, KeyError):  # torch's messages
+        # for a file that is no torch file run to pages about weights_only
+        raise ValueError(f"{path}: damaged or not a torch file, not a checkpoint") from None
+    if (not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT
+            or not CHECKPOINT_KEYS <= set(payload)):
+        encoders = isinstance(payload, dict) and {"vision", "tactile"} <= set(payload)
+        raise ValueError(f"{path}: not an mvitac-train checkpoint" + (
+            " (an encoders.pt: a run resumes from its checkpoint.pt)" if encoders else ""))
     return payload
 
 

@@ -40,9 +40,13 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
     if not path.is_file():
         raise click.UsageError(f"--resume {run_dir}: no {CHECKPOINT} there")
     try:
-        config = TrainConfig.from_dict(load_checkpoint(path)["config"])
-    except (ValueError, RuntimeError, KeyError) as exc:
-        raise click.ClickException(f"{path}: cannot read the run's config ({exc})") from None
+        payload = load_checkpoint(path)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
+    try:
+        config = TrainConfig.from_dict(payload["config"])
+    except (ValueError, RuntimeError, KeyError, TypeError) as exc:
+        raise click.ClickException(f"{path}: cannot read the run's config ({exc!r})") from None
     given = {name for name in FIELDS
              if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
     fixed = sorted(given - RESUMABLE)

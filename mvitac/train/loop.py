@@ -198,9 +198,16 @@ def _restore(path: Path, model: MViTac, optimizer: torch.optim.Optimizer) -> int
     if not path.exists():
         raise ConfigError(f"nothing to resume: no {ckpt.CHECKPOINT} in {path.parent}")
     # on the CPU: RNG states must stay CPU tensors; load_state_dict copies weights to the device
-    state = ckpt.load_checkpoint(path, map_location="cpu")
-    model.load_state_dict(ckpt.model_state(state), strict=True)
-    optimizer.load_state_dict(state["optimizer"])
+    try:
+        state = ckpt.load_checkpoint(path, map_location="cpu")
+        model.load_state_dict(ckpt.model_state(state), strict=True)
+        optimizer.load_state_dict(state["optimizer"])
+    except (ValueError, KeyError) as exc:
+        raise ConfigError(f"cannot resume from {path}: {exc}") from None
+    except RuntimeError as exc:  # load_state_dict: missing keys or other shapes
+        raise ConfigError(f"the run in {path.parent} has a model these shards do not fit (TAG "
+                          "and Calandra shards have 3 and 6 tactile channels): "
+                          f"{str(exc).splitlines()[0]}") from None
     ckpt.restore_rng_states(state["rng"])
     return state["step"]
 
@@ -227,6 +234,9 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
                                  betas=tuple(optim.betas), eps=optim.eps,
                                  weight_decay=optim.weight_decay)
     start = _restore(run_dir / ckpt.CHECKPOINT, model, optimizer) if resume else 0
+    if start > steps:  # the weights are step ``start``'s: calling them ``steps`` would be false
+        raise ConfigError(f"the run in {run_dir} has done {start} steps already; resuming can only "
+                          f"continue it (give more than {start} steps, not {steps})")
     engine = _wrap(model, config, dist_info)
     log = None
     if dist_info.is_main:
