@@ -9,6 +9,7 @@ fragments into the final shard sets and writes the manifest and the dataset card
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -20,7 +21,14 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
-from mvitac.shards.manifest import retract_manifest, retracted_path, write_card, write_manifest
+from mvitac.shards.manifest import (
+    RETRACTED_PREFIX,
+    RETRACTED_SUFFIX,
+    retract_manifest,
+    retracted_path,
+    write_card,
+    write_manifest,
+)
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
@@ -252,6 +260,8 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     for set_name, spec in split_sets.items():
         _remove_dropped_splits(schema.shard_set_dir(dataset_dir, set_name), set(spec["splits"]),
                                part)
+    if part is None:
+        _remove_earlier_outputs(dataset_dir, set(split_sets))
     jobs = [(set_name, split, entries) for set_name, spec in split_sets.items()
             for split, entries in spec["splits"].items()]
     for set_name in split_sets:
@@ -305,6 +315,46 @@ def _remove_dropped_splits(directory: Path, keep: set[str], part: int | None) ->
     for path in directory.glob("*.tar"):
         m = schema.SHARD_RE.match(path.name)
         if m and m["split"] not in keep and m["part"] == mine:
+            path.unlink()
+
+
+_PLAIN = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _earlier_split_sets(dataset_dir: Path) -> set[str]:
+    """Split sets that earlier runs' manifests (whole, retracted or of job-array parts) list."""
+    names: set[str] = set()
+    for path in dataset_dir.glob("*manifest*.json*"):
+        try:
+            sets = json.loads(path.read_text()).get("split_sets", {})
+        except (OSError, ValueError, AttributeError):
+            continue
+        names.update(n for n in sets if isinstance(n, str) and _PLAIN.match(n))
+    return names
+
+
+def _remove_earlier_outputs(dataset_dir: Path, produced: set[str]) -> None:
+    """A whole run replaces what earlier runs wrote here: the shards and wids indexes of split
+    sets it no longer makes (e.g. --split-set official after all), and the shards and manifests
+    of job-array parts. A glob of a split's shards would still find them, and they match no
+    manifest."""
+    for set_name in _earlier_split_sets(dataset_dir) | produced:
+        directory = schema.shard_set_dir(dataset_dir, set_name)
+        if not directory.is_dir():
+            continue
+        dropped = set_name not in produced
+        for path in directory.glob("*.tar"):
+            m = schema.SHARD_RE.match(path.name)
+            if m and (dropped or m["part"] is not None):
+                path.unlink()
+        if dropped:
+            for index in directory.glob(f"*{schema.WIDS_INDEX_SUFFIX}"):
+                index.unlink()
+            with contextlib.suppress(OSError):  # only if nothing else is in it
+                directory.rmdir()
+    for path in dataset_dir.iterdir():
+        name = path.name.removeprefix(RETRACTED_PREFIX).removesuffix(RETRACTED_SUFFIX)
+        if PART_MANIFEST_RE.match(name):
             path.unlink()
 
 

@@ -527,6 +527,37 @@ def test_parts_merge_into_the_whole(tree, from_video, tmp_path):
     assert validate_dataset(out / "tag", progress=False) == []
 
 
+def _listed_and_found(dataset_dir: Path) -> tuple[set[str], set[str]]:
+    """Shard paths (relative) the manifest lists, and the shard-named tars a glob finds."""
+    manifest = json.loads((dataset_dir / "manifest.json").read_text())
+    listed = {f"{set_name}/{shard['name']}" for set_name, entry in manifest["split_sets"].items()
+              for info in entry["splits"].values() for shard in info["shards"]}
+    found = {str(p.relative_to(dataset_dir)) for p in dataset_dir.glob("*/*.tar")}
+    return listed, found
+
+
+def test_a_whole_run_removes_what_earlier_runs_wrote_that_it_does_not_make(tree, tmp_path):
+    """A narrower --split-set after 'all', or a whole run after job-array parts, left the earlier
+    shards beside the new ones: a glob of a split found them, unchecked, and no manifest listed
+    them."""
+    out = tmp_path / "out"
+    for part in (0, 1):
+        result, _ = convert(*tree, out, "--source", "video", "--num-parts", 2, "--part", part)
+        assert result.exit_code == 0, result.output
+    merge_parts(out / "tag")
+    result, manifest = convert(*tree, out, "--source", "video")
+    assert result.exit_code == 0, result.output
+    listed, found = _listed_and_found(out / "tag")
+    assert found == listed and all("-000-" not in n and "-001-" not in n for n in found)
+    assert not list((out / "tag").glob("*manifest.part-*"))
+    result, manifest = convert(*tree, out, "--source", "video", "--split-set", "official")
+    assert result.exit_code == 0, result.output
+    assert set(manifest["split_sets"]) == {"official"}
+    listed, found = _listed_and_found(out / "tag")
+    assert found == listed and not (out / "tag" / "by_video").exists()
+    assert validate_dataset(out / "tag", progress=False) == []
+
+
 def test_resize(tree, tmp_path):
     result, manifest = convert(*tree, tmp_path / "out", "--resize", 24, "--split-set", "official")
     assert result.exit_code == 0, result.output
