@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from .errors import describe_os_error
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.resolve import UnknownSplitError, resolve_split, split_set_name
@@ -85,9 +86,11 @@ def validate_command(directory: Path, quiet: bool) -> None:
 @main.command("inspect")
 @click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the contact sheet PNG here [default: contact_sheet_<dataset>.png].")
-@click.option("-n", "--samples", type=int, default=16, show_default=True,
-              help="Samples on the contact sheet.")
+              callback=lambda ctx, param, value: _png_path(value),
+              help="Write the contact sheet PNG here (a .png name) "
+                   "[default: contact_sheet_<dataset>.png].")
+@click.option("-n", "--samples", type=click.IntRange(min=1), default=16, show_default=True,
+              help="Samples on the contact sheet (at most the split's).")
 @click.option("--split-set", default=None,
               help="Split set for the sheet, e.g. by_video (or by-video) [default: the first].")
 @click.option("--split", default=None, help="Split for the sheet [default: the first].")
@@ -123,7 +126,18 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
         contact_sheet(directory, manifest, split_set, split, samples, out)
     except ValueError as e:
         raise click.ClickException(str(e))
-    click.echo(f"\ncontact sheet ({split_set}/{split}, {samples} samples): {out}")
+    except OSError as e:
+        raise click.ClickException(f"cannot write the contact sheet: {describe_os_error(e)}")
+    shown = min(samples, resolve_split(directory, split_set, split, manifest).count)
+    click.echo(f"\ncontact sheet ({split_set}/{split}, {shown} samples): {out}")
+
+
+def _png_path(value: Path | None) -> Path | None:
+    """``--sheet`` must name a .png: any other name could be a file of the dataset (a PNG
+    written over manifest.json)."""
+    if value is not None and value.suffix.lower() != ".png":
+        raise click.BadParameter(f"{value}: give a name ending in .png", param_hint="--sheet")
+    return value
 
 
 @main.command("index")

@@ -90,7 +90,8 @@ def pick_samples(paths: list[Path], n: int) -> list[dict]:
 
 def contact_sheet(dataset_dir: Path, manifest: dict, split_set: str, split: str, n: int,
                   out: Path) -> Path:
-    """Write ``n`` samples of ``split_set/split`` as a PNG grid to ``out``."""
+    """Write ``n`` samples of ``split_set/split`` as a PNG grid to ``out`` (a PNG whatever
+    the name's extension)."""
     samples = pick_samples(shard_paths(dataset_dir, manifest, split_set, split), n)
     if not samples:
         raise ValueError(f"{split_set}/{split} has no samples")
@@ -114,5 +115,8 @@ def contact_sheet(dataset_dir: Path, manifest: dict, split_set: str, split: str,
     sheet = np.concatenate([title] + rows, axis=0)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    ok, png = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError("the contact sheet could not be encoded as PNG")
+    out.write_bytes(png.tobytes())  # an OSError (unwritable folder) names the path
     return out

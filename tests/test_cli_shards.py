@@ -52,3 +52,20 @@ def test_inspect_names_a_missing_shard(tmp_path):
     result = run("inspect", tmp_path / "tag", "--sheet", tmp_path / "s.png")
     assert result.exit_code == 1 and "Traceback" not in result.output
     assert "train-000001.tar" in result.output and "mvitac validate" in result.output
+
+
+def test_inspect_says_so_when_the_sheet_cannot_be_written(tmp_path):
+    """The sheet was reported written when OpenCV could not write it (an unknown extension, an
+    unwritable folder), and a non-.png name may be a file of the dataset itself."""
+    build(tmp_path / "tag")
+    manifest = (tmp_path / "tag" / "manifest.json").read_bytes()
+    result = run("inspect", tmp_path / "tag", "--sheet", tmp_path / "tag" / "manifest.json")
+    assert result.exit_code == 2 and "give a name ending in .png" in result.output
+    assert (tmp_path / "tag" / "manifest.json").read_bytes() == manifest
+    (tmp_path / "a-file").write_text("")
+    result = run("inspect", tmp_path / "tag", "--sheet", tmp_path / "a-file" / "sheet.png")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert "cannot write the contact sheet" in result.output and "contact sheet (" not in result.output
+    result = run("inspect", tmp_path / "tag", "--split-set", "by_video", "--split", "train",
+                 "-n", "100000", "--sheet", tmp_path / "s.png")
+    assert result.exit_code == 0 and "by_video/train, 12 samples" in result.output
