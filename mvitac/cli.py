@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .errors import describe_os_error
+from .errors import describe_os_error, os_errors_in_one_line
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.resolve import UnknownSplitError, resolve_split, split_set_name
@@ -171,6 +171,7 @@ def index_command(directory: Path) -> None:
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Write report.md and report.json here (the markdown is printed either way).")
 @click.option("--no-paper", is_flag=True, help="Leave out the paper's published numbers.")
+@os_errors_in_one_line
 def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> None:
     """Merge probe results (RUN = a results.json or a folder searched for them) into the shape
     of the paper's Table I (material, hard/soft, rough/smooth) and Table II (grasp)."""
@@ -193,6 +194,7 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
 @click.option("--ablation", is_flag=True,
               help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
                    "objectives (about three times the pre-training time).")
+@os_errors_in_one_line
 def demo_command(out: Path, quick: bool, ablation: bool) -> None:
     """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
     replaced):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import click
 
 from ..cli_options import build, click_options
+from ..errors import os_errors_in_one_line
 from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
 from .config import ProbeConfig, ProbeError
@@ -14,6 +15,7 @@ from .config import ProbeConfig, ProbeError
 @click.command(context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click_options(ProbeConfig)
 @click.option("--no-cache", is_flag=True, help="Extract features without reading or writing the cache.")
+@os_errors_in_one_line
 def main(no_cache: bool, **options) -> None:
     """Probe frozen encoders on one task: features once (cached), a linear classifier per seed,
     top-1 / per-class / chance on the test set, written to OUT/results.json."""

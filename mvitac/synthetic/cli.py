@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from ..errors import os_errors_in_one_line
 from .calandra import COMPRESSIONS, generate_calandra
 from .tag import VideoWriteError, generate_tag
 
@@ -28,10 +29,11 @@ def _parse_size(ctx, param, value: str) -> tuple[int, int]:
               help="Frames per video (some streams are a few frames shorter).")
 @click.option("--size", callback=_parse_size, default="128x96", show_default=True,
               help="Frame size WIDTHxHEIGHT (the real data is 640x480).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--extract-frames", is_flag=True,
               help="Also write video_frame/ and gelsight_frame/ JPEGs, as the authors' "
                    "extraction script would.")
+@os_errors_in_one_line
 def tag_command(out: Path, videos: int, frames: int, size: tuple[int, int], seed: int,
                 extract_frames: bool) -> None:
     """Write a synthetic raw Touch-and-Go tree to OUT/touch_and_go and its official-format split
@@ -54,9 +56,10 @@ def tag_command(out: Path, videos: int, frames: int, size: tuple[int, int], seed
               type=click.IntRange(1, 255), help="Grasps per file (deepdish stores <256 as groups).")
 @click.option("--real-size", is_flag=True,
               help="Real image sizes (GelSight 960x1280, Kinect 293x807) instead of small ones.")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option("--compression", type=click.Choice(COMPRESSIONS), default="zlib", show_default=True,
               help="HDF5 compression as deepdish writes it (blosc was deepdish's old default).")
+@os_errors_in_one_line
 def calandra_command(out: Path, files: int, grasps_per_file: int, real_size: bool, seed: int,
                      compression: str) -> None:
     """Write synthetic raw Calandra grasping files into OUT."""

@@ -14,6 +14,7 @@ from ..cli_options import build, click_options
 from ..config_fields import cli_fields, flag_of
 from ..distributed import DeviceError
 from ..encoders import EncoderLoadError
+from ..errors import os_errors_in_one_line
 from ..model import InitError
 from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
@@ -70,6 +71,7 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
               help="Continue the run in this folder with its own settings.")
 @click_options(*SECTIONS.values())
 @click.pass_context
+@os_errors_in_one_line
 def command(ctx: click.Context, **options) -> None:
     """Pre-train MViTac encoders on SHARDS (paths, folders, globs, brace patterns or URLs of TAG or
     Calandra shards)."""
