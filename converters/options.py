@@ -17,6 +17,9 @@ GIB = 1 << 30
 PROCESS_ONLY = ("workers", "strict", "keep_staging", "allow_empty_splits")
 
 
+MAX_RESIZE = 8192  # far above the largest side of either dataset's raw images (1,280 px)
+
+
 @dataclass(frozen=True)
 class ConvertOptions:
     workers: int = option(1, "Parallel worker processes (one unit of work each: a video or a "
@@ -47,8 +50,9 @@ class ConvertOptions:
         if self.num_parts < 1 or not 0 <= self.part < self.num_parts:
             raise OptionError(f"--part must be in 0..{self.num_parts - 1} (--num-parts "
                               f"{self.num_parts})")
-        if self.resize is not None and self.resize < 8:
-            raise OptionError("--resize is the short side in pixels (e.g. 256)")
+        if self.resize is not None and not 8 <= self.resize <= MAX_RESIZE:
+            raise OptionError(f"--resize is the short side in pixels (e.g. 256), 8 to "
+                              f"{MAX_RESIZE:,}")
         if not 1 <= self.quality <= 100:
             raise OptionError("--quality must be in 1..100")
         if self.max_count < 1 or self.max_bytes < 1:

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from .errors import describe_os_error, os_errors_in_one_line
+from .cli_errors import os_errors_in_one_line
+from .errors import describe_os_error
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.resolve import UnknownSplitError, resolve_split, split_set_name

@@ -5,6 +5,7 @@ order; ``build`` makes the dataclass from what click parsed."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import MISSING
 from typing import Any, Callable
@@ -32,15 +33,27 @@ def _field_default(f: dataclasses.Field):
     return MISSING
 
 
+class _FiniteFloat(click.FloatRange):
+    """A float in range that is also finite: nan passes every comparison of a range check."""
+
+    def convert(self, value, param, ctx):
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return number
+
+
 def _click_type(spec: Cli, hint):
     if spec.choices:
         return click.Choice(list(spec.choices))
     if spec.folder:
         return click.Path(file_okay=False)
     value_type = spec.value_type or _value_type(hint)
+    bounds = dict(min_open=spec.min_open, max_open=spec.max_open)
+    if value_type is float:
+        return _FiniteFloat(spec.minimum, spec.maximum, **bounds)
     if spec.minimum is not None or spec.maximum is not None:
-        kind = click.IntRange if value_type is int else click.FloatRange
-        return kind(spec.minimum, spec.maximum, min_open=spec.min_open, max_open=spec.max_open)
+        return click.IntRange(spec.minimum, spec.maximum, **bounds)
     return value_type
 
 

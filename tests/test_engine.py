@@ -166,3 +166,13 @@ def test_resume_restages_a_fragment_that_no_longer_hashes_right(tmp_path, capsys
     again = convert(tmp_path / "again", opts)
     assert "4 of 5 units already staged" in capsys.readouterr().out
     assert hashes(again) == hashes(first)
+
+
+def test_resize_has_an_upper_bound():
+    """--resize 100000 filled the machine's memory (the OOM killer ended the run)."""
+    from mvitac.converters.errors import OptionError
+    from mvitac.converters.options import MAX_RESIZE, ConvertOptions
+
+    assert ConvertOptions(resize=MAX_RESIZE).resize == MAX_RESIZE
+    with pytest.raises(OptionError, match="8 to 8,192"):
+        ConvertOptions(resize=MAX_RESIZE + 1)

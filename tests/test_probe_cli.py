@@ -199,3 +199,12 @@ def test_probe_uses_the_encoders_image_size_and_warns_when_told_otherwise(data, 
     old = probe(ProbeConfig(**{**common, "encoders": str(data["enc"])}))
     assert old["image_size"] == {"used": 224, "encoders_trained_at": None}
     assert "warning" not in capfd.readouterr().err
+
+
+def test_a_seed_given_twice_is_refused():
+    """--seeds 0,0,0 reported "3 seeds" with a std of 0: one run three times."""
+    from mvitac.probe.config import parse_seeds
+
+    assert parse_seeds("2,0,1") == [2, 0, 1]
+    with pytest.raises(ValueError, match="seed 0 is given twice"):
+        parse_seeds("0,1,0")

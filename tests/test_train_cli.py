@@ -167,3 +167,19 @@ def test_resume_refuses_what_it_cannot_continue_with_one_line(tmp_path, capsys):
     torch.save({"format": 1, "meta": {}, "vision": {}, "tactile": {}}, run / "checkpoint.pt")
     assert main(["--resume", str(run), "--steps", "4"]) == 1
     assert "not an mvitac-train checkpoint (an encoders.pt" in one_line_error(capsys)
+
+
+@pytest.mark.parametrize("option, value, expected", [
+    ("--epochs", "nan", "'nan' is not a finite number"), ("--lr", "inf", "'inf' is not a finite"),
+    ("--lr", "-1", "not in the range x>0"), ("--momentum", "1.5", "not in the range 0<=x<=1"),
+    ("--grayscale-p", "2", "not in the range 0<=x<=1"), ("--image-size", "0", "8<=x<=2048"),
+    ("--workers", "-1", "x>=0"), ("--lambda-inter", "-1", "x>=0"), ("--warmup-steps", "-5", "x>=0"),
+])
+def test_out_of_range_numbers_are_refused_before_anything_runs(tmp_path, capsys, option, value,
+                                                               expected):
+    """Each was accepted and then a torch traceback, or silently trained (a momentum of 1.5, a
+    negative loss weight)."""
+    shards = write_shards(tmp_path / "tag", "tag", samples=8, shards=1)
+    assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "1", option, value]) == 2
+    assert expected in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

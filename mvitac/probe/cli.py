@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import click
 
+from ..cli_errors import os_errors_in_one_line
 from ..cli_options import build, click_options
-from ..errors import os_errors_in_one_line
 from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
 from .config import ProbeConfig, ProbeError

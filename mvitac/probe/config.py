@@ -32,6 +32,8 @@ def parse_seeds(value: str) -> list[int]:
         raise ValueError(f"expected comma-separated integers, got {value!r}") from None
     if not seeds:
         raise ValueError("give at least one seed")
+    if len(set(seeds)) < len(seeds):  # a repeated seed repeats a run: its std would mean nothing
+        raise ValueError(f"seed {next(s for s in seeds if seeds.count(s) > 1)} is given twice")
     return seeds
 
 
@@ -60,7 +62,8 @@ class ProbeConfig:
     image_size: int | None = option(  # None: the encoders' training size (encoders.pt), else 224
         None, "Center-crop size of the test transform (resize = size·256/224) [default: the size "
               "the encoders were trained at, recorded in encoders.pt; 224 for random / imagenet]. "
-              "A different size is used, with a warning.", minimum=8)
+              "A different size is used, with a warning.", minimum=8,
+              maximum=2048)
     val_fraction: float | None = option(  # validation carved from train by episode
         None, "Carve this fraction of train, by episode, as validation and select the epoch on "
               "it; without it the final epoch is reported.",

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ..errors import os_errors_in_one_line
+from ..cli_errors import os_errors_in_one_line
 from .calandra import COMPRESSIONS, generate_calandra
 from .tag import VideoWriteError, generate_tag
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
+from ..cli_errors import os_errors_in_one_line
 from ..cli_options import build, click_options
 from ..config_fields import cli_fields, flag_of
 from ..distributed import DeviceError
 from ..encoders import EncoderLoadError
-from ..errors import os_errors_in_one_line
 from ..model import InitError
 from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
@@ -89,6 +89,11 @@ def command(ctx: click.Context, **options) -> None:
         result = train(config, resume=options["resume"] is not None)
     except USER_ERRORS as exc:
         raise click.ClickException(one_line_message(exc)) from None
+    except RuntimeError as exc:  # torch.OutOfMemoryError on CUDA is one too
+        if "allocate" not in str(exc):
+            raise
+        raise click.ClickException(f"out of memory ({one_line_message(exc)[:120]}): use a smaller "
+                                   "--batch-size or --image-size") from None
     if int(os.environ.get("RANK", 0)) == 0:
         loss = "n/a" if result.final_loss is None else f"{result.final_loss:.4f}"
         click.echo(f"trained {result.steps} steps, final loss {loss}; wrote {result.encoders}")

@@ -43,12 +43,14 @@ def _check_init(value: str) -> str:
 class DataConfig:
     shards: list[str] = option(  # paths, dirs, globs, brace patterns, URLs
         factory=list, argument=True, resumable=True)
-    image_size: int = option(224, "Crop size; the resize before it scales as 256/224.")
-    batch_size: int = option(256, "Samples per step and rank.")  # the paper: 256 on one GPU
-    shuffle_buffer: int = option(1000, "Samples in the shuffle buffer.")
-    workers: int = option(4, "DataLoader workers per rank.", resumable=True)
+    image_size: int = option(224, "Crop size; the resize before it scales as 256/224.",
+                             minimum=8, maximum=2048)
+    batch_size: int = option(256, "Samples per step and rank.", minimum=1)  # the paper: 256 on one GPU
+    shuffle_buffer: int = option(1000, "Samples in the shuffle buffer.", minimum=0)
+    workers: int = option(4, "DataLoader workers per rank.", resumable=True, minimum=0)
     grayscale_p: float | None = option(  # None: the paper's 0.2, off for 6-channel (grasp) data
-        None, "Grayscale probability [default: 0.2, 0 for 6-channel grasp data].")
+        None, "Grayscale probability [default: 0.2, 0 for 6-channel grasp data].", minimum=0,
+        maximum=1)
     augment_on: str = option(
         "auto", "Make the random views per sample in the DataLoader workers (torchvision), or "
                 "batched on the device; auto: device on CUDA, workers on CPU.", choices=AUGMENT_ON)
@@ -76,19 +78,22 @@ class ObjectiveConfig:
     objective: str = option(
         "mvitac", "mvitac: L_vv + L_tt + λ(L_vt + L_tv); inter: L_vt + L_tv; intra: L_vv + L_tt.",
         choices=OBJECTIVES)
-    lambda_inter: float = option(1.0, "Weight of the inter-modal terms.")
-    temperature: float = option(TEMPERATURE, "InfoNCE temperature τ.")
+    lambda_inter: float = option(1.0, "Weight of the inter-modal terms.", minimum=0)
+    temperature: float = option(TEMPERATURE, "InfoNCE temperature τ.", minimum=0,
+                                min_open=True)
 
 
 @dataclass
 class OptimConfig:
-    lr: float = option(1e-3, "Peak learning rate (Adam).")  # the authors' code; the paper: 0.03
-    weight_decay: float = option(0.0)
+    # the authors' code; the paper: 0.03
+    lr: float = option(1e-3, "Peak learning rate (Adam).", minimum=0, min_open=True)
+    weight_decay: float = option(0.0, minimum=0)
     betas: tuple[float, float] = (0.9, 0.999)
     eps: float = 1e-7
     schedule: str = option("cosine", "Learning-rate schedule after warmup.", choices=SCHEDULES)
-    warmup_steps: int = option(0)
-    momentum: float = option(MOMENTUM, "EMA momentum m of the key encoders.")
+    warmup_steps: int = option(0, minimum=0)
+    momentum: float = option(MOMENTUM, "EMA momentum m of the key encoders.", minimum=0,
+                             maximum=1)
     momentum_schedule: str = option("constant", "cosine: m rises to 1 at the last step.",
                                     choices=MOMENTUM_SCHEDULES)
 
@@ -98,12 +103,12 @@ class RunConfig:
     out: str = option("", "Run folder: checkpoint.pt, encoders.pt, metrics.jsonl, loss_curve.png.",
                       cli_default=None, folder=True)
     steps: int | None = option(  # total optimiser steps; or derive them from epochs
-        None, "Total optimiser steps (or give --epochs).", resumable=True)
+        None, "Total optimiser steps (or give --epochs).", resumable=True, minimum=1)
     epochs: float | None = option(None, "Passes over the shards' samples (local shards only).",
-                                  resumable=True)
-    checkpoint_every: int = option(500, "Steps between checkpoints.", resumable=True)
-    log_every: int = option(10, "Steps between metrics.jsonl records.", resumable=True)
-    seed: int = option(0)
+                                  resumable=True, minimum=0, min_open=True)
+    checkpoint_every: int = option(500, "Steps between checkpoints.", resumable=True, minimum=1)
+    log_every: int = option(10, "Steps between metrics.jsonl records.", resumable=True, minimum=1)
+    seed: int = option(0, minimum=0)
     device: str = option("auto", choices=DEVICES, resumable=True)
     compile: bool = option(False, "torch.compile the model.", flag="--compile/--no-compile",
                            resumable=True)
