@@ -29,6 +29,14 @@ class DistInfo:
         return self.world_size > 1
 
 
+_TORCHRUN = ("torchrun sets RANK, WORLD_SIZE, LOCAL_RANK and MASTER_ADDR for each process it "
+             "starts; unset them to run a single process")
+
+
+class LaunchError(ValueError):
+    """The launcher's environment variables do not describe a process of a run."""
+
+
 class DeviceError(ValueError):
     """A --device that names no usable device (one line for the user)."""
 
@@ -56,14 +64,33 @@ def rank_and_world(rank: int | None = None, world_size: int | None = None) -> tu
         return rank, world_size
     if dist.is_available() and dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+    rank, world_size, _ = launch_env()
+    return rank, world_size
+
+
+def launch_env() -> tuple[int, int, int]:
+    """(RANK, WORLD_SIZE, LOCAL_RANK) as torchrun sets them (0, 1, 0 when unset), checked: a
+    variable left over in a shell (RANK=1 alone made a run train nothing, silently) or junk
+    is a ``LaunchError`` saying so."""
+    values = {}
+    for name, default in (("RANK", 0), ("WORLD_SIZE", 1), ("LOCAL_RANK", 0)):
+        text = os.environ.get(name, str(default))
+        try:
+            values[name] = int(text)
+        except ValueError:
+            raise LaunchError(f"{name}={text!r} is not a number ({_TORCHRUN})") from None
+    rank, world_size, local_rank = values["RANK"], values["WORLD_SIZE"], values["LOCAL_RANK"]
+    if world_size < 1 or not 0 <= rank < world_size or local_rank < 0:
+        raise LaunchError(f"RANK={rank}, WORLD_SIZE={world_size}, LOCAL_RANK={local_rank} do not "
+                          f"describe a process of a run ({_TORCHRUN})")
+    return rank, world_size, local_rank
 
 
 def init_distributed(device_preference: str = "auto") -> DistInfo:
     """Join the torchrun process group (NCCL on CUDA, gloo on CPU) when WORLD_SIZE > 1."""
-    world_size = int(os.environ.get("WORLD_SIZE", 1))
-    rank = int(os.environ.get("RANK", 0))
-    local_rank = int(os.environ.get("LOCAL_RANK", 0))
+    rank, world_size, local_rank = launch_env()
+    if world_size > 1 and not dist.is_initialized() and "MASTER_ADDR" not in os.environ:
+        raise LaunchError(f"WORLD_SIZE={world_size} without MASTER_ADDR ({_TORCHRUN})")
     device = resolve_device(device_preference, local_rank)
     if world_size > 1 and not dist.is_initialized():
         if device.type == "cuda":

@@ -183,3 +183,23 @@ def test_out_of_range_numbers_are_refused_before_anything_runs(tmp_path, capsys,
     assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "1", option, value]) == 2
     assert expected in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("env, expected", [
+    ({"RANK": "1"}, "RANK=1, WORLD_SIZE=1, LOCAL_RANK=0 do not describe"),
+    ({"RANK": "abc"}, "RANK='abc' is not a number"),
+    ({"WORLD_SIZE": "0"}, "WORLD_SIZE=0"),
+    ({"WORLD_SIZE": "2", "RANK": "0"}, "WORLD_SIZE=2 without MASTER_ADDR"),
+])
+def test_a_launch_environment_that_describes_no_process_is_one_line(tmp_path, capsys, monkeypatch,
+                                                                   env, expected):
+    """RANK=1 left in a shell made a run exit 0 having trained and written nothing; junk values
+    were int() tracebacks, WORLD_SIZE=0 a math domain error."""
+    for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    shards = write_shards(tmp_path / "tag", "tag", samples=8, shards=1)
+    assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "1", "--backbone", "tiny",
+                 *FAST]) == 1
+    assert expected in one_line_error(capsys)

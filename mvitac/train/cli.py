@@ -13,7 +13,7 @@ from click.core import ParameterSource
 from ..cli_errors import os_errors_in_one_line
 from ..cli_options import build, click_options
 from ..config_fields import cli_fields, flag_of
-from ..distributed import DeviceError
+from ..distributed import DeviceError, LaunchError
 from ..encoders import EncoderLoadError
 from ..model import InitError
 from ..shards.intact import ShardChangedError
@@ -29,7 +29,7 @@ FIELDS = {f.name: (section, flag_of(f, spec)) for section, kind in SECTIONS.item
 RESUMABLE = {f.name for kind in SECTIONS.values() for f, spec, _ in cli_fields(kind)
              if spec.resumable}
 USER_ERRORS = (ConfigError, InitError, EncoderLoadError, DataError, NonFiniteLossError,
-               DeviceError, FileNotFoundError, ShardChangedError)
+               DeviceError, LaunchError, FileNotFoundError, ShardChangedError)
 
 
 def _config_from_options(o: dict) -> TrainConfig:
