@@ -208,3 +208,26 @@ def test_a_seed_given_twice_is_refused():
     assert parse_seeds("2,0,1") == [2, 0, 1]
     with pytest.raises(ValueError, match="seed 0 is given twice"):
         parse_seeds("0,1,0")
+
+
+@pytest.mark.parametrize("supervised", [False, True])
+def test_test_samples_that_are_training_samples_are_refused(tmp_path_factory, supervised):
+    """by_video/train with official/material_test shares frames: the classifier would be scored
+    on samples it was fit on (the count was only recorded in results.json)."""
+    from converted_helpers import convert_tag, manifest_paths, tar_samples
+
+    folder = convert_tag(tmp_path_factory.mktemp("shared"))
+    train, test = (manifest_paths(folder, "by_video", "train"),
+                   manifest_paths(folder, "official", "material_test"))
+    shared = set(tar_samples(train)) & set(tar_samples(test))
+    assert shared  # the premise, from plain tarfile
+    out = tmp_path_factory.mktemp("probe")
+    result = run_cli("--encoders", "random", "--arch", "tiny", "--train",
+                     str(folder / "by_video" / "train-*.tar"), "--test",
+                     str(folder / "official" / "material_test-*.tar"), "--task", "material",
+                     "--out", str(out), "--seeds", "0", "--epochs", "1", "--workers", "0",
+                     "--image-size", "32", "--no-cache", "--device", "cpu", "--batch-size", "8",
+                     *(["--supervised"] if supervised else []))
+    assert result.exit_code == 1
+    assert f"{len(shared):,} test samples are training samples too" in result.output
+    assert not (out / "results.json").exists()

@@ -94,6 +94,15 @@ def check_phase(meta: dict, task: Task, where) -> None:
                          f"needs {task.dataset} shards ({', '.join(task.tactile_fields)})")
 
 
+def refuse_shared_samples(train_keys, test_keys) -> None:
+    """Test samples that are also training samples (train and test of two split sets, e.g.
+    by_video/train with official/material_test) would score what the classifier was fit on."""
+    shared = sorted(set(train_keys) & set(test_keys))
+    if shared:
+        raise ProbeError(f"{len(shared):,} test samples are training samples too (e.g. "
+                         f"{shared[0]!r}): give the train and test splits of one split set")
+
+
 def meta_of(raw: dict) -> dict:
     """A raw sample's json, checked: a json that does not parse or is no object stops the probe,
     named."""

@@ -21,7 +21,7 @@ from ..tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
 from .backbones import assert_unchanged, resolve_encoders, resolve_image_size, snapshot
 from .config import ProbeConfig, ProbeError, resolve_device
-from .features import load_features, shard_fingerprints
+from .features import load_features, refuse_shared_samples, shard_fingerprints
 from .linear import LinearOptions, predict, train_linear
 from .validation import carve_validation
 
@@ -122,6 +122,7 @@ def probe(config: ProbeConfig) -> dict:
         sets[name], summaries[name] = labelled_features(fs, streams, task, name, prints[name])
     (x_train, y_train, ep_train, keys_train), (x_test, y_test, ep_test, keys_test) = (
         sets["train"], sets["test"])
+    refuse_shared_samples(keys_train, keys_test)
     validation = None
     if config.val_fraction:
         val_mask = carve_validation(ep_train, config.val_fraction)

@@ -31,7 +31,7 @@ from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders, resolve_image_size
 from .config import ProbeConfig, ProbeError
-from .features import check_phase, decode_images, meta_of
+from .features import check_phase, decode_images, meta_of, refuse_shared_samples
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .validation import carve_validation
 
@@ -175,6 +175,7 @@ def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, dev
     image_size, config = resolve_image_size(config, initial.source)
     train_labels, train_episodes, train_excluded = scan_labels(train_urls, task, " in --train")
     test_labels, test_episodes, test_excluded = scan_labels(test_urls, task, " in --test")
+    refuse_shared_samples(train_labels, test_labels)
     for name, labels in (("train", train_labels), ("test", test_labels)):
         if not labels:
             raise ProbeError(f"--{name}: no sample has a {task.label} label")
