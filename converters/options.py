@@ -47,7 +47,9 @@ class ConvertOptions:
     def __post_init__(self):
         if self.workers < 1:
             raise OptionError("--workers must be at least 1")
-        if self.num_parts < 1 or not 0 <= self.part < self.num_parts:
+        if self.num_parts < 1:
+            raise OptionError("--num-parts must be at least 1")
+        if not 0 <= self.part < self.num_parts:
             raise OptionError(f"--part must be in 0..{self.num_parts - 1} (--num-parts "
                               f"{self.num_parts})")
         if self.resize is not None and not 8 <= self.resize <= MAX_RESIZE:

@@ -176,3 +176,11 @@ def test_resize_has_an_upper_bound():
     assert ConvertOptions(resize=MAX_RESIZE).resize == MAX_RESIZE
     with pytest.raises(OptionError, match="8 to 8,192"):
         ConvertOptions(resize=MAX_RESIZE + 1)
+
+
+def test_num_parts_below_one_says_so():
+    from mvitac.converters.errors import OptionError
+    from mvitac.converters.options import ConvertOptions
+
+    with pytest.raises(OptionError, match="--num-parts must be at least 1"):
+        ConvertOptions(num_parts=0)

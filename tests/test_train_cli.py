@@ -203,3 +203,16 @@ def test_a_launch_environment_that_describes_no_process_is_one_line(tmp_path, ca
     assert main([str(shards[0]), "--out", str(tmp_path / "r"), "--steps", "1", "--backbone", "tiny",
                  *FAST]) == 1
     assert expected in one_line_error(capsys)
+
+
+def test_shards_of_two_datasets_are_refused_before_training(tmp_path, capsys):
+    """The mix was caught only when a sample of the other kind was drawn, possibly hours in."""
+    from converted_helpers import convert_calandra, convert_tag
+
+    tag, calandra = convert_tag(tmp_path / "a"), convert_calandra(tmp_path / "b")
+    shards = [str(next((tag / "by_video").glob("train-*.tar"))),
+              str(next((calandra / "mvitac-40").glob("train_during-*.tar")))]
+    assert main([*shards, "--out", str(tmp_path / "r"), "--steps", "1", "--backbone", "tiny",
+                 *FAST]) == 1
+    assert "the shards come from calandra and tag datasets" in one_line_error(capsys)
+    assert not (tmp_path / "r").exists()

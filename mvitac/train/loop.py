@@ -35,9 +35,16 @@ from ..model import MViTac, build_mvitac
 from ..momentum import update_momentum
 from ..provenance import dataset_of, split_names
 from ..shards import expand_urls
+from ..shards.resolve import dataset_of_urls
 from . import checkpoint as ckpt
 from .config import ConfigError, TrainConfig
-from .data import BatchStream, check_not_test_shards, count_samples, detect_tactile_channels
+from .data import (
+    BatchStream,
+    DataError,
+    check_not_test_shards,
+    count_samples,
+    detect_tactile_channels,
+)
 from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
 from .schedules import lr_at, momentum_at
 
@@ -222,6 +229,10 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
     urls = expand_urls(config.data.shards)
     if not config.data.allow_test_shards:
         check_not_test_shards(urls)
+    datasets = dataset_of_urls(urls)  # by their manifests: a mix would surface only when drawn
+    if len(datasets) > 1:
+        raise DataError(f"the shards come from {' and '.join(sorted(datasets))} datasets "
+                        f"({', '.join(sorted(datasets.values()))}): one run trains on one")
     tactile_channels = detect_tactile_channels(urls)
     dataset_samples = count_samples(urls)
     steps = total_steps(config, dataset_samples, dist_info.world_size)
