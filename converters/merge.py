@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable
 
 from mvitac.shards import SkipLog, schema
-from mvitac.shards.manifest import write_card
+from mvitac.shards.manifest import load_manifest_file, write_card
 from mvitac.shards.wids_index import write_wids_indexes
 
 from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
@@ -40,7 +39,10 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
     missing = sorted(set(range(num_parts)) - {i for i, _ in found})
     if missing:
         raise ConversionError(f"missing parts {missing} of {num_parts} in {dataset_dir}")
-    parts = [json.loads(found[(i, num_parts)].read_text()) for i in range(num_parts)]
+    try:
+        parts = [load_manifest_file(found[(i, num_parts)]) for i in range(num_parts)]
+    except ValueError as exc:  # a damaged part manifest: rerun that part
+        raise ConversionError(f"{exc} (rerun that part)") from None
     merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
     check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
                      for n, e in merged["split_sets"].items()}, merged["skipped"],

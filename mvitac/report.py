@@ -58,6 +58,9 @@ PAPER_EQUIVALENT = {
 }
 
 
+RESULTS_FORMAT = 1  # of a probe's results.json (written by mvitac.probe.run)
+
+
 class ReportError(ValueError):
     """Results that cannot be put in one table (named in the message)."""
 
@@ -81,11 +84,32 @@ def collect_results(paths: list[Path]) -> list[tuple[Path, dict]]:
             result = json.loads(file.read_text())
         except json.JSONDecodeError as exc:
             raise ReportError(f"{file}: not json ({exc})") from None
-        missing = [k for k in ("task", "modality", "method", "accuracy", "chance", "test") if k not in result]
-        if missing:
-            raise ReportError(f"{file}: not a probe results.json (lacks {', '.join(missing)})")
+        problem = _results_problem(result)
+        if problem:
+            raise ReportError(f"{file}: not a probe results.json mvitac can report ({problem})")
         out.append((file, result))
     return out
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _results_problem(result: object) -> str | None:
+    """What a results.json lacks for the tables (it may come from another version or a hand)."""
+    if not isinstance(result, dict):
+        return "not a json object"
+    missing = [k for k in ("task", "modality", "method", "accuracy", "chance", "test")
+               if k not in result]
+    if missing:
+        return f"lacks {', '.join(missing)}"
+    if result.get("format") != RESULTS_FORMAT:
+        return f"format {result.get('format')!r}, this mvitac reads {RESULTS_FORMAT}"
+    accuracy, chance = result["accuracy"], result["chance"]
+    if not (isinstance(accuracy, dict) and all(_number(accuracy.get(k)) for k in ("mean", "std", "n"))
+            and isinstance(chance, dict) and _number(chance.get("rate"))):
+        return "accuracy mean/std/n or chance rate is not a number"
+    return None
 
 
 def _order(method: str, modality: str):

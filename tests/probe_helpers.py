@@ -68,20 +68,23 @@ def tag_split(root: Path, split: str, first_video: int, count: int, frames: int 
 
 
 def calandra_split(root: Path, split: str, objects: list[str], grasps: int = 4) -> list[str]:
-    """Every grasp in three phases; success alternates; the left finger's colour shows it."""
+    """Every grasp in three phases; success alternates; the left finger's colour shows it. Each
+    split's grasps come from files of its own (keys never repeat across splits)."""
     out = []
+    first_file = 0 if split == "train" else 100
     for o, obj in enumerate(objects):
+        f = first_file + o
         for g in range(grasps):
             success = (o + g) % 2
             for phase in schema.CALANDRA_PHASES:
                 seed = o * 1000 + g * 10 + schema.CALANDRA_PHASES.index(phase)
                 out.append(make_sample(
-                    schema.calandra_key(f"calandra_corl2017_{o:03d}", g, phase),
+                    schema.calandra_key(f"calandra_corl2017_{f:03d}", g, phase),
                     {schema.VISION: noisy_jpeg((90, 90, 90), seed),
                      schema.TACTILE_LEFT: noisy_jpeg((40 + 160 * success, 90, 90), seed + 1),
                      schema.TACTILE_RIGHT: noisy_jpeg((60, 60, 60), seed + 2)},
                     {"dataset": "calandra", "episode": obj, "object": obj, "success": success,
-                     "file": f"calandra_corl2017_{o:03d}.h5", "index": g, "phase": phase}))
+                     "file": f"calandra_corl2017_{f:03d}.h5", "index": g, "phase": phase}))
     return write_shards(root / "calandra" / "objects", split, out)
 
 

@@ -284,6 +284,8 @@ def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where,
         sets["by_video"]["splits"]["train"]["shards"][0]["name"] = name
     elif where == "split":
         sets["by_video"]["splits"][name] = sets["by_video"]["splits"].pop("train")
+        sets["by_video"]["disjoint"] = [[name if s == "train" else s for s in pair]
+                                        for pair in sets["by_video"]["disjoint"]]
     else:
         sets[name] = sets.pop("by_video")
     (copy / "manifest.json").write_text(json.dumps(manifest))

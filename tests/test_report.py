@@ -28,7 +28,7 @@ def result(task, modality, method, accs, chance=0.5, test_sha=None, encoders=Non
         encoders = RANDOM if method == "random init" else pretrained()
     split = {"material": "official/material", "hard_soft": "official/material",
              "rough_smooth": "official/rough", "grasp": "mvitac-40/train"}[task]
-    return {"task": task, "modality": modality, "method": method, "encoders": encoders,
+    return {"format": 1, "task": task, "modality": modality, "method": method, "encoders": encoders,
             "image_size": {"used": 64, "encoders_trained_at": encoders.get("meta", {}).get("image_size")},
             "train": {"shards": [{"url": f"out/tag/{split}_train-000000.tar"}]},
             "accuracy": {"mean": mean, "std": std, "n": len(accs), "per_seed": accs},
@@ -189,3 +189,16 @@ def test_real_probe_results_fill_the_table(tmp_path):
     assert "table2" not in tables["tables"]  # no grasp run
     md, js = write_tables(tables, tmp_path / "demo")
     assert md.name == "results.md" and json.loads(js.read_text()) == tables
+
+
+@pytest.mark.parametrize("change, expected", [
+    (lambda r: r.update(format=99), "format 99, this mvitac reads 1"),
+    (lambda r: r["accuracy"].update(mean="high"), "is not a number"),
+])
+def test_a_results_json_the_tables_cannot_use_is_one_line(tmp_path, change, expected):
+    """A string mean was a ValueError traceback; an unknown format was reported as if known."""
+    r = result("material", "tactile", "random init", [0.5])
+    change(r)
+    write_runs(tmp_path, [r])
+    run = CliRunner().invoke(report_command, [str(tmp_path)])
+    assert run.exit_code == 1 and expected in run.output and "Traceback" not in run.output

@@ -266,6 +266,7 @@ def test_sample_shuffle_differs_between_ranks(tmp_path, monkeypatch):
 
     def order(rank):
         monkeypatch.setenv("RANK", str(rank))
+        monkeypatch.setenv("WORLD_SIZE", "2")
         return [s["__key__"] for s in shard_pipeline(url, shuffle_buffer=12, seed=3,
                                                      split_by_node=False)]
 

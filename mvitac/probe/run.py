@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..report import RESULTS_FORMAT
 from ..shards.reader import expand_urls
 from ..shards.resolve import dataset_of_urls
 from ..shards.tario import write_bytes_atomic
@@ -26,7 +27,6 @@ from .linear import LinearOptions, predict, train_linear
 from .validation import carve_validation
 
 RESULTS = "results.json"
-RESULTS_FORMAT = 1
 OBJECTIVE_METHODS = {"mvitac": "MViTac", "inter": "inter-modal only (SSVTP-style)",
                      "intra": "intra-modal only"}
 BASELINE_METHODS = {"random": "random init", "imagenet": "ImageNet"}

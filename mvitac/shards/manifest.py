@@ -141,8 +141,14 @@ def read_manifest(dataset_dir: Path) -> dict:
             raise FileNotFoundError(f"{dataset_dir}: conversion in progress or interrupted (no "
                                     f"{schema.MANIFEST} yet): rerun it")
         raise FileNotFoundError(f"no {schema.MANIFEST} in {dataset_dir}")
+    return load_manifest_file(path)
+
+
+def load_manifest_file(path: Path) -> dict:
+    """A manifest file (``manifest.json`` or a job-array part's), checked: ValueError naming
+    the file for one that is not json, of another format version or of a wrong shape."""
     try:
-        manifest = json.loads(path.read_text())
+        manifest = json.loads(Path(path).read_text())
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
         raise ValueError(f"{path}: not a manifest: {e}") from None
     version = manifest.get("format_version") if isinstance(manifest, dict) else None

@@ -26,7 +26,9 @@ def _top_problem(manifest: dict) -> str | None:
             return f"it has no {name!r} string"
     if not _strings(manifest.get("fields")):
         return "it has no 'fields' list"
-    labels = manifest.get("labels", {})
+    if not isinstance(manifest.get("options"), dict):
+        return "it has no 'options' object"
+    labels = manifest.get("labels")
     if not isinstance(labels, dict) or not all(_strings(v) for v in labels.values()):
         return "its 'labels' is not an object of lists of names"
     skipped = manifest.get("skipped", {})
@@ -66,6 +68,9 @@ def shape_problem(manifest: object) -> str | None:
         disjoint = entry.get("disjoint", [])
         if not isinstance(disjoint, list) or not all(_strings(p) and len(p) == 2 for p in disjoint):
             return f"split set {set_name!r} has a 'disjoint' that is no list of split pairs"
+        unknown = sorted({s for pair in disjoint for s in pair} - set(splits))
+        if unknown:  # a rule about a split that is not there checks nothing
+            return f"split set {set_name!r} declares disjoint a split it does not hold: {unknown[0]!r}"
         for split, info in splits.items():
             problem = _split_problem(f"{set_name}/{split}", info)
             if problem:
