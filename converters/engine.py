@@ -24,11 +24,13 @@ from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
 from mvitac.shards.manifest import (
     RETRACTED_PREFIX,
     RETRACTED_SUFFIX,
+    load_manifest_file,
     retract_manifest,
     retracted_path,
     write_card,
     write_manifest,
 )
+from mvitac.shards.resolve import is_plain_name
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
@@ -318,18 +320,15 @@ def _remove_dropped_splits(directory: Path, keep: set[str], part: int | None) ->
             path.unlink()
 
 
-_PLAIN = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
 def _earlier_split_sets(dataset_dir: Path) -> set[str]:
     """Split sets that earlier runs' manifests (whole, retracted or of job-array parts) list."""
     names: set[str] = set()
     for path in dataset_dir.glob("*manifest*.json*"):
         try:
-            sets = json.loads(path.read_text()).get("split_sets", {})
-        except (OSError, ValueError, AttributeError):
+            sets = load_manifest_file(path)["split_sets"]
+        except (OSError, ValueError):  # unreadable: it names nothing to remove
             continue
-        names.update(n for n in sets if isinstance(n, str) and _PLAIN.match(n))
+        names.update(n for n in sets if is_plain_name(n))
     return names
 
 

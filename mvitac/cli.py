@@ -84,10 +84,18 @@ def validate_command(directory: Path, quiet: bool) -> None:
         raise SystemExit(1)
 
 
+def _png_path(ctx, param, value: Path | None) -> Path | None:
+    """``--sheet`` must name a .png: any other name could be a file of the dataset (a PNG
+    written over manifest.json)."""
+    if value is not None and value.suffix.lower() != ".png":
+        raise click.BadParameter(f"{value}: give a name ending in .png", param_hint="--sheet")
+    return value
+
+
 @main.command("inspect")
 @click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              callback=lambda ctx, param, value: _png_path(value),
+              callback=_png_path,
               help="Write the contact sheet PNG here (a .png name) "
                    "[default: contact_sheet_<dataset>.png].")
 @click.option("-n", "--samples", type=click.IntRange(min=1), default=16, show_default=True,
@@ -119,7 +127,7 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
     try:
         split_set = split_set_name(manifest, split_set, directory)
         split = split or next(iter(sorted(sets[split_set]["splits"])), None)
-        resolve_split(directory, split_set, split, manifest)
+        chosen = resolve_split(directory, split_set, split, manifest)
     except UnknownSplitError as e:
         raise click.ClickException(str(e))
     out = sheet or Path(f"contact_sheet_{manifest['dataset']}.png")
@@ -129,16 +137,8 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
         raise click.ClickException(str(e))
     except OSError as e:
         raise click.ClickException(f"cannot write the contact sheet: {describe_os_error(e)}")
-    shown = min(samples, resolve_split(directory, split_set, split, manifest).count)
+    shown = min(samples, chosen.count)
     click.echo(f"\ncontact sheet ({split_set}/{split}, {shown} samples): {out}")
-
-
-def _png_path(value: Path | None) -> Path | None:
-    """``--sheet`` must name a .png: any other name could be a file of the dataset (a PNG
-    written over manifest.json)."""
-    if value is not None and value.suffix.lower() != ".png":
-        raise click.BadParameter(f"{value}: give a name ending in .png", param_hint="--sheet")
-    return value
 
 
 @main.command("index")

@@ -40,7 +40,7 @@ from .shards.intact import ShardChangedError, TarSamples, check_count, check_siz
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, sample_meta, tactile_image
 from .shards.resolve import Split, UnknownSplitError, resolve_split
-from .shards.summary import iter_meta
+from .shards.summary import listed_meta
 from .tasks import Task, check_dataset, get_task, task_labels
 
 MODALITIES = ("vision", "tactile")
@@ -91,8 +91,7 @@ def labelled_positions(split: Split, task: Task) -> Labelled:
     missing label key or a value outside the task's classes is an error (``task_labels``)."""
     positions, dropped = [], Counter()
     for shard in split.shards:
-        metas = list(iter_meta([shard.path]))
-        check_count(shard.path, len(metas), shard.count)
+        metas = list(listed_meta([shard]))  # checked against the manifest's size and count
         phases = {m.get("phase") for m in metas} - {task.phase}
         if task.phase is not None and phases:
             raise ValueError(f"{split.name} holds phase {sorted(map(str, phases))[0]!r}; task "

@@ -151,10 +151,9 @@ def load_manifest_file(path: Path) -> dict:
         manifest = json.loads(Path(path).read_text())
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
         raise ValueError(f"{path}: not a manifest: {e}") from None
-    version = manifest.get("format_version") if isinstance(manifest, dict) else None
-    if isinstance(manifest, dict) and version != schema.FORMAT_VERSION:
-        raise ValueError(f"{path}: format_version {version!r}, this mvitac reads "
-                         f"{schema.FORMAT_VERSION}")
+    if isinstance(manifest, dict) and manifest.get("format_version") != schema.FORMAT_VERSION:
+        raise ValueError(f"{path}: format_version {manifest.get('format_version')!r}, this mvitac "
+                         f"reads {schema.FORMAT_VERSION}")
     problem = shape_problem(manifest)
     if problem:
         raise ValueError(f"{path}: not a manifest mvitac can read: {problem}")

@@ -26,11 +26,16 @@ class UnsafeNameError(ValueError):
     """A manifest names a split set, split or shard that is no plain name inside the folder."""
 
 
+def is_plain_name(name: object) -> bool:
+    """A name of a file or folder directly inside a folder: no folder part, not ``.``/``..``."""
+    return (isinstance(name, str) and bool(name) and name not in (".", "..")
+            and not any(c in name for c in "/\\\0"))
+
+
 def plain_name(name: object, what: str, dataset_dir: Path) -> str:
     """``name`` if it names something inside the dataset folder (no folder part, not ``..``):
     a manifest is data from whoever made the folder, and its names become paths."""
-    if (not isinstance(name, str) or not name or name in (".", "..") or "/" in name
-            or "\\" in name or "\0" in name):
+    if not is_plain_name(name):
         raise UnsafeNameError(f"{dataset_dir}/manifest.json names {what} {name!r}, which is not a "
                               "plain name inside the dataset folder: refusing to use it")
     return name

@@ -55,7 +55,7 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
             for shard in resolved.shards:
                 listed.add(shard.path.name)
                 count += _check_shard(shard, manifest["dataset"], fields, seen_keys,
-                                      episodes[split], problems, manifest.get("labels", {}))
+                                      episodes[split], problems, manifest["labels"])
                 bar.update(1)
             if count != info["count"]:
                 problems.append(Problem(f"{set_name}/{split}", f"{count} samples read, manifest "
