@@ -324,6 +324,10 @@ def test_a_file_replaced_by_one_of_the_same_size_is_converted_again(raw_copy, tm
     """A re-download of the same size (a corrected release, a re-fetched corrupt file) must not
     pass for the file converted: the run compared sources by name and size only."""
     run(raw_copy, tmp_path, "--split", "objects", "--phases", "during")
+    moved = raw_copy.rename(raw_copy.with_name("raw-moved"))  # a move keeps sizes and mtimes
+    assert "already complete" in run(moved, tmp_path, "--split", "objects", "--phases",
+                                     "during").output
+    raw_copy = moved
     target = raw_copy / "calandra_corl2017_001.h5"
     size = target.stat().st_size
     with h5py.File(target, "r+") as f:

@@ -558,6 +558,35 @@ def test_a_whole_run_removes_what_earlier_runs_wrote_that_it_does_not_make(tree,
     assert validate_dataset(out / "tag", progress=False) == []
 
 
+def test_a_run_killed_after_removing_what_it_drops_recovers_with_either_choice(tree, tmp_path,
+                                                                              monkeypatch):
+    """Killed between removing the dropped split set and packing the new shards: readers see
+    "conversion in progress", and a rerun with the narrower choice or with the earlier one ends
+    with exactly what its manifest lists."""
+    import mvitac.converters.engine as engine
+
+    out = tmp_path / "out"
+    assert convert(*tree, out, "--source", "video")[0].exit_code == 0
+
+    def killed(*args, **kwargs):
+        raise RuntimeError("power cut")
+
+    monkeypatch.setattr(engine, "pack_splits", killed)
+    with pytest.raises(RuntimeError, match="power cut"):
+        tag_convert.convert_tag(tree[0], out, tree[1], source="video", split_set="official",
+                                opts=ConvertOptions())
+    monkeypatch.undo()
+    assert not (out / "tag" / "by_video").exists()  # removed before the kill
+    problems = validate_dataset(out / "tag", progress=False)
+    assert len(problems) == 1 and "conversion in progress or interrupted" in str(problems[0])
+    for choice in ("all", "official"):
+        result, manifest = convert(*tree, out, "--source", "video", "--split-set", choice)
+        assert result.exit_code == 0, result.output
+        listed, found = _listed_and_found(out / "tag")
+        assert found == listed and validate_dataset(out / "tag", progress=False) == []
+    assert set(manifest["split_sets"]) == {"official"}
+
+
 def test_resize(tree, tmp_path):
     result, manifest = convert(*tree, tmp_path / "out", "--resize", 24, "--split-set", "official")
     assert result.exit_code == 0, result.output
