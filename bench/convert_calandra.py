@@ -38,7 +38,7 @@ RSS_TARGET_GB = 1.0
 FLOOR_TARGET = 0.8
 QUALITY = 95
 BUDGET_S = 60.0
-PRELOAD = {"converter": ("mvitac.converters.cli",), "baseline": ("cv2", "h5py"),
+PRELOAD = {"converter": ("mvitac.cli.convert",), "baseline": ("cv2", "h5py"),
            "floor": ("h5py", "mvitac.converters.images")}
 
 
@@ -59,7 +59,7 @@ def generate(root: Path, size: CalandraSize) -> dict[int, Path]:
     dirs, procs = {}, []
     for grasps in (size.grasps, size.small_grasps):
         dirs[grasps] = root / f"raw-{grasps}"
-        cmd = [sys.executable, "-m", "mvitac.cli", "synth", "calandra", str(dirs[grasps]),
+        cmd = [sys.executable, "-m", "mvitac.cli.main", "synth", "calandra", str(dirs[grasps]),
                "--files", "1", "--grasps", str(grasps)]
         cmd += ["--real-size"] if size.real_size else []
         procs.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL,
@@ -75,7 +75,7 @@ def generate(root: Path, size: CalandraSize) -> dict[int, Path]:
 
 
 def run_converter(raw: str, out: str) -> dict:
-    from mvitac.converters.cli import main
+    from mvitac.cli.convert import main
 
     # one small file holds few objects: a side of the split may be empty
     main(["calandra", raw, out, "--split", "objects", "--allow-empty-splits"],

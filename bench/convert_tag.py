@@ -53,8 +53,8 @@ from .timing import interleaved, median
 QUALITY = 95
 GOP12 = "MPEG-4 GOP 12"
 GOALS = {"baseline": 6.0, "floor": 3.0, "needed": 0.8, "today": 1.0, "scaling": 1.6}
-PRELOAD = {"converter": ("mvitac.converters.cli",), "today": ("mvitac.converters.cli",),
-           "one-core": ("mvitac.converters.cli",), "baseline": ("cv2",),
+PRELOAD = {"converter": ("mvitac.cli.convert",), "today": ("mvitac.cli.convert",),
+           "one-core": ("mvitac.cli.convert",), "baseline": ("cv2",),
            "floor": ("cv2", "mvitac.converters.images"),
            "needed": ("av", "mvitac.converters.tag.pictures")}
 LABELS = {"converter": "mvitac-convert tag (index + seek)",
@@ -84,7 +84,7 @@ SMOKE = TagSize(videos=2, frames=90, width=64, height=48, workers=(1,), repeats=
 
 
 def run_converter(raw: str, splits: str, out: str, workers: int, sequential: bool = False) -> dict:
-    from mvitac.converters.cli import main
+    from mvitac.cli.convert import main
     from mvitac.converters.tag import frames
 
     frames.FORCE_SEQUENTIAL = sequential  # in-process only: "today" runs with 1 worker

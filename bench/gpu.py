@@ -59,8 +59,8 @@ def run(smoke: bool = False, repeats: int | None = None, workdir: str | None = N
         torch = require_cuda()
     else:
         import torch
-    from mvitac.model import build_mvitac
-    from mvitac.momentum import update_momentum
+    from mvitac.model.momentum import update_momentum
+    from mvitac.model.network import build_mvitac
     from mvitac.train.config import DataConfig, ModelConfig, RunConfig, TrainConfig
     from mvitac.train.data import train_loader
     from mvitac.train.loop import train_step

@@ -1,7 +1,7 @@
 """Loader: augmented training samples/s (two views × two modalities, 224 px crops) from shards
 through the trainer's own input pipeline (``mvitac.train.data.train_loader``) vs a per-file
 baseline written like the published loaders: a map-style Dataset over extracted JPEG frames in
-folders, read with PIL, the same torchvision v2 augmentations (``mvitac.augment.train_transform``),
+folders, read with PIL, the same torchvision v2 augmentations (``mvitac.model.augment.train_transform``),
 a shuffling DataLoader. Same JPEG bytes, batch size and workers; 1 and 2 workers.
 
 Two storages: the local disk with a warm page cache (both sides do the same decode work there),
@@ -28,7 +28,7 @@ import torch
 from PIL import Image
 from torch.utils.data import DataLoader, Dataset
 
-from mvitac.augment import GRAYSCALE_P, resize_transform, train_transform
+from mvitac.model.augment import GRAYSCALE_P, resize_transform, train_transform
 from mvitac.shards import shard_pipeline
 from mvitac.shards.schema import IMAGE_FIELDS
 from mvitac.train.data import Resized, TwoViews, train_loader

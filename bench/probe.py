@@ -24,7 +24,7 @@ from mvitac.probe import ProbeConfig, get_task, probe
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.features import extract_features
 from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, linear_epoch, predict
-from mvitac.tasks import task_labels
+from mvitac.shards.tasks import task_labels
 
 from .data import write_frame_set
 from .harness import Scratch, bench_main

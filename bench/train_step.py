@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import torch
 
-from mvitac.model import MViTac, build_mvitac
-from mvitac.momentum import update_momentum
+from mvitac.model.momentum import update_momentum
+from mvitac.model.network import MViTac, build_mvitac
 from mvitac.train.config import DataConfig, ModelConfig, RunConfig, TrainConfig
 from mvitac.train.loop import train_step
 

@@ -2,7 +2,7 @@
 
 A field that the command line sets says so once, in its metadata: ``option(default, help, …)``
 instead of ``field(…)``, with the flag (default ``--field-name``), choices, bounds, whether it may
-change when a run is resumed, and so on. ``mvitac.cli_options`` turns these into click options;
+change when a run is resumed, and so on. ``mvitac.cli.options`` turns these into click options;
 the configuration modules stay free of click.
 """
 

@@ -33,15 +33,15 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from .distributed import rank_and_world
-from .seeding import derive_seed
+from .runtime.distributed import rank_and_world
+from .runtime.seeding import derive_seed
 from .shards import schema
 from .shards.intact import ShardChangedError, TarSamples, check_count, check_size
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, sample_meta, tactile_image
 from .shards.resolve import Split, UnknownSplitError, resolve_split
 from .shards.summary import listed_meta
-from .tasks import Task, check_dataset, get_task, task_labels
+from .shards.tasks import Task, check_dataset, get_task, task_labels
 
 MODALITIES = ("vision", "tactile")
 __all__ = ["load_split", "resolve_split", "SplitDataset", "IndexedSplit", "UnknownSplitError",

@@ -98,7 +98,7 @@ def convert(tag_root: Path, tag_splits: Path, calandra_dir: Path, shards: Path) 
 
 
 def check(shards: Path, out: Path) -> None:
-    from .contact_sheet import contact_sheet
+    from .shards.contact_sheet import contact_sheet
     from .shards.summary import format_summary
     from .shards.validate import validate_dataset
 
@@ -186,7 +186,7 @@ def _fresh_folder(out: Path) -> None:
 def run_demo(out: Path, size: DemoSize = FULL, ablation: bool = False) -> dict:
     """Run every stage into ``out``; returns the merged tables (as ``mvitac report`` writes them).
     ``ablation`` adds the inter-modal-only (SSVTP-style) and intra-modal-only objectives."""
-    from .report import build_tables, write_tables
+    from .report.tables import build_tables, write_tables
 
     out = Path(out)
     begin = time.monotonic()

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 from click.testing import CliRunner
 
-from mvitac.converters.calandra.cli import calandra_command
+from mvitac.cli.convert_calandra import calandra_command
 
 SPLITS_DIR = Path(__file__).resolve().parents[1] / "splits" / "calandra"
 PHASES = ("before", "during", "after")

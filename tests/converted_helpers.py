@@ -9,8 +9,8 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from mvitac.converters.calandra.cli import calandra_command
-from mvitac.converters.tag.cli import tag_command
+from mvitac.cli.convert_calandra import calandra_command
+from mvitac.cli.convert_tag import tag_command
 from mvitac.synthetic.calandra import generate_calandra
 from mvitac.synthetic.tag import generate_tag
 

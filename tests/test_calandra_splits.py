@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from mvitac.published_splits import load_split
+from mvitac.shards.published_splits import load_split
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"

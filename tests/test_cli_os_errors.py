@@ -7,9 +7,9 @@ import pytest
 from click.testing import CliRunner
 
 from converted_helpers import convert_tag
-from mvitac.cli import main as mvitac_command
-from mvitac.probe.cli import main as probe_command
-from mvitac.train.cli import command as train_command
+from mvitac.cli.main import main as mvitac_command
+from mvitac.cli.probe import main as probe_command
+from mvitac.cli.train import command as train_command
 
 
 @pytest.fixture(scope="module")

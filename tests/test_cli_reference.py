@@ -1,14 +1,14 @@
-"""docs/cli.md is the commands' current --help (regenerate: python -m mvitac.cli_reference)."""
+"""docs/cli.md is the commands' current --help (regenerate: python -m mvitac.cli.reference)."""
 
 from pathlib import Path
 
-from mvitac.cli_reference import render
+from mvitac.cli.reference import render
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
 
 
 def test_cli_reference_is_current():
-    assert DOC.read_text() == render(), "docs/cli.md is stale: python -m mvitac.cli_reference > docs/cli.md"
+    assert DOC.read_text() == render(), "docs/cli.md is stale: python -m mvitac.cli.reference > docs/cli.md"
 
 
 def test_every_console_script_is_documented():

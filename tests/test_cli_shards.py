@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 from click.testing import CliRunner
 
-from mvitac.cli import main
+from mvitac.cli.main import main
 from shard_helpers import build
 
 

@@ -13,7 +13,7 @@ MAX_FILE_LINES = 400
 # Layers, lowest first: a module may import its own layer and the ones below, never above.
 # core: schema, shards, model, loss, ...; then the three jobs; then the commands and the demo.
 JOBS = ("mvitac.converters", "mvitac.train", "mvitac.probe")
-APPS = ("mvitac.cli", "mvitac.cli_reference", "mvitac.demo")
+APPS = ("mvitac.cli", "mvitac.demo")
 
 
 def modules() -> dict[str, Path]:
@@ -48,8 +48,7 @@ def imported(name: str, path: Path, known: set[str]) -> set[str]:
 
 
 def layer(name: str) -> int:
-    if any(name == a or name.startswith(a + ".") for a in APPS) or name.endswith(".__main__") \
-            or "cli" in name.rpartition(".")[2]:
+    if any(name == a or name.startswith(a + ".") for a in APPS) or name.endswith(".__main__"):
         return 2
     if any(name == j or name.startswith(j + ".") for j in JOBS):
         return 1
@@ -61,14 +60,14 @@ def graph() -> dict[str, set[str]]:
     return {name: imported(name, path, set(mods)) for name, path in mods.items()}
 
 
-def test_click_only_in_command_line_modules():
+def test_click_only_in_the_cli_package():
     offenders = []
     for name, path in modules().items():
         tree = ast.parse(path.read_text())
         uses = any(isinstance(n, ast.Import) and any(a.name.split(".")[0] == "click" for a in n.names)
                    or isinstance(n, ast.ImportFrom) and (n.module or "").split(".")[0] == "click"
                    for n in ast.walk(tree))
-        if uses and "cli" not in name.rpartition(".")[2]:
+        if uses and not (name == "mvitac.cli" or name.startswith("mvitac.cli.")):
             offenders.append(name)
     assert offenders == []
 

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 import mvitac.shards.writer as writer
-from mvitac.cli import main as mvitac_main
+from mvitac.cli.main import main as mvitac_main
 from mvitac.converters.options import ConvertOptions
 from mvitac.shards import read_manifest
 from mvitac.shards.reader import read_split

@@ -64,7 +64,7 @@ def group_members(pgid: int) -> list[str]:
 def start(tree, out, *args: str) -> subprocess.Popen:
     raw, splits = tree
     return subprocess.Popen(
-        [sys.executable, "-c", "from mvitac.converters.cli import main; main()", "tag", str(raw),
+        [sys.executable, "-c", "from mvitac.cli.convert import main; main()", "tag", str(raw),
          str(out), "--splits", str(splits), "--source", "video", "--workers", "2", *args],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
         preexec_fn=_interruptible)

@@ -12,10 +12,10 @@ import pytest
 from click.testing import CliRunner
 
 import mvitac.converters.tag.convert as tag_convert
+from mvitac.cli.convert_tag import tag_command
 from mvitac.converters.merge import merge_parts
 from mvitac.converters.options import ConvertOptions
-from mvitac.converters.tag.cli import tag_command
-from mvitac.published_splits import load_split
+from mvitac.shards.published_splits import load_split
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import (

@@ -12,8 +12,8 @@ from click.testing import CliRunner
 from torch.utils.data import DataLoader
 
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
-from mvitac.cli import main
-from mvitac.converters.calandra.cli import calandra_command
+from mvitac.cli.convert_calandra import calandra_command
+from mvitac.cli.main import main
 from mvitac.converters.merge import merge_parts
 from mvitac.data import UnknownSplitError, load_split
 
@@ -399,7 +399,7 @@ def test_undecodable_image_bytes_are_a_value_error(data):
 def test_every_reader_of_labels_names_a_json_that_is_no_object(folders, tmp_path, case):
     """inspect, the API and the probe read every sample's json: one that Python's parser cannot
     take (RecursionError) or that is no object was a traceback in each."""
-    from mvitac.probe.cli import main as probe_command
+    from mvitac.cli.probe import main as probe_command
 
     copy = tmp_path / "tag"
     shutil.copytree(folders["tag"], copy)

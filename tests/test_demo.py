@@ -9,7 +9,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from mvitac.cli import main
+from mvitac.cli.main import main
 from mvitac.demo import MODALITIES, PROBES, QUICK, DemoError, run_demo
 
 pytestmark = pytest.mark.slow  # the reduced demo end to end: minutes

@@ -6,8 +6,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mvitac.loss import info_nce, mvitac_loss
-from mvitac.model import Embeddings
+from mvitac.model.loss import info_nce, mvitac_loss
+from mvitac.model.network import Embeddings
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

@@ -5,10 +5,10 @@ import torch
 import torch.nn.functional as F
 import torchvision
 
-from mvitac import backbones
-from mvitac import model as model_mod
-from mvitac.encoders import EncoderLoadError, load_encoders, save_encoders
-from mvitac.model import InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone, build_mvitac
+from mvitac.model import backbones
+from mvitac.model import network as model_mod
+from mvitac.model.encoders import EncoderLoadError, load_encoders, save_encoders
+from mvitac.model.network import InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone, build_mvitac
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mvitac.model import MViTac, TinyCNN
+from mvitac.model.network import MViTac, TinyCNN
 
 # field of Embeddings -> (tower attribute, head, view)
 ROUTES = {

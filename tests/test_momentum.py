@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
-from mvitac.loss import mvitac_loss
-from mvitac.model import MViTac, TinyCNN
-from mvitac.momentum import update_momentum
+from mvitac.model.loss import mvitac_loss
+from mvitac.model.momentum import update_momentum
+from mvitac.model.network import MViTac, TinyCNN
 from mvitac.train.schedules import momentum_at
 
 pytestmark = pytest.mark.usefixtures("single_thread")

@@ -37,14 +37,14 @@ def test_wheel_installs_only_the_mvitac_name_with_every_split_file(wheel):
     assert len(split_files) >= 6
     for rel in split_files:
         assert f"mvitac/splits/{rel.as_posix()}" in names
-    for module in ("mvitac/shards/schema.py", "mvitac/cli.py", "mvitac/converters/engine.py",
+    for module in ("mvitac/shards/schema.py", "mvitac/cli/main.py", "mvitac/converters/engine.py",
                    "mvitac/converters/tag/seek_reader.py", "mvitac/converters/calandra/h5read.py"):
         assert module in names
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry_points).decode()
-    assert "mvitac = mvitac.cli:main" in text
-    assert "mvitac-convert = mvitac.converters.cli:main" in text
+    assert "mvitac = mvitac.cli.main:main" in text
+    assert "mvitac-convert = mvitac.cli.convert:main" in text
 
 
 @pytest.mark.slow

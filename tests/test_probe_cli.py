@@ -7,10 +7,10 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from mvitac.model import build_backbone
+from mvitac.cli.probe import main
+from mvitac.model.network import build_backbone
 from mvitac.probe import ProbeConfig, ProbeError, probe
 from mvitac.probe.backbones import assert_unchanged, snapshot
-from mvitac.probe.cli import main
 from probe_helpers import calandra_split, save_random_encoders, tag_split
 
 FAST = dict(image_size=32, workers=0, progress=False, epochs=15, lr=1e-2)
@@ -171,7 +171,7 @@ def test_a_run_folder_stands_for_its_encoders_file(data, tmp_path):
 
 
 def test_probes_the_encoders_the_trainer_exports(data, tmp_path):
-    from mvitac.train import main as train_main
+    from mvitac.cli.train import main as train_main
 
     train_main([*data["train"][:2], "--out", str(tmp_path / "run"), "--steps", "2",
                 "--batch-size", "4", "--image-size", "32", "--workers", "0", "--backbone", "tiny",

@@ -7,13 +7,13 @@ import pytest
 import torch
 from torch import nn
 
-from mvitac.augment import test_transform
-from mvitac.model import build_backbone
+from mvitac.model.augment import test_transform
+from mvitac.model.network import build_backbone
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.features import extract_features, load_features, shard_fingerprints
 from mvitac.shards import iter_tar_samples, schema
 from mvitac.shards.reader import decode_image
-from mvitac.tasks import get_task
+from mvitac.shards.tasks import get_task
 from probe_helpers import calandra_split, save_random_encoders, tag_split
 
 SIZE = 32

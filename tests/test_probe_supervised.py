@@ -5,7 +5,7 @@ import torch
 from mvitac.probe import ProbeConfig, probe
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.supervised import SupervisedNet, scan_labels
-from mvitac.tasks import get_task
+from mvitac.shards.tasks import get_task
 from probe_helpers import save_random_encoders, tag_split
 
 

@@ -5,8 +5,8 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from mvitac.cli import report_command
-from mvitac.report import PAPER, ReportError, build_report, collect_results, render_markdown
+from mvitac.cli.main import report_command
+from mvitac.report.tables import PAPER, ReportError, build_report, collect_results, render_markdown
 
 TEST_SHARDS = {"material": "m", "hard_soft": "m", "rough_smooth": "r", "grasp": "g"}
 
@@ -166,7 +166,7 @@ def test_command_prints_and_writes(tmp_path):
 
 def test_real_probe_results_fill_the_table(tmp_path):
     from mvitac.probe import ProbeConfig, probe
-    from mvitac.report import build_tables, write_tables
+    from mvitac.report.tables import build_tables, write_tables
     from probe_helpers import tag_split
 
     train = tag_split(tmp_path, "train", 0, 4, frames=2)

@@ -8,11 +8,11 @@ import pytest
 from click.testing import CliRunner
 
 from converted_helpers import TAG_SMALL, convert_calandra, convert_tag
-from mvitac.cli import main
-from mvitac.converters.tag.cli import tag_command
-from mvitac.probe.cli import main as probe_main
+from mvitac.cli.convert_tag import tag_command
+from mvitac.cli.main import main
+from mvitac.cli.probe import main as probe_main
+from mvitac.cli.train import main as train_main
 from mvitac.synthetic.tag import generate_tag
-from mvitac.train.cli import main as train_main
 
 
 @pytest.fixture(scope="module")

@@ -15,11 +15,11 @@ import pytest
 from click.testing import CliRunner
 
 from converted_helpers import convert_tag, manifest_paths
-from mvitac.cli import main as mvitac_command
+from mvitac.cli.main import main as mvitac_command
+from mvitac.cli.probe import main as probe_command
+from mvitac.cli.train import main as train_main
 from mvitac.data import ShardChangedError, load_split
-from mvitac.probe.cli import main as probe_command
 from mvitac.shards import read_split, shard_pipeline
-from mvitac.train.cli import main as train_main
 
 SPLIT = ("by_video", "train")
 

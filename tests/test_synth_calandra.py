@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from mvitac.published_splits import load_split
+from mvitac.cli.synth import calandra_command
+from mvitac.shards.published_splits import load_split
 from mvitac.synthetic import calandra_scene as scene
 from mvitac.synthetic.calandra import DEFAULT_OBJECTS, generate_calandra
-from mvitac.synthetic.cli import calandra_command
 
 PHASES = ("before", "during", "after")
 DATASETS = {f"{cam}_{p}" for cam in ("kinectA_rgb", "gelsightA", "gelsightB") for p in PHASES}

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from mvitac.synthetic.cli import tag_command
+from mvitac.cli.synth import tag_command
 from mvitac.synthetic.tag import CATEGORY_REFERENCE, generate_tag
 from tag_helpers import REFERENCE, SMALL, SOFT, decode_all, jpeg_rgb, read_list
 

@@ -142,7 +142,7 @@ def test_published_by_video_split_is_reproducible_and_leakage_free():
     spec = importlib.util.spec_from_file_location("make_by_video", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    from mvitac.published_splits import load_split
+    from mvitac.shards.published_splits import load_split
     published = load_split("tag/by_video.json")
     assert module.make(REFERENCE) == json.loads(json.dumps(published))  # same rule, same file
     side = published["videos"]

@@ -280,8 +280,8 @@ def test_the_manifest_tells_how_videos_were_turned_and_read(tmp_path, monkeypatc
 
     from click.testing import CliRunner
 
+    from mvitac.cli.convert_tag import tag_command
     from mvitac.converters.tag import frames
-    from mvitac.converters.tag.cli import tag_command
     from mvitac.synthetic.tag import CATEGORY_REFERENCE
 
     raw, splits, video = tmp_path / "raw", tmp_path / "splits", "20220318_020426"

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from mvitac.cli.convert_tag import tag_command
 from mvitac.converters.tag import frames as tag_frames
-from mvitac.converters.tag.cli import tag_command
 from mvitac.converters.tag.packet_index import IndexUnavailable, build_index
 from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder
 from mvitac.converters.tag.seek_reader import StreamReader, plan

@@ -6,7 +6,7 @@ import torch
 from PIL import Image
 from torchvision.transforms import v2
 
-from mvitac import augment
+from mvitac.model import augment
 from mvitac.train.config import DataConfig, grayscale_probability
 from mvitac.train.data import TwoViews
 

@@ -12,9 +12,9 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from torch.nn.parallel import DistributedDataParallel
 
-from mvitac.distributed import DistInfo, resolve_sync_bn
-from mvitac.model import MViTac, TinyCNN
-from mvitac.momentum import update_momentum
+from mvitac.model.momentum import update_momentum
+from mvitac.model.network import MViTac, TinyCNN
+from mvitac.runtime.distributed import DistInfo, resolve_sync_bn
 from mvitac.train.config import TrainConfig
 from mvitac.train.loop import train_step
 from train_helpers import write_shards

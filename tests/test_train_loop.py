@@ -7,9 +7,9 @@ import math
 import pytest
 import torch
 
-from mvitac.loss import mvitac_loss
-from mvitac.model import MViTac, TinyCNN, build_mvitac
-from mvitac.momentum import update_momentum
+from mvitac.model.loss import mvitac_loss
+from mvitac.model.momentum import update_momentum
+from mvitac.model.network import MViTac, TinyCNN, build_mvitac
 from mvitac.train import NonFiniteLossError, loop, train
 from mvitac.train.checkpoint import load_checkpoint, model_state
 from mvitac.train.schedules import lr_at

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from mvitac.loss import term_weights
+from mvitac.model.loss import term_weights
 from mvitac.train.metrics import chance_levels, plot_loss_curve
 
 

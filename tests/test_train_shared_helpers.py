@@ -6,8 +6,8 @@ import hashlib
 import pytest
 import torch
 
-from mvitac.distributed import DeviceError, resolve_device
-from mvitac.seeding import derive_seed, seeded
+from mvitac.runtime.distributed import DeviceError, resolve_device
+from mvitac.runtime.seeding import derive_seed, seeded
 from mvitac.shards.reader import count_samples
 from mvitac.shards.urls import is_remote
 from mvitac.train.data import segment_seed

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mvitac.published_splits import load_split
+from mvitac.shards.published_splits import load_split
 
 SPLIT_NAMES = ("mvitac-40", "objects")
 ALL_OBJECTS = "objects"  # the split that lists every object of the dataset

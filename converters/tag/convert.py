@@ -13,8 +13,8 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from mvitac.published_splits import load_split
 from mvitac.shards import SkipLog, make_sample, new_manifest, schema
+from mvitac.shards.published_splits import load_split
 
 from .. import engine
 from ..errors import ConversionError, OptionError

@@ -2,10 +2,10 @@
 paper's four downstream tasks.
 
 - ``probe(config: ProbeConfig) -> dict``: run from code (the demo); also writes results.json.
-- ``main``: the ``mvitac-probe`` command (``mvitac.probe.cli``).
+- ``main``: the ``mvitac-probe`` command (``mvitac.cli.probe``).
 """
 
-from ..tasks import TASKS, Task, get_task
+from ..shards.tasks import TASKS, Task, get_task
 from .config import ProbeConfig, ProbeError
 from .run import RESULTS, probe
 

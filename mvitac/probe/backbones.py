@@ -15,9 +15,9 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ..encoders import EncoderLoadError, load_encoders
-from ..model import InitError, imagenet_weights_path, initial_backbone
-from ..seeding import seeded
+from ..model.encoders import EncoderLoadError, load_encoders
+from ..model.network import InitError, imagenet_weights_path, initial_backbone
+from ..runtime.seeding import seeded
 from ..shards.tario import sha256_file
 from .config import ProbeConfig, ProbeError
 

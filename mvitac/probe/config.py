@@ -6,9 +6,9 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from ..backbones import BACKBONES
 from ..config_fields import option
-from ..tasks import MODALITIES, TASKS
+from ..model.backbones import BACKBONES
+from ..shards.tasks import MODALITIES, TASKS
 
 
 class ProbeError(ValueError):
@@ -96,8 +96,8 @@ class ProbeConfig:
 
 def resolve_device(device: str):
     """``--device`` (auto, cpu, cuda or cuda:N) → a torch.device; a ProbeError when unusable."""
-    from ..distributed import DeviceError
-    from ..distributed import resolve_device as resolve
+    from ..runtime.distributed import DeviceError
+    from ..runtime.distributed import resolve_device as resolve
 
     try:
         return resolve(device)

@@ -28,14 +28,14 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from ..augment import resize_size, test_transform
+from ..model.augment import resize_size, test_transform
 from ..shards import schema
 from ..shards.intact import TarSamples, check_size
 from ..shards.reader import count_samples, decode_sample, sample_meta, tactile_image
 from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
+from ..shards.tasks import Task
 from ..shards.urls import is_remote
-from ..tasks import Task
 from ..worker_errors import reraise_one_line
 from .config import ProbeError
 

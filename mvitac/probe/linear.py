@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..seeding import seeded
+from ..runtime.seeding import seeded
 
 PAPER_ADAM = {"betas": (0.9, 0.999), "eps": 1e-7}  # the paper's Adam parameters
 

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..report import RESULTS_FORMAT
+from ..report.tables import RESULTS_FORMAT
 from ..shards.reader import expand_urls
 from ..shards.resolve import dataset_of_urls
 from ..shards.tario import write_bytes_atomic
-from ..tasks import check_dataset, check_modality, get_task, task_labels
+from ..shards.tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
 from .backbones import assert_unchanged, resolve_encoders, resolve_image_size, snapshot
 from .config import ProbeConfig, ProbeError, resolve_device

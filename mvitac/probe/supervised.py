@@ -21,12 +21,12 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from ..augment import GRAYSCALE_P, test_transform, train_transform
-from ..seeding import derive_seed, seeded
+from ..model.augment import GRAYSCALE_P, test_transform, train_transform
+from ..runtime.seeding import derive_seed, seeded
 from ..shards import schema
 from ..shards.intact import TarSamples
 from ..shards.reader import tactile_image
-from ..tasks import Task, task_labels
+from ..shards.tasks import Task, task_labels
 from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders, resolve_image_size

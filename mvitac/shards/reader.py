@@ -223,7 +223,7 @@ class _WorkerSeed:
     def __call__(self) -> int:
         from torch.utils.data import get_worker_info
 
-        from ..seeding import derive_seed
+        from ..runtime.seeding import derive_seed
 
         info = get_worker_info()
         return derive_seed("shard-stream", self.rank, info.id if info is not None else 0)
@@ -241,7 +241,7 @@ class _SampleShuffle:
     def __call__(self, src):
         import webdataset as wds
 
-        from ..seeding import derive_seed
+        from ..runtime.seeding import derive_seed
 
         rng = random.Random(derive_seed("sample-shuffle", self.seed, self.worker_seed()))
         return wds.shuffle(self.bufsize, self.initial, rng=rng)(src)
@@ -311,7 +311,7 @@ def shard_pipeline(
     import webdataset as wds  # here, not at the top: it imports torch (~0.9 GB peak RSS), which
 
     # the converters (and their worker processes) never need
-    from ..distributed import rank_and_world
+    from ..runtime.distributed import rank_and_world
 
     urls = expand_urls(urls)
     worker_seed = _WorkerSeed(rank if rank is not None else rank_and_world()[0])

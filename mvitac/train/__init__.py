@@ -1,19 +1,23 @@
 """``mvitac-train``: MViTac pre-training on visuo-tactile shards.
 
 - ``train(config, resume=False) -> RunResult``: run from code (the demo, the probe's baselines).
-- ``main(argv)``: the command line, callable in-process.
+- ``mvitac.cli.train.main(argv)``: the command line, callable in-process.
 """
 
 from .config import ConfigError, DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
 from .loop import NonFiniteLossError, RunResult, train
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The ``mvitac-train`` command line, in-process; returns the exit code."""
-    from .cli import main as cli_main  # imported late: ``python -m mvitac.train.cli`` stays clean
+def __getattr__(name: str):
+    if name == "main":  # moved with every command line into mvitac.cli
+        import importlib
+        import warnings
 
-    return cli_main(argv)
+        warnings.warn("mvitac.train.main is deprecated: use mvitac.cli.train.main", DeprecationWarning,
+                      stacklevel=2)
+        return importlib.import_module("mvitac.cli.train").main
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["train", "main", "RunResult", "TrainConfig", "DataConfig", "ModelConfig",
+__all__ = ["train", "RunResult", "TrainConfig", "DataConfig", "ModelConfig",
            "ObjectiveConfig", "OptimConfig", "RunConfig", "ConfigError", "NonFiniteLossError"]

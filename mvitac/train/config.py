@@ -14,11 +14,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from ..augment import GRAYSCALE_P
 from ..config_fields import option
-from ..loss import TEMPERATURE
-from ..model import BACKBONES, OBJECTIVES
-from ..momentum import MOMENTUM
+from ..model.augment import GRAYSCALE_P
+from ..model.loss import TEMPERATURE
+from ..model.momentum import MOMENTUM
+from ..model.network import BACKBONES, OBJECTIVES
 
 AUGMENT_ON = ("auto", "workers", "device")
 SCHEDULES = ("cosine", "constant")

@@ -19,8 +19,8 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, default_collate, get_worker_info
 
-from ..augment import BatchViews, random_view_transform, resize_transform
-from ..seeding import derive_seed
+from ..model.augment import BatchViews, random_view_transform, resize_transform
+from ..runtime.seeding import derive_seed
 from ..shards import reader, schema, shard_pipeline, tactile_image
 from ..worker_errors import one_line_message
 from .config import DataConfig, grayscale_probability, views_in_workers

@@ -21,7 +21,12 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from .. import __version__
-from ..distributed import (
+from ..model.encoders import save_encoders
+from ..model.loss import mvitac_loss, term_weights
+from ..model.momentum import update_momentum
+from ..model.network import MViTac, build_mvitac
+from ..report.provenance import dataset_of, split_names
+from ..runtime.distributed import (
     DistInfo,
     gather_keys,
     init_distributed,
@@ -29,11 +34,6 @@ from ..distributed import (
     resolve_sync_bn,
     shutdown,
 )
-from ..encoders import save_encoders
-from ..loss import mvitac_loss, term_weights
-from ..model import MViTac, build_mvitac
-from ..momentum import update_momentum
-from ..provenance import dataset_of, split_names
 from ..shards import expand_urls
 from ..shards.resolve import dataset_of_urls
 from . import checkpoint as ckpt

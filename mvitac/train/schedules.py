@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..momentum import MOMENTUM
+from ..model.momentum import MOMENTUM
 from .config import ConfigError
 
 

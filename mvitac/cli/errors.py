@@ -7,7 +7,7 @@ import functools
 
 import click
 
-from .errors import describe_os_error
+from ..errors import describe_os_error
 
 
 def os_errors_in_one_line(fn):

@@ -1,7 +1,7 @@
 """Generate docs/cli.md from the commands' own ``--help`` texts, so the reference cannot drift
 from the code (a test compares the file with a fresh rendering).
 
-    python -m mvitac.cli_reference > docs/cli.md
+    python -m mvitac.cli.reference > docs/cli.md
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import click
 
 
 def _commands():
-    from mvitac.cli import main as mvitac
-    from mvitac.converters.cli import main as convert
-    from mvitac.probe.cli import main as probe
-    from mvitac.train.cli import command as train
+    from mvitac.cli.convert import main as convert
+    from mvitac.cli.main import main as mvitac
+    from mvitac.cli.probe import main as probe
+    from mvitac.cli.train import command as train
 
     return [("mvitac", mvitac), ("mvitac-convert", convert), ("mvitac-train", train),
             ("mvitac-probe", probe)]
@@ -32,7 +32,7 @@ def _walk(name: str, command: click.Command, parent: click.Context | None = None
 
 def render() -> str:
     parts = ["# Command-line reference", "",
-             "Generated from the commands' `--help` by `python -m mvitac.cli_reference > "
+             "Generated from the commands' `--help` by `python -m mvitac.cli.reference > "
              "docs/cli.md`; a test keeps it current.", ""]
     for name, command in _commands():
         for path, text in _walk(name, command):

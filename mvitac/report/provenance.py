@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import PurePosixPath
 
-from .shards.schema import SHARD_RE
+from ..shards.schema import SHARD_RE
 
 # The fields that must agree for two results to share a table row, in display order.
 FIELDS = ("objective", "init", "backbone", "steps", "image_size", "pretrain_splits",

@@ -10,18 +10,18 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from ..cli_errors import os_errors_in_one_line
-from ..cli_options import build, click_options
 from ..config_fields import cli_fields, flag_of
-from ..distributed import DeviceError, LaunchError
-from ..encoders import EncoderLoadError
-from ..model import InitError
+from ..model.encoders import EncoderLoadError
+from ..model.network import InitError
+from ..runtime.distributed import DeviceError, LaunchError
 from ..shards.intact import ShardChangedError
+from ..train.checkpoint import CHECKPOINT, load_checkpoint
+from ..train.config import SECTIONS, ConfigError, TrainConfig
+from ..train.data import DataError
+from ..train.loop import NonFiniteLossError, train
 from ..worker_errors import one_line_message
-from .checkpoint import CHECKPOINT, load_checkpoint
-from .config import SECTIONS, ConfigError, TrainConfig
-from .data import DataError
-from .loop import NonFiniteLossError, train
+from .errors import os_errors_in_one_line
+from .options import build, click_options
 
 # field name -> (its config section, its flag) for every command-line field
 FIELDS = {f.name: (section, flag_of(f, spec)) for section, kind in SECTIONS.items()

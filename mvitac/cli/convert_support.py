@@ -8,12 +8,12 @@ from dataclasses import fields
 
 import click
 
-from mvitac.cli_options import build, click_options
+from mvitac.cli.options import build, click_options
 from mvitac.errors import describe_os_error
 
-from .errors import ConverterError, InputLayoutError, OptionError
-from .options import ConvertOptions
-from .reporter import Reporter
+from ..converters.errors import ConverterError, InputLayoutError, OptionError
+from ..converters.options import ConvertOptions
+from ..converters.reporter import Reporter
 
 
 def console() -> Reporter:

@@ -17,8 +17,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from ..shards.tario import atomic_path
 from .backbones import InitError, build_backbone, imagenet_backbone
-from .shards.tario import atomic_path
 
 ENCODERS_FORMAT = 1
 MODALITIES = ("vision", "tactile")

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import click
 
-from ..cli_errors import os_errors_in_one_line
-from .calandra import COMPRESSIONS, generate_calandra
-from .tag import VideoWriteError, generate_tag
+from ..synthetic.calandra import COMPRESSIONS, generate_calandra
+from ..synthetic.tag import VideoWriteError, generate_tag
+from .errors import os_errors_in_one_line
 
 
 def _parse_size(ctx, param, value: str) -> tuple[int, int]:

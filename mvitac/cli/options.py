@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import click
 
-from .config_fields import UNSET, Cli, cli_fields
+from ..config_fields import UNSET, Cli, cli_fields
 
 
 def _value_type(hint):

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import click
 
-from .cli_errors import os_errors_in_one_line
-from .errors import describe_os_error
-from .shards import schema
-from .shards.manifest import read_manifest
-from .shards.resolve import UnknownSplitError, resolve_split, split_set_name
-from .synthetic.cli import calandra_command, tag_command
+from ..errors import describe_os_error
+from ..shards import schema
+from ..shards.manifest import read_manifest
+from ..shards.resolve import UnknownSplitError, resolve_split, split_set_name
+from .errors import os_errors_in_one_line
+from .synth import calandra_command, tag_command
 
 OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
 
@@ -61,7 +61,7 @@ def validate_command(directory: Path, quiet: bool) -> None:
     object), that the manifest names nothing outside DIRECTORY and that the wids indexes match
     the manifest.
     Exits with status 1 and names every bad shard or sample."""
-    from .shards.validate import find_datasets, unfinished_conversions, validate_dataset
+    from ..shards.validate import find_datasets, unfinished_conversions, validate_dataset
 
     datasets = find_datasets(directory)
     unfinished = unfinished_conversions(directory)
@@ -109,8 +109,8 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
 
     The summary lists splits, shard and sample counts and label histograms; the contact sheet
     shows vision and tactile images side by side with their labels, for a person to look at."""
-    from .contact_sheet import contact_sheet
-    from .shards.summary import format_summary
+    from ..shards.contact_sheet import contact_sheet
+    from ..shards.summary import format_summary
 
     try:
         manifest = read_manifest(directory)
@@ -150,9 +150,9 @@ def index_command(directory: Path) -> None:
     shard index <split-set>/<split>.wids.json per split (map-style random access) and README.md,
     the Hugging Face dataset card (configs, features, licence, citations). Conversion writes both;
     this is for folders converted by an older mvitac. No shard is read."""
-    from .shards.card import write_card
-    from .shards.validate import find_datasets
-    from .shards.wids_index import write_wids_indexes
+    from ..shards.card import write_card
+    from ..shards.validate import find_datasets
+    from ..shards.wids_index import write_wids_indexes
 
     datasets = find_datasets(directory)
     if not datasets:
@@ -176,7 +176,7 @@ def index_command(directory: Path) -> None:
 def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> None:
     """Merge probe results (RUN = a results.json or a folder searched for them) into the shape
     of the paper's Table I (material, hard/soft, rough/smooth) and Table II (grasp)."""
-    from .report import ReportError, build_report, collect_results, render_markdown, write_tables
+    from ..report.tables import ReportError, build_report, collect_results, render_markdown, write_tables
 
     try:
         report = build_report(collect_results(list(runs)), paper=not no_paper)
@@ -201,7 +201,7 @@ def demo_command(out: Path, quick: bool, ablation: bool) -> None:
     replaced):
     synthetic raw data → shards → validation → MViTac pre-training → linear probes against
     random init → results.md with the paper's table layout, loss curves and contact sheets."""
-    from .demo import FULL, QUICK, DemoError, run_demo
+    from ..demo import FULL, QUICK, DemoError, run_demo
 
     try:
         run_demo(out, QUICK if quick else FULL, ablation)

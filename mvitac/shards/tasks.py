@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .shards import schema
+from . import schema
 
 MATERIAL_NAMES = ("concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
                   "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",

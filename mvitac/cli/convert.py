@@ -8,12 +8,12 @@ import click
 
 from mvitac.shards import SkipLog
 
-from .calandra.cli import calandra_command
-from .calandra.convert import merge_extras as calandra_merge_extras
-from .cli_support import user_errors
-from .engine import print_summary
-from .merge import merge_parts
-from .tag.cli import tag_command
+from ..converters.calandra.convert import merge_extras as calandra_merge_extras
+from ..converters.engine import print_summary
+from ..converters.merge import merge_parts
+from .convert_calandra import calandra_command
+from .convert_support import user_errors
+from .convert_tag import tag_command
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})

@@ -10,10 +10,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .shards import schema
-from .shards.reader import decode_sample
-from .shards.resolve import shard_paths
-from .shards.tario import iter_tar_samples
+from . import schema
+from .reader import decode_sample
+from .resolve import shard_paths
+from .tario import iter_tar_samples
 
 TILE_HEIGHT = 128
 TEXT_BAND = 22

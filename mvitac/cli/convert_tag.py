@@ -6,9 +6,9 @@ from pathlib import Path
 
 import click
 
-from ..cli_support import common_options, console
-from ..options import ConvertOptions
-from .convert import SOURCES, SPLIT_SETS, convert_tag
+from ..converters.options import ConvertOptions
+from ..converters.tag.convert import SOURCES, SPLIT_SETS, convert_tag
+from .convert_support import common_options, console
 
 
 class SplitSetChoice(click.Choice):

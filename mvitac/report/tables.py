@@ -14,9 +14,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from . import provenance
-from . import report_ordering as ordering
-from .shards.tario import write_bytes_atomic
+from ..shards.tario import write_bytes_atomic
+from . import ordering, provenance
 
 REPORT_FORMAT = 1
 MODALITY_ORDER = ("tactile", "tactile+vision")

@@ -13,7 +13,7 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
-from .model import OBJECTIVES, Embeddings
+from .network import OBJECTIVES, Embeddings
 
 TEMPERATURE = 0.07
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import click
 
-from ..cli_errors import os_errors_in_one_line
-from ..cli_options import build, click_options
+from ..probe.config import ProbeConfig, ProbeError
 from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
-from .config import ProbeConfig, ProbeError
+from .errors import os_errors_in_one_line
+from .options import build, click_options
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
@@ -19,7 +19,7 @@ from .config import ProbeConfig, ProbeError
 def main(no_cache: bool, **options) -> None:
     """Probe frozen encoders on one task: features once (cached), a linear classifier per seed,
     top-1 / per-class / chance on the test set, written to OUT/results.json."""
-    from .run import RESULTS, probe
+    from ..probe.run import RESULTS, probe
 
     config = build(ProbeConfig, options, **({"cache_dir": ""} if no_cache else {}))
     try:

@@ -1,7 +1,7 @@
 """MViTac's networks: per modality a backbone with an intra- and an inter-modal projection head,
 and momentum (EMA) copies of all of them.
 
-``MViTac.momentum_pairs`` names every (online, momentum) module pair; ``mvitac.momentum`` updates
+``MViTac.momentum_pairs`` names every (online, momentum) module pair; ``mvitac.model.momentum`` updates
 exactly that list, so no head can be forgotten. The momentum copies start as exact copies, never
 require gradients and contain no dropout.
 """
@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-# backbone names re-exported for existing imports (``from mvitac.model import build_backbone``)
+# backbone names re-exported for existing imports (``from mvitac.model.network import build_backbone``)
 from .backbones import (  # noqa: F401
     BACKBONES,
     FEATURE_DIM,

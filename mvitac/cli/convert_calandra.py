@@ -8,10 +8,10 @@ import click
 
 from mvitac.shards.schema import CALANDRA_PHASES
 
-from ..cli_support import common_options, console
-from ..options import ConvertOptions
-from .convert import convert_calandra
-from .splits import SPLIT_NAMES
+from ..converters.calandra.convert import convert_calandra
+from ..converters.calandra.splits import SPLIT_NAMES
+from ..converters.options import ConvertOptions
+from .convert_support import common_options, console
 
 
 def parse_phases(ctx, param, value: str) -> tuple[str, ...]:

@@ -1,0 +1,5 @@
+"""``python -m mvitac.cli`` = ``mvitac``."""
+
+from .main import main
+
+main()
