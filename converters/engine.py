@@ -10,7 +10,6 @@ fragments into the final shard sets and writes the manifest and the dataset card
 from __future__ import annotations
 
 import contextlib
-import json
 import multiprocessing as mp
 import os
 import re
@@ -20,7 +19,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
+from mvitac.shards import FragmentStore, Manifest, Sample, SkipLog, add_split, schema
 from mvitac.shards.manifest import (
     RETRACTED_PREFIX,
     RETRACTED_SUFFIX,
@@ -30,7 +29,6 @@ from mvitac.shards.manifest import (
     write_card,
     write_manifest,
 )
-from mvitac.shards.resolve import is_plain_name
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
@@ -206,10 +204,13 @@ def unit_reports(store: FragmentStore, units: Iterable[str],
     return skips, extras
 
 
-def fail_on_skips(skips: SkipLog | dict, where: str) -> None:
+def skip_log(manifest: Manifest) -> SkipLog:
+    """The skips a manifest records, as the log they were written from."""
+    return SkipLog.from_json({"counts": manifest.skipped, "examples": manifest.skip_examples})
+
+
+def fail_on_skips(skips: SkipLog, where: str) -> None:
     """``--strict`` on every path: raise for the first recorded skip (reasons in sorted order)."""
-    if isinstance(skips, dict):
-        skips = SkipLog.from_json(skips)
     for reason in sorted(skips.counts):
         if skips.counts[reason]:
             example = (skips.examples.get(reason) or ["?"])[0]
@@ -231,20 +232,18 @@ def _previous_shards(dataset_dir: Path, opts: ConvertOptions) -> dict:
     path = Path(dataset_dir) / manifest_name(opts)
     if not path.is_file():
         path = retracted_path(dataset_dir, manifest_name(opts))
-    if not path.is_file():
-        return {}
     try:
-        old = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return {}
-    return {(set_name, split): {s["name"]: s for s in info["shards"]}
-            for set_name, entry in old.get("split_sets", {}).items()
-            for split, info in entry.get("splits", {}).items()}
+        old = load_manifest_file(path) if path.is_file() else None
+    except ValueError:  # unreadable: every shard is written again
+        old = None
+    return {} if old is None else {(set_name, split): {s.name: s for s in info.shards}
+                                   for set_name, split, info in old.splits()}
 
 
 def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, split_sets: dict,
-                  opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
-    """Pack every split and write the manifest (and the card, for a whole dataset).
+                  opts: ConvertOptions, reporter: Reporter = SILENT) -> Manifest:
+    """Pack every split and write the manifest (and the card, for a whole dataset); returns it
+    as readers will read it.
 
     ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
     """
@@ -277,15 +276,12 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
         add_split(manifest, set_name, split, shards, [e for *_, e in entries],
                   disjoint=split_sets[set_name].get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
-    if opts.num_parts == 1:  # the card and indexes first: manifest.json is the commit record
-        write_card(dataset_dir, manifest)
-        write_wids_indexes(dataset_dir, manifest)
-    commit_manifest(dataset_dir, manifest, manifest_name(opts))
+    typed = commit_manifest(dataset_dir, manifest, manifest_name(opts), with_readers=part is None)
     if not opts.keep_staging:
         store.remove()
     else:
         store.close()
-    return manifest
+    return typed
 
 
 def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
@@ -303,10 +299,16 @@ def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
                               "(--allow-empty-splits writes it anyway)")
 
 
-def commit_manifest(dataset_dir: Path, manifest: dict, name: str) -> None:
-    """Write the manifest last (atomically): the dataset exists from this instant."""
+def commit_manifest(dataset_dir: Path, manifest: dict, name: str, with_readers: bool) -> Manifest:
+    """Write the manifest last (atomically): the dataset exists from this instant. Before it,
+    ``with_readers``, the files derived from it (the card, the wids indexes)."""
+    typed = Manifest.from_json(manifest, Path(dataset_dir) / name)  # what readers will get
+    if with_readers:
+        write_card(dataset_dir, typed)
+        write_wids_indexes(dataset_dir, typed)
     write_manifest(dataset_dir, manifest, name)
     retracted_path(dataset_dir, name).unlink(missing_ok=True)
+    return typed
 
 
 def _remove_dropped_splits(directory: Path, keep: set[str], part: int | None) -> None:
@@ -325,10 +327,9 @@ def _earlier_split_sets(dataset_dir: Path) -> set[str]:
     names: set[str] = set()
     for path in dataset_dir.glob("*manifest*.json*"):
         try:
-            sets = load_manifest_file(path)["split_sets"]
+            names.update(load_manifest_file(path).split_sets)  # checked: plain names only
         except (OSError, ValueError):  # unreadable: it names nothing to remove
             continue
-        names.update(n for n in sets if is_plain_name(n))
     return names
 
 
@@ -357,36 +358,31 @@ def _remove_earlier_outputs(dataset_dir: Path, produced: set[str]) -> None:
             path.unlink()
 
 
-def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> dict | None:
+def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> Manifest | None:
     """The existing manifest when a previous run with the same options finished and every shard
     still hashes to what the manifest records; otherwise None."""
     path = Path(dataset_dir) / manifest_name(opts)
-    if not path.is_file():
-        return None
     try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError:
+        manifest = load_manifest_file(path) if path.is_file() else None
+    except ValueError:  # unreadable: convert again
         return None
-    if manifest.get("options") != options_json:
+    if manifest is None or manifest.options != options_json:
         return None
     if opts.strict:
-        fail_on_skips(manifest.get("skipped", {}), "in the finished conversion")
-    for set_name, entry in manifest["split_sets"].items():
-        directory = schema.shard_set_dir(dataset_dir, set_name)
-        for info in entry["splits"].values():
-            for shard in info["shards"]:
-                p = directory / shard["name"]
-                if not p.is_file() or sha256_file(p) != shard["sha256"]:
-                    return None
+        fail_on_skips(skip_log(manifest), "in the finished conversion")
+    for set_name, _, info in manifest.splits():
+        for shard in info.shards:
+            p = schema.shard_set_dir(dataset_dir, set_name) / shard.name
+            if not p.is_file() or sha256_file(p) != shard.sha256:
+                return None
     return manifest
 
 
-def print_summary(manifest: dict, skips: SkipLog, echo) -> None:
+def print_summary(manifest: Manifest, skips: SkipLog, echo) -> None:
     """End-of-run summary: samples per split and every skip reason with its count."""
-    for set_name, entry in sorted(manifest["split_sets"].items()):
-        for split, info in sorted(entry["splits"].items()):
-            echo(f"  {set_name}/{split}: {info['count']:,} samples, {info['episodes']} "
-                 f"episodes, {len(info['shards'])} shards")
+    for set_name, split, info in manifest.splits():
+        echo(f"  {set_name}/{split}: {info.count:,} samples, {info.episodes} episodes, "
+             f"{len(info.shards)} shards")
     if skips.total():
         echo(f"skipped {skips.total():,} inputs (see manifest.json 'skipped'):")
         for line in skips.summary_lines():

@@ -5,18 +5,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from mvitac.shards import SkipLog, schema
-from mvitac.shards.manifest import load_manifest_file, write_card
-from mvitac.shards.wids_index import write_wids_indexes
+from mvitac.shards import Manifest, SkipLog, schema
+from mvitac.shards.manifest import load_manifest_file
 
-from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
+from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest, skip_log
 from .errors import ConversionError
 
-MergeExtras = Callable[[list[dict]], dict]
+MergeExtras = Callable[[list[Manifest]], dict]
 
 
 def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None = None,
-                allow_empty_splits: bool = False) -> dict:
+                allow_empty_splits: bool = False) -> Manifest:
     """Merge ``manifest.part-III-of-NNN.json`` files into ``manifest.json`` (and the card).
 
     Top-level keys that a converter adds to its manifest (reports, exclusions) are merged by
@@ -29,12 +28,10 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
         if m:
             found[(int(m[1]), int(m[2]))] = p
     if not found:
-        raise ConversionError(f"no part manifests (manifest.part-III-of-NNN.json) in "
-                                   f"{dataset_dir}")
+        raise ConversionError(f"no part manifests (manifest.part-III-of-NNN.json) in {dataset_dir}")
     totals = {n for _, n in found}
     if len(totals) != 1:
-        raise ConversionError(f"part manifests disagree on the number of parts: "
-                                   f"{sorted(totals)}")
+        raise ConversionError(f"part manifests disagree on the number of parts: {sorted(totals)}")
     (num_parts,) = totals
     missing = sorted(set(range(num_parts)) - {i for i, _ in found})
     if missing:
@@ -43,52 +40,48 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
         parts = [load_manifest_file(found[(i, num_parts)]) for i in range(num_parts)]
     except ValueError as exc:  # a damaged part manifest: rerun that part
         raise ConversionError(f"{exc} (rerun that part)") from None
-    merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0]["dataset"]))
+    merged = _merge_manifests(parts, (merge_extras or {}).get(parts[0].dataset))
     check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
                      for n, e in merged["split_sets"].items()}, merged["skipped"],
                     allow_empty_splits)
-    write_card(dataset_dir, merged)
-    write_wids_indexes(dataset_dir, merged)
-    commit_manifest(dataset_dir, merged, schema.MANIFEST)
-    return merged
+    return commit_manifest(dataset_dir, merged, schema.MANIFEST, with_readers=True)
 
 
-ENGINE_KEYS = {"format_version", "tool", "tool_version", "dataset", "options", "sources", "fields",
-               "labels", "split_sets", "skipped", "notes", "parts"}
+def _same(part: Manifest) -> dict:
+    """What every part must share; options differ by 'part'."""
+    return {"options": {k: v for k, v in part.options.items() if k != "part"},
+            "dataset": part.dataset, "format_version": part.format_version,
+            "fields": part.fields, "labels": part.labels}
 
 
-def _merge_manifests(parts: list[dict], merge_extras: MergeExtras | None = None) -> dict:
-    def same(manifest: dict) -> dict:  # what every part must share; options differ by 'part'
-        options = {k: v for k, v in manifest["options"].items() if k != "part"}
-        return {"options": options, **{f: manifest[f] for f in
-                                       ("dataset", "format_version", "fields", "labels")}}
-
+def _merge_manifests(parts: list[Manifest], merge_extras: MergeExtras | None = None) -> dict:
     first = parts[0]
     for other in parts[1:]:
-        for field, value in same(other).items():
-            if value != same(first)[field]:
-                raise ConversionError(f"part manifests differ in {field!r}; convert all "
-                                           "parts with the same options")
-    merged = {k: first[k] for k in ("format_version", "tool", "tool_version", "dataset", "fields",
-                                    "labels") if k in first}
-    merged["options"] = same(first)["options"]
-    for key in sorted({k for p in parts for k in p} - ENGINE_KEYS):
-        values = [p.get(key) for p in parts]
+        for field, value in _same(other).items():
+            if value != _same(first)[field]:
+                raise ConversionError(f"part manifests differ in {field!r}; convert all parts "
+                                      "with the same options")
+    merged = {"format_version": first.format_version, "tool": first.tool,
+              "tool_version": first.tool_version, "dataset": first.dataset,
+              "fields": list(first.fields), "labels": {k: list(v) for k, v in first.labels.items()},
+              "options": _same(first)["options"]}
+    for key in sorted({k for p in parts for k in p.extras}):
+        values = [p.extras.get(key) for p in parts]
         merged[key] = values[0] if all(v == values[0] for v in values) else {"parts": values}
     if merge_extras is not None:
         merged.update(merge_extras(parts))
     merged["split_sets"], skips, sources, notes = {}, SkipLog(), [], []
     for part in parts:
-        skips.merge(part["skipped"])
-        sources += [s for s in part["sources"] if s not in sources]
-        notes += [n for n in part.get("notes", []) if n not in notes]
-        for set_name, entry in part["split_sets"].items():
-            target = merged["split_sets"].setdefault(set_name, {"disjoint": entry["disjoint"],
-                                                                "splits": {}})
-            for split, info in entry["splits"].items():
+        skips.merge(skip_log(part))
+        sources += [s for s in part.sources if s not in sources]
+        notes += [n for n in part.notes if n not in notes]
+        for set_name, entry in part.split_sets.items():
+            target = merged["split_sets"].setdefault(set_name, {
+                "disjoint": [list(p) for p in entry.disjoint], "splits": {}})
+            for split, info in entry.splits.items():
                 t = target["splits"].setdefault(split, {"shards": [], "episode_ids": []})
-                t["shards"] += info["shards"]
-                t["episode_ids"] = sorted(set(t["episode_ids"]) | set(info["episode_ids"]))
+                t["shards"] += [s.to_json() for s in info.shards]
+                t["episode_ids"] = sorted(set(t["episode_ids"]) | set(info.episode_ids))
     for entry in merged["split_sets"].values():
         for info in entry["splits"].values():
             info["count"] = sum(s["count"] for s in info["shards"])

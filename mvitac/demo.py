@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .shards import schema
 from .shards.manifest import read_manifest
-from .shards.resolve import shard_paths
+from .shards.resolve import resolve_split
 
 
 @dataclass(frozen=True)
@@ -66,9 +66,7 @@ def _done(start: float) -> None:
 def split_urls(shards: Path, dataset: str, spec: str) -> list[str]:
     """Shard paths of ``split_set/split`` in a converted dataset, from its manifest."""
     split_set, split = spec.split("/")
-    dataset_dir = schema.dataset_dir(shards, dataset)
-    manifest = read_manifest(dataset_dir)
-    return [str(p) for p in shard_paths(dataset_dir, manifest, split_set, split)]
+    return resolve_split(schema.dataset_dir(shards, dataset), split_set, split).urls
 
 
 def make_raw(raw: Path, size: DemoSize) -> tuple[Path, Path, Path]:

@@ -1,8 +1,49 @@
-"""Turning operating-system errors into the one line a user needs: the path and the cause."""
+"""Errors meant for a user: the ``MvitacError`` hierarchy (each message is the one line a
+command prints), and turning operating-system errors into the path and the cause."""
 
 from __future__ import annotations
 
 import errno
+
+
+class MvitacError(Exception):
+    """A mistake the user can fix, or an input mvitac refuses; the message names it."""
+
+
+# -- datasets and shards ---------------------------------------------------------------------
+class ManifestError(MvitacError, ValueError):
+    """A manifest.json that is missing, not json, or not the shape mvitac writes."""
+
+
+class UnknownSplitError(MvitacError, ValueError):
+    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
+
+
+class UnsafeNameError(ManifestError):
+    """A manifest names a split set, split or shard that is no plain name inside the folder."""
+
+
+class ShardError(MvitacError, ValueError):
+    """A shard that every reader refuses (named in the message, with the sample where there is one)."""
+
+
+class ShardChangedError(ShardError):
+    """A shard that is not what its dataset's manifest says (size, sample count, repeated key), or
+    not a tar that reads."""
+
+
+class UnsafeFieldError(ShardError):
+    """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
+
+
+class UnsafeShardError(ShardError):
+    """A shard holding what no reader takes in: a member over the byte cap, an image over the pixel
+    cap or of a format other than JPEG and PNG, a member that is no plain file, a compressed tar."""
+
+
+# -- training --------------------------------------------------------------------------------
+class DataError(MvitacError, ValueError):
+    """A sample or shard the trainer cannot use (named in the message)."""
 
 _HINTS = {
     errno.ENOSPC: "free some space and rerun: finished shards and staged units are kept",

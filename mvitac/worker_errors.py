@@ -20,10 +20,10 @@ def one_line_message(exc: BaseException) -> str:
     return _TYPE_PREFIX.sub("", lines[-1])
 
 
-def reraise_one_line(iterable, kind: type[Exception]):
+def reraise_one_line(iterable, kind: type[Exception] | tuple[type[Exception], ...]):
     """Iterate ``iterable`` (a DataLoader); a ``kind`` error, from a worker or not, is raised
-    again as ``kind`` with its one-line message."""
+    again as its own type with its one-line message."""
     try:
         yield from iterable
     except kind as exc:
-        raise kind(one_line_message(exc)) from None
+        raise type(exc)(one_line_message(exc)) from None

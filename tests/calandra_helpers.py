@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import tarfile
 from pathlib import Path
 
 import cv2
@@ -14,6 +13,7 @@ import numpy as np
 from click.testing import CliRunner
 
 from mvitac.cli.convert_calandra import calandra_command
+from shard_helpers import shard_hashes, tar_fields  # noqa: F401  (shard_hashes: for the tests)
 
 SPLITS_DIR = Path(__file__).resolve().parents[1] / "splits" / "calandra"
 PHASES = ("before", "during", "after")
@@ -65,15 +65,5 @@ def shard_samples(folder: Path) -> dict[str, dict[str, dict]]:
     """``{split: {key: {field: bytes}}}`` of every shard in a split-set folder, via tarfile."""
     out: dict[str, dict[str, dict]] = {}
     for tar_path in sorted(folder.glob("*.tar")):
-        split = tar_path.name.rsplit("-", 1)[0]
-        with tarfile.open(tar_path) as tar:
-            for member in tar:
-                key, field = member.name.split(".", 1)
-                out.setdefault(split, {}).setdefault(key, {})[field] = tar.extractfile(member).read()
+        out.setdefault(tar_path.name.rsplit("-", 1)[0], {}).update(tar_fields([tar_path]))
     return out
-
-
-def shard_hashes(dataset_dir: Path) -> dict[str, str]:
-    manifest = json.loads((dataset_dir / "manifest.json").read_text())
-    return {f"{s}/{sh['name']}": sh["sha256"] for s, e in manifest["split_sets"].items()
-            for i in e["splits"].values() for sh in i["shards"]}

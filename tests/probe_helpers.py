@@ -13,7 +13,7 @@ import torch
 from mvitac.model.encoders import save_encoders
 from mvitac.model.network import build_backbone
 from mvitac.shards import make_sample, schema
-from tiny_shards import jpeg, write_tars
+from shard_helpers import jpeg, write_tars
 
 SIZE = 32
 MATERIALS = (0, 7, 3, 11)  # hard, soft, hard, soft

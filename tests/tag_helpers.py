@@ -7,14 +7,13 @@ against a second, simpler reading of the same data.
 
 from __future__ import annotations
 
-import json
 import shutil
-import tarfile
-from collections import defaultdict
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from shard_helpers import manifest_paths, tar_fields
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "tag"
 SPLIT_OF_FILE = {"train.txt": "material_train", "test.txt": "material_test",
@@ -55,14 +54,7 @@ def jpeg_rgb(data: bytes) -> np.ndarray:
 
 def read_shards(dataset_dir: Path, split_set: str, split: str) -> dict[str, dict[str, bytes]]:
     """``{key: {field: bytes}}`` of one split, read with plain tarfile from the manifest's list."""
-    manifest = json.loads((Path(dataset_dir) / "manifest.json").read_text())
-    samples: dict[str, dict[str, bytes]] = defaultdict(dict)
-    for shard in manifest["split_sets"][split_set]["splits"][split]["shards"]:
-        with tarfile.open(Path(dataset_dir) / split_set / shard["name"]) as tar:
-            for member in tar:
-                key, _, field = member.name.partition(".")
-                samples[key][field] = tar.extractfile(member).read()
-    return dict(samples)
+    return tar_fields(manifest_paths(dataset_dir, split_set, split))
 
 
 def copy_tree(raw: Path, split_dir: Path, dest: Path) -> tuple[Path, Path]:

@@ -27,7 +27,7 @@ def reference(tmp_path_factory):
     generate_calandra(raw, files=1, grasps_per_file=4, seed=7, objects=OBJECTS)
     out = tmp_path_factory.mktemp("zlib_out")
     manifest = convert(raw, out)
-    assert manifest["skipped"]["counts"] == {}
+    assert manifest.skipped == {}
     return raw, shard_hashes(out / "calandra")
 
 
@@ -41,7 +41,7 @@ def test_pytables_compressions_convert_pixel_exact(reference, tmp_path, compress
         names = {plist.get_filter(i)[3].decode() for i in range(plist.get_nfilters())}
     assert compression.split(":")[0] in names or (compression == "bzip2" and "bzip2" in names)
     manifest = convert(raw, tmp_path / "out")
-    assert manifest["skipped"]["counts"] == {}
+    assert manifest.skipped == {}
     assert shard_hashes(tmp_path / "out" / "calandra") == reference[1]
 
 
@@ -67,7 +67,7 @@ def test_h5py_filters_convert_pixel_exact(reference, tmp_path, filter_name):
     rewrite_with_h5py(reference[0] / "calandra_corl2017_000.h5", raw / "calandra_corl2017_000.h5",
                       compression=filter_name)
     manifest = convert(raw, tmp_path / "out")
-    assert manifest["skipped"]["counts"] == {}
+    assert manifest.skipped == {}
     assert shard_hashes(tmp_path / "out" / "calandra") == reference[1]
 
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 import pytest
 from click.testing import CliRunner
 
-from converted_helpers import convert_tag
 from mvitac.cli.main import main as mvitac_command
 from mvitac.cli.probe import main as probe_command
 from mvitac.cli.train import command as train_command
+from shard_helpers import convert_tag
 
 
 @pytest.fixture(scope="module")

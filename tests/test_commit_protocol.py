@@ -10,8 +10,7 @@ from click.testing import CliRunner
 import mvitac.shards.writer as writer
 from mvitac.cli.main import main as mvitac_main
 from mvitac.converters.options import ConvertOptions
-from mvitac.shards import read_manifest
-from mvitac.shards.reader import read_split
+from mvitac.shards import read_manifest, read_split
 from mvitac.shards.validate import validate_dataset
 from test_engine import convert, hashes
 
@@ -78,10 +77,10 @@ def test_crash_during_reconversion_never_exposes_mixed_shards(tmp_path, monkeypa
     assert "Traceback" not in result.output
 
     # the trainer's and the probe's shard lookup refuse the folder's loose shards too
-    from mvitac.shards.resolve import manifest_count
+    from mvitac.shards import resolve_shards
     loose = sorted(str(p) for p in (out / "tag" / "by_video").glob("train-*.tar"))
     with pytest.raises(FileNotFoundError, match="conversion in progress or interrupted"):
-        manifest_count(loose)
+        resolve_shards(loose)
 
     # The rerun finishes byte-identical to an uninterrupted run; so does going back to the old
     # options afterwards (a rerun with other flags).

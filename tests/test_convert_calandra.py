@@ -195,10 +195,10 @@ def test_parts_merge_to_the_whole(raw, converted, tmp_path):
     merged = merge_parts(tmp_path / "calandra", {"calandra": merge_extras})
     whole = json.loads((out / "calandra" / "manifest.json").read_text())
     for split, info in whole["split_sets"]["mvitac-40"]["splits"].items():
-        assert merged["split_sets"]["mvitac-40"]["splits"][split]["count"] == info["count"]
+        assert merged.split("mvitac-40", split).count == info["count"]
     # the parts' exclusions and completeness add up to the whole run's, not part 0's
-    assert merged["excluded"] == whole["excluded"]
-    assert merged["completeness"] == whole["completeness"]
+    assert merged.extras["excluded"] == whole["excluded"]
+    assert merged.extras["completeness"] == whole["completeness"]
     assert validate_dataset(tmp_path / "calandra", progress=False) == []
 
 
@@ -370,7 +370,7 @@ def test_real_size_file_converts_in_bounded_memory(tmp_path):
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert sum(i["count"] for i in manifest["split_sets"]["mvitac-40"]["splits"].values()) == 9
+    assert sum(i.count for i in manifest.split_sets["mvitac-40"].splits.values()) == 9
     assert peak < 2 * per_grasp, f"peak {peak / 1e6:.0f} MB"
     sample = next(iter(read_split(tmp_path / "out" / "calandra", "mvitac-40", "train_during")))
     assert sample["tactile_left.jpg"].shape == (960, 1280, 3)
@@ -415,4 +415,4 @@ def test_deepdish_written_file_converts(tmp_path):
         pytest.skip(f"deepdish does not work with this numpy: {e}")
     manifest = convert_calandra(tmp_path, tmp_path / "out", split="mvitac-40", phases=("during",),
                                 opts=ConvertOptions())
-    assert manifest["split_sets"]["mvitac-40"]["splits"]["train_during"]["count"] == 12
+    assert manifest.split("mvitac-40", "train_during").count == 12

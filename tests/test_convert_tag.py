@@ -520,9 +520,8 @@ def test_parts_merge_into_the_whole(tree, from_video, tmp_path):
     whole = from_video[1]
     for set_name, entry in whole["split_sets"].items():
         for split, info in entry["splits"].items():
-            assert merged["split_sets"][set_name]["splits"][split]["count"] == info["count"]
-    names = [s["name"] for s in merged["split_sets"]["official"]["splits"]["material_train"]
-             ["shards"]]
+            assert merged.split(set_name, split).count == info["count"]
+    names = [s.name for s in merged.split("official", "material_train").shards]
     assert {n.split("-")[1] for n in names} == {"000", "001"}  # material_train-001-000000.tar
     assert validate_dataset(out / "tag", progress=False) == []
 

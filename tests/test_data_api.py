@@ -11,11 +11,19 @@ import torch
 from click.testing import CliRunner
 from torch.utils.data import DataLoader
 
-from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
 from mvitac.cli.convert_calandra import calandra_command
 from mvitac.cli.main import main
 from mvitac.converters.merge import merge_parts
 from mvitac.data import UnknownSplitError, load_split
+from shard_helpers import (
+    convert_calandra,
+    convert_tag,
+    count_of,
+    manifest_json,
+    manifest_paths,
+    rewrite_shard,
+    tar_samples,
+)
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +33,7 @@ def folders(tmp_path_factory):
 
 
 def splits_of(folder):
-    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest = manifest_json(folder)
     return [(s, sp, info["count"]) for s, e in manifest["split_sets"].items()
             for sp, info in e["splits"].items()]
 
@@ -63,8 +71,7 @@ def test_rank_and_world_size_from_the_environment(folders, monkeypatch):
     monkeypatch.setenv("RANK", "1")
     monkeypatch.setenv("WORLD_SIZE", "2")
     folder = folders["tag"]
-    manifest = json.loads((folder / "manifest.json").read_text())
-    shards = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]
+    shards = manifest_json(folder)["split_sets"]["by_video"]["splits"]["train"]["shards"]
     ds = load_split(folder, "by_video", "train", modalities=["tactile"])
     assert len(ds) == sum(s["count"] for s in shards[1::2])
     assert len(keys_of(DataLoader(ds, batch_size=16))) == len(ds)
@@ -136,7 +143,7 @@ def test_shuffle_is_seeded_and_loses_nothing(folders):
     assert order(1) != plain and order(1) != order(1, epoch=1)
 
 
-def test_map_style_access_through_the_wids_index(folders):
+def test_map_style_access_reads_what_the_stream_reads(folders):
     folder = folders["tag"]
     stream = load_split(folder, "by_video", "test", task="material")
     indexed = load_split(folder, "by_video", "test", task="material", access="map")
@@ -247,11 +254,6 @@ def test_read_split_has_the_manifests_length_and_names_valid_splits(folders):
         read_split(folder, "by_video", "val")
 
 
-def count_of(folder, split_set, split):
-    manifest = json.loads((folder / "manifest.json").read_text())
-    return manifest["split_sets"][split_set]["splits"][split]["count"]
-
-
 def test_map_access_reads_the_manifests_shards_not_urls_from_the_wids_index(folders, tmp_path):
     """A .wids.json is data from whoever made the folder: wids runs a "pipe:" url in it as a
     shell command. Map access takes its shard list from the manifest instead."""
@@ -273,7 +275,7 @@ def test_map_access_reads_the_manifests_shards_not_urls_from_the_wids_index(fold
 def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where, name):
     """Names in a manifest become paths: one that is no plain name inside the folder is refused
     by every reader, by validate, and by index, which would otherwise write outside the folder."""
-    from mvitac.shards.resolve import UnsafeNameError
+    from mvitac.errors import UnsafeNameError
     from mvitac.shards.validate import validate_dataset
 
     copy = tmp_path / "data" / "tag"
@@ -303,26 +305,8 @@ def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where,
 
 def _rewrite_first_train_shard(copy, change) -> None:
     """Rewrite tag/by_video/train's first shard through ``change(members) -> members`` (a list
-    of (name, bytes)) and give the manifest its new sha256 and size, so only the change is wrong."""
-    import hashlib
-    import io
-    import tarfile
-
-    manifest = json.loads((copy / "manifest.json").read_text())
-    entry = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"][0]
-    path = copy / "by_video" / entry["name"]
-    with tarfile.open(path) as tar:
-        members = [(m.name, tar.extractfile(m).read()) for m in tar]
-    buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
-        for name, data in change(members):
-            info = tarfile.TarInfo(name)
-            info.size = len(data)
-            tar.addfile(info, io.BytesIO(data))
-    path.write_bytes(buffer.getvalue())
-    entry["sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
-    entry["bytes"] = len(buffer.getvalue())
-    (copy / "manifest.json").write_text(json.dumps(manifest))
+    of (name, bytes)), its manifest entry made to match, so only the change is wrong."""
+    rewrite_shard(copy, manifest_paths(copy, "by_video", "train")[0], change)
 
 
 def _with_json(members, update):
@@ -352,7 +336,7 @@ HOSTILE = {  # what a hostile shard holds, and what validate must say about it
     "a second json member": (lambda m: m[:1] + m[:1] + m[1:], "occurs twice"),
     "a member that is a path": (lambda m: [("../" + m[0][0], m[0][1])] + m[1:], "is a path"),
     "a decompression bomb": (lambda m: [(n, _bomb_jpeg() if n == m[1][0] else d) for n, d in m],
-                             "does not decode"),
+                             "60000×60000 pixels is larger than"),
     "json nested too deep": (lambda m: _replace_json(m, b"[" * 100_000 + b"]" * 100_000),
                              "json nested too deep to parse"),
     "json a list": (lambda m: _replace_json(m, b"[1, 2]"), "json is a list, not an object"),

@@ -7,7 +7,7 @@ import shutil
 from click.testing import CliRunner
 
 from mvitac.cli.main import main
-from mvitac.shards.reader import read_split
+from mvitac.shards import read_split
 from mvitac.shards.validate import validate_dataset
 from shard_helpers import build
 

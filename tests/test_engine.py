@@ -42,16 +42,16 @@ def convert(out, opts, jobs=JOBS):
 
 
 def hashes(manifest):
-    return {s["name"]: s["sha256"] for e in manifest["split_sets"].values()
-            for i in e["splits"].values() for s in i["shards"]}
+    """Shard name -> sha256 of a (typed) manifest."""
+    return {s.name: s.sha256 for _, _, info in manifest.splits() for s in info.shards}
 
 
 def test_workers_give_identical_shards(tmp_path):
     one = convert(tmp_path / "one", ConvertOptions(workers=1, max_count=3))
     two = convert(tmp_path / "two", ConvertOptions(workers=2, max_count=3))
     assert hashes(one) == hashes(two) and len(hashes(one)) > 2
-    assert one["skipped"]["counts"] == {"frame past end of video": 1}
-    counts = {s: i["count"] for s, i in one["split_sets"]["by_video"]["splits"].items()}
+    assert one.skipped == {"frame past end of video": 1}
+    counts = {s: i.count for s, i in one.split_sets["by_video"].splits.items()}
     assert counts == {"train": 15, "test": 9}  # 25 frames, one skipped
     assert validate_dataset(tmp_path / "one" / "tag", progress=False) == []
     assert not (tmp_path / "one" / "tag" / ".staging").exists()
@@ -88,7 +88,7 @@ def test_resume_skips_staged_units(tmp_path, capsys):
     assert "5 of 5 units already staged" in capsys.readouterr().out
     assert staged.stat().st_mtime_ns == mtime
     assert hashes(first) == hashes(second)
-    assert second["skipped"] == first["skipped"]  # skips survive the resume
+    assert second.skipped == first.skipped  # skips survive the resume
     assert already_complete(tmp_path / "tag", opts.output_options(), opts) is not None
     (tmp_path / "tag" / "by_video" / "train-000000.tar").write_bytes(b"broken")
     assert already_complete(tmp_path / "tag", opts.output_options(), opts) is None
@@ -105,10 +105,9 @@ def test_parts_cover_all_units_and_merge(tmp_path):
     merged = merge_parts(tmp_path / "parts" / "tag")
     assert merged == read_manifest(tmp_path / "parts" / "tag")
     for split in ("train", "test"):
-        w = whole["split_sets"]["by_video"]["splits"][split]
-        m = merged["split_sets"]["by_video"]["splits"][split]
-        assert (m["count"], m["episode_ids"]) == (w["count"], w["episode_ids"])
-    assert merged["skipped"] == whole["skipped"]
+        w, m = whole.split("by_video", split), merged.split("by_video", split)
+        assert (m.count, m.episode_ids) == (w.count, w.episode_ids)
+    assert merged.skipped == whole.skipped
     assert validate_dataset(tmp_path / "parts" / "tag", progress=False) == []
 
 

@@ -15,9 +15,8 @@ import datasets
 import pytest
 import yaml
 
-from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
 from mvitac.shards import make_sample, schema
-from shard_helpers import jpeg, pack_dataset
+from shard_helpers import convert_calandra, convert_tag, jpeg, manifest_paths, pack_dataset, tar_samples
 
 # Hand-written: config -> {Hugging Face split: manifest split} (split set in the name).
 EXPECTED = {

@@ -10,8 +10,8 @@ import pytest
 
 from mvitac.converters.packing import pack_splits
 from mvitac.shards import FragmentStore
-from mvitac.shards.tario import TMP_PREFIX, iter_tar_samples, sha256_file
-from shard_helpers import video_samples
+from mvitac.shards.tario import TMP_PREFIX, sha256_file
+from shard_helpers import tar_fields, video_samples
 
 VIDEOS = [f"2022010{i}_000000" for i in range(4)]
 
@@ -51,8 +51,7 @@ def test_threads_give_the_shards_one_packer_gives(tmp_path):
     assert sum(counted) == sum(len(e) for *_, e in jobs(store)) == 3 * 36
     assert len(counted) == sum(len(infos) for infos in threaded)  # one call per shard
     for (set_name, split, entries), infos in zip(jobs(store), threaded):
-        keys = [s.key for info in infos
-                for s in iter_tar_samples(tmp_path / "threaded" / set_name / info.name)]
+        keys = list(tar_fields(tmp_path / "threaded" / set_name / info.name for info in infos))
         assert sorted(keys) == sorted(k for _, k, _ in entries), (set_name, split)
 
 

@@ -214,7 +214,7 @@ def test_a_seed_given_twice_is_refused():
 def test_test_samples_that_are_training_samples_are_refused(tmp_path_factory, supervised):
     """by_video/train with official/material_test shares frames: the classifier would be scored
     on samples it was fit on (the count was only recorded in results.json)."""
-    from converted_helpers import convert_tag, manifest_paths, tar_samples
+    from shard_helpers import convert_tag, manifest_paths, tar_samples
 
     folder = convert_tag(tmp_path_factory.mktemp("shared"))
     train, test = (manifest_paths(folder, "by_video", "train"),

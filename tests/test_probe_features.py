@@ -11,7 +11,7 @@ from mvitac.model.augment import test_transform
 from mvitac.model.network import build_backbone
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.features import extract_features, load_features, shard_fingerprints
-from mvitac.shards import iter_tar_samples, schema
+from mvitac.shards import iter_tar_samples, resolve_shards, schema
 from mvitac.shards.reader import decode_image
 from mvitac.shards.tasks import get_task
 from probe_helpers import calandra_split, save_random_encoders, tag_split
@@ -37,7 +37,7 @@ class BNDropNet(nn.Module):
 @pytest.fixture(scope="module")
 def tag(tmp_path_factory):
     root = tmp_path_factory.mktemp("shards")
-    return tag_split(root, "train", 0, 4, frames=3)
+    return resolve_shards(tag_split(root, "train", 0, 4, frames=3))
 
 
 def test_extraction_is_eval_mode_and_leaves_batchnorm_untouched(tag):
@@ -58,7 +58,7 @@ def test_features_match_an_independent_forward_pass(tag):
     net = build_backbone("resnet18", 3).eval()
     fs = extract_features({"tactile": net}, tag, get_task("material"), SIZE, batch_size=4,
                           progress=False)
-    samples = {s.key: s for path in tag for s in iter_tar_samples(path)}
+    samples = {s.key: s for path in tag.paths for s in iter_tar_samples(path)}
     assert fs.keys == sorted(samples)
     key = fs.keys[5]
     image = decode_image(samples[key].fields[schema.TACTILE])
@@ -69,7 +69,7 @@ def test_features_match_an_independent_forward_pass(tag):
 
 
 def test_grasp_reads_during_only_with_six_channels(tmp_path):
-    urls = calandra_split(tmp_path, "train", ["a", "b"], grasps=3)
+    urls = resolve_shards(calandra_split(tmp_path, "train", ["a", "b"], grasps=3))
     task = get_task("grasp")
     net = build_backbone("tiny", task.tactile_channels)  # a 3-channel net would fail on 6 channels
     fs = extract_features({"tactile": net}, urls, task, SIZE, progress=False)
@@ -81,17 +81,17 @@ def test_grasp_reads_during_only_with_six_channels(tmp_path):
 def probe_features(enc, urls, cache):
     encoders = resolve_encoders(str(enc), 3)
     backbones = {s: encoders.backbone(s) for s in ("tactile", "vision")}
-    return load_features(backbones, {s: encoders.identity(s) for s in backbones}, urls,
+    return load_features(backbones, {s: encoders.identity(s) for s in backbones}, resolve_shards(urls),
                          get_task("material"), SIZE, cache, progress=False)
 
 
 def test_cached_features_equal_uncached(tmp_path, tag):
     enc = save_random_encoders(tmp_path / "enc.pt")
-    first = probe_features(enc, tag, tmp_path / "cache")
+    first = probe_features(enc, tag.urls, tmp_path / "cache")
     assert first.cache == {"tactile": "miss", "vision": "miss"}
-    second = probe_features(enc, tag, tmp_path / "cache")
+    second = probe_features(enc, tag.urls, tmp_path / "cache")
     assert second.cache == {"tactile": "hit", "vision": "hit"}
-    uncached = probe_features(enc, tag, None)
+    uncached = probe_features(enc, tag.urls, None)
     assert uncached.cache == {"tactile": "off", "vision": "off"}
     for s in ("tactile", "vision"):
         assert np.array_equal(first.features[s], second.features[s])
@@ -103,14 +103,14 @@ def test_cached_features_equal_uncached(tmp_path, tag):
 def test_cache_key_changes_with_the_encoder_file_and_the_shards(tmp_path, tag):
     cache = tmp_path / "cache"
     enc = save_random_encoders(tmp_path / "enc.pt", seed=0)
-    probe_features(enc, tag, cache)
+    probe_features(enc, tag.urls, cache)
     entries = set(cache.glob("*.npy"))
     save_random_encoders(tmp_path / "enc.pt", seed=1)  # same path, other weights
-    other = probe_features(enc, tag, cache)
+    other = probe_features(enc, tag.urls, cache)
     assert other.cache == {"tactile": "miss", "vision": "miss"}
     assert len(set(cache.glob("*.npy")) - entries) == 2
     # a changed shard (one sample removed) misses too, and gives features of the new content
-    shards = [shutil.copy(p, tmp_path / f"copy{i}.tar") for i, p in enumerate(tag)]
+    shards = [shutil.copy(p, tmp_path / f"copy{i}.tar") for i, p in enumerate(tag.paths)]
     assert probe_features(enc, shards, cache).cache["tactile"] == "hit"  # same bytes, other path
     fewer = drop_first_sample(shards[0])
     changed = probe_features(enc, shards, cache)
@@ -131,7 +131,7 @@ def drop_first_sample(path):
 def test_fingerprints_are_shard_hashes(tag):
     from mvitac.shards import sha256_file
 
-    assert [f["sha256"] for f in shard_fingerprints(tag)] == [sha256_file(p) for p in tag]
+    assert [f["sha256"] for f in shard_fingerprints(tag)] == [sha256_file(p) for p in tag.paths]
 
 
 def test_worker_processes_give_the_same_features_and_one_line_errors(tmp_path, tag):
@@ -151,19 +151,18 @@ def test_worker_processes_give_the_same_features_and_one_line_errors(tmp_path, t
 
 def test_a_corrupt_cache_entry_is_extracted_again(tmp_path, tag):
     enc = save_random_encoders(tmp_path / "enc.pt")
-    first = probe_features(enc, tag, tmp_path / "cache")
+    first = probe_features(enc, tag.urls, tmp_path / "cache")
     for npy in (tmp_path / "cache").glob("*.npy"):
         npy.write_bytes(b"not numpy")
-    again = probe_features(enc, tag, tmp_path / "cache")
+    again = probe_features(enc, tag.urls, tmp_path / "cache")
     assert again.cache == {"tactile": "miss", "vision": "miss"}
     assert np.array_equal(first.features["tactile"], again.features["tactile"])
 
 
 def test_an_image_that_does_not_decode_is_named(tmp_path, tag):
-    from mvitac.probe import ProbeError
-    from mvitac.shards import Sample, TarWriter
+    from mvitac.shards import Sample, TarWriter, UnsafeShardError
 
-    samples = list(iter_tar_samples(tag[0]))
+    samples = list(iter_tar_samples(tag.paths[0]))
     broken = tmp_path / "broken.tar"
     with TarWriter(broken) as tw:
         for s in samples:
@@ -171,6 +170,7 @@ def test_an_image_that_does_not_decode_is_named(tmp_path, tag):
             if s.key == samples[1].key:
                 fields[schema.TACTILE] = b"not a jpeg"
             tw.write(Sample(s.key, fields))
-    with pytest.raises(ProbeError, match=samples[1].key):
-        extract_features({"tactile": build_backbone("tiny", 3)}, [broken], get_task("material"),
-                         SIZE, progress=False)
+    for workers in (0, 1):  # refused from its header by the reader, in a worker or not
+        with pytest.raises(UnsafeShardError, match=rf"^sample '{samples[1].key}' .*neither JPEG"):
+            extract_features({"tactile": build_backbone("tiny", 3)}, resolve_shards([broken]),
+                             get_task("material"), SIZE, workers=workers, progress=False)

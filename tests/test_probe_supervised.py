@@ -5,6 +5,7 @@ import torch
 from mvitac.probe import ProbeConfig, probe
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.supervised import SupervisedNet, scan_labels
+from mvitac.shards import resolve_shards
 from mvitac.shards.tasks import get_task
 from probe_helpers import save_random_encoders, tag_split
 
@@ -22,7 +23,7 @@ def test_supervised_network_concatenates_tactile_and_vision():
 def test_supervised_run_trains_end_to_end(tmp_path):
     train = tag_split(tmp_path, "train", 0, 8, frames=3, rough_null_every=4)
     test = tag_split(tmp_path, "test", 8, 4, frames=3)
-    labels, episodes, excluded = scan_labels(train, get_task("rough_smooth"), "")
+    labels, episodes, excluded = scan_labels(resolve_shards(train), get_task("rough_smooth"), "")
     assert len(labels) == 18 and excluded == {"rough_smooth is null": 6}
     assert len(set(episodes.values())) == 6
     enc = save_random_encoders(tmp_path / "enc.pt")
@@ -44,14 +45,14 @@ def test_supervised_run_trains_end_to_end(tmp_path):
 def test_training_changes_a_copy_of_the_backbones_not_the_initialisation(tmp_path):
     from mvitac.probe.supervised import train_supervised
 
-    train = tag_split(tmp_path, "train", 0, 4, frames=2)
-    test = tag_split(tmp_path, "test", 4, 4, frames=2)
+    train = resolve_shards(tag_split(tmp_path, "train", 0, 4, frames=2))
+    test = resolve_shards(tag_split(tmp_path, "test", 4, 4, frames=2))
     task = get_task("hard_soft")
     labels, _, _ = scan_labels(train, task, "")
     test_labels, _, _ = scan_labels(test, task, "")
     initial = resolve_encoders("random", 3, arch="tiny")
     before = {k: v.clone() for k, v in initial.tactile.state_dict().items()}
-    config = ProbeConfig(encoders="random", train=train, test=test, task="hard_soft",
+    config = ProbeConfig(encoders="random", train=train.urls, test=test.urls, task="hard_soft",
                          modality="tactile", epochs=2, lr=1e-2, batch_size=4, image_size=32,
                          workers=0, progress=False)
     result, model = train_supervised(config, task, initial, labels, {}, test_labels, train, test,

@@ -7,12 +7,12 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from converted_helpers import TAG_SMALL, convert_calandra, convert_tag
 from mvitac.cli.convert_tag import tag_command
 from mvitac.cli.main import main
 from mvitac.cli.probe import main as probe_main
 from mvitac.cli.train import main as train_main
 from mvitac.synthetic.tag import generate_tag
+from shard_helpers import TAG_SMALL, convert_calandra, convert_tag
 
 
 @pytest.fixture(scope="module")

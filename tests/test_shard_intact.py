@@ -5,21 +5,27 @@ shard. Intact shards read whole, read again (resampled) or read in part raise no
 
 from __future__ import annotations
 
-import io
-import json
 import shutil
-import tarfile
 from itertools import islice
 
 import pytest
 from click.testing import CliRunner
 
-from converted_helpers import convert_tag, manifest_paths
 from mvitac.cli.main import main as mvitac_command
 from mvitac.cli.probe import main as probe_command
 from mvitac.cli.train import main as train_main
 from mvitac.data import ShardChangedError, load_split
 from mvitac.shards import read_split, shard_pipeline
+from shard_helpers import (
+    convert_tag,
+    manifest_json,
+    manifest_paths,
+    match_manifest,
+    read_tar,
+    rewrite_shard,
+    tar_fields,
+    write_tar,
+)
 
 SPLIT = ("by_video", "train")
 
@@ -36,36 +42,25 @@ def dataset(converted, tmp_path):
     return folder
 
 
-def _keys(path):
-    with tarfile.open(path) as tar:
-        members = tar.getmembers()
-    return members, list(dict.fromkeys(m.name.partition(".")[0] for m in members))
-
-
 def cut_after_samples(shard, keep: int) -> int:
-    """Cut ``shard`` right after the last member of its ``keep``-th sample; returns the new size."""
-    members, keys = _keys(shard)
-    last = [m for m in members if m.name.partition(".")[0] == keys[keep - 1]][-1]
-    end = last.offset_data + -(-last.size // 512) * 512
+    """Cut ``shard`` right after the last member of its ``keep``-th sample; returns the new size
+    (each member: a 512-byte header and its data padded to 512 bytes)."""
+    members = read_tar(shard)
+    keys = list(dict.fromkeys(name.partition(".")[0] for name, _ in members))
+    kept = [data for name, data in members if name.partition(".")[0] in keys[:keep]]
+    end = sum(512 + -(-len(data) // 512) * 512 for data in kept)
     shard.write_bytes(shard.read_bytes()[:end])
     return end
 
 
 def set_manifest_shard(folder, name: str, **values) -> None:
-    """Give the manifest's entry of shard ``name`` these values (its split's count follows)."""
-    path = folder / "manifest.json"
-    manifest = json.loads(path.read_text())
-    for info in manifest["split_sets"][SPLIT[0]]["splits"].values():
-        for shard in info["shards"]:
-            if shard["name"] == name:
-                info["count"] += values.get("count", shard["count"]) - shard["count"]
-                shard.update(values)
-    path.write_text(json.dumps(manifest))
+    """Make the manifest's entry of shard ``name`` match its file, with these ``values`` (its
+    split's count follows)."""
+    match_manifest(folder, folder / SPLIT[0] / name, **values)
 
 
 def listed_count(folder, name: str) -> int:
-    manifest = json.loads((folder / "manifest.json").read_text())
-    return next(s["count"] for info in manifest["split_sets"][SPLIT[0]]["splits"].values()
+    return next(s["count"] for info in manifest_json(folder)["split_sets"][SPLIT[0]]["splits"].values()
                 for s in info["shards"] if s["name"] == name)
 
 
@@ -90,7 +85,7 @@ def test_a_cut_shard_still_reads_as_a_valid_tar_without_the_check(dataset):
     # boundary, only fewer samples
     shard = manifest_paths(dataset, *SPLIT)[0]
     cut_after_samples(shard, 3)
-    assert len(_keys(shard)[1]) == 3 < listed_count(dataset, shard.name)
+    assert len(tar_fields([shard])) == 3 < listed_count(dataset, shard.name)
 
 
 def test_every_reader_refuses_a_shard_cut_at_a_member_boundary(dataset, tmp_path, capsys):
@@ -154,21 +149,10 @@ def test_the_probe_refuses_a_count_the_manifest_does_not_match(dataset, tmp_path
     assert result.exception is None or isinstance(result.exception, SystemExit)
 
 
-def _tar(members: list[tuple[str, bytes]]) -> bytes:
-    buffer = io.BytesIO()
-    with tarfile.open(fileobj=buffer, mode="w", format=tarfile.USTAR_FORMAT) as tar:
-        for name, data in members:
-            info = tarfile.TarInfo(name)
-            info.size = len(data)
-            tar.addfile(info, io.BytesIO(data))
-    return buffer.getvalue()
-
-
 def test_a_key_repeated_later_in_a_shard_is_refused(tmp_path):
     # a loose tar (no manifest): the repeated key is still caught; a webdataset-style reader would
     # yield "a" twice
-    loose = tmp_path / "loose.tar"
-    loose.write_bytes(_tar([("a.txt", b"1"), ("b.txt", b"2"), ("a.txt", b"3")]))
+    loose = write_tar(tmp_path / "loose.tar", [("a.txt", b"1"), ("b.txt", b"2"), ("a.txt", b"3")])
     with pytest.raises(ShardChangedError, match="sample key 'a' appears twice in shard"):
         list(shard_pipeline([str(loose)]))
 
@@ -179,9 +163,9 @@ def test_intact_shards_read_whole_again_and_in_part_without_error(dataset):
     assert sum(1 for _ in read_split(dataset, *SPLIT)) == total
     one = str(shards[0])
     count = listed_count(dataset, shards[0].name)
-    # resampled over a single shard: the same shard back to back, each read counted on its own,
+    # endless over a single shard: the same shard epoch after epoch, each read counted on its own,
     # and the last read stopped early (islice) is not checked against the whole count
-    drawn = list(islice(iter(shard_pipeline([one], resampled=True)), 3 * count + 1))
+    drawn = list(islice(iter(shard_pipeline([one], endless=True)), 3 * count + 1))
     assert len(drawn) == 3 * count + 1
     assert len({s["__key__"] for s in drawn}) == count
 
@@ -211,11 +195,8 @@ def test_inspect_refuses_a_count_or_a_repeated_key_the_manifest_does_not_list(da
     assert inspected.exit_code == 1
     assert f"holds {held} samples, its manifest says {held + 1}" in inspected.output
     set_manifest_shard(dataset, shard.name, count=held)
-    with tarfile.open(shard) as tar:
-        members = [(m.name, tar.extractfile(m).read()) for m in tar]
-    first_json = next(m for m in members if m[0].endswith(".json"))
-    shard.write_bytes(_tar(members + [first_json]))  # the first sample's json again, at the end
-    set_manifest_shard(dataset, shard.name, bytes=shard.stat().st_size)
+    first_json = next(m for m in read_tar(shard) if m[0].endswith(".json"))
+    rewrite_shard(dataset, shard, lambda m: m + [first_json])  # its json again, at the end
     inspected = CliRunner().invoke(mvitac_command, ["inspect", str(dataset), "--sheet",
                                                     str(tmp_path / "sheet.png")])
     assert inspected.exit_code == 1
@@ -250,12 +231,10 @@ def test_the_probe_finds_a_cut_shard_on_a_feature_cache_hit(dataset, tmp_path):
 
 
 def test_a_member_twice_in_a_row_is_one_line_in_the_probe(dataset, tmp_path):
-    """webdataset's own ValueError for it was a traceback in the probe."""
+    """webdataset's own ValueError for it was a traceback in the probe; mvitac's reader names it."""
     shard = manifest_paths(dataset, *SPLIT)[0]
-    with tarfile.open(shard) as tar:
-        members = [(m.name, tar.extractfile(m).read()) for m in tar]
-    shard.write_bytes(_tar(members[:1] + members))  # the first member twice
-    set_manifest_shard(dataset, shard.name, bytes=shard.stat().st_size)
+    first = read_tar(shard)[0][0]
+    rewrite_shard(dataset, shard, lambda m: m[:1] + m)  # the first member twice
     result = run_probe(dataset, tmp_path, str(shard))
     assert result.exit_code == 1 and isinstance(result.exception, SystemExit)
-    assert f"cannot read shard {shard}: {members[0][0]}: duplicate file name" in result.output
+    assert f"cannot read shard {shard}: member {first!r} occurs twice" in result.output

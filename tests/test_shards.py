@@ -14,6 +14,7 @@ import pytest
 
 from mvitac.shards import (
     FragmentStore,
+    ShardInfo,
     TarWriter,
     UnsafeFieldError,
     add_split,
@@ -29,7 +30,7 @@ from mvitac.shards import (
 )
 from mvitac.shards.tario import Sample, sha256_file
 from mvitac.shards.validate import validate_dataset
-from shard_helpers import VIDEOS, build, video_samples
+from shard_helpers import VIDEOS, build, tar_fields, video_samples
 
 
 def shard_hashes(manifest):
@@ -92,7 +93,8 @@ def test_rerun_keeps_unchanged_shards(tmp_path):
     path = tmp_path / "tag/by_video/train-000000.tar"
     before = path.stat().st_mtime_ns
     store = FragmentStore(tmp_path / "tag")
-    previous = {s["name"]: s for s in manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]}
+    listed = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]
+    previous = {s["name"]: ShardInfo(**s) for s in listed}
     sel = [(v, k) for v in ("20220101_000000", "20220102_000000") for k in store.keys(v)]
     pack_split(store, sel, tmp_path / "tag/by_video", "train", seed=0, max_count=4,
                max_bytes=1 << 30, previous=previous)
@@ -260,19 +262,19 @@ def test_corrupt_image_error_names_sample_and_shard(tmp_path):
         list(shard_pipeline(str(path), split_by_node=False))
 
 
-def test_sample_shuffle_differs_between_ranks(tmp_path, monkeypatch):
+def test_ranks_from_the_environment_share_one_shard_and_shuffle_deterministically(tmp_path,
+                                                                                   monkeypatch):
     build(tmp_path / "tag", max_count=18)  # the whole train split in one shard
     url = str(tmp_path / "tag/by_video/train-000000.tar")
 
-    def order(rank):
+    def order(rank, shuffle=12):
         monkeypatch.setenv("RANK", str(rank))
         monkeypatch.setenv("WORLD_SIZE", "2")
-        return [s["__key__"] for s in shard_pipeline(url, shuffle_buffer=12, seed=3,
-                                                     split_by_node=False)]
+        return [s["__key__"] for s in shard_pipeline(url, shuffle_buffer=shuffle, seed=3)]
 
     rank0, rank1 = order(0), order(1)
-    assert sorted(rank0) == sorted(rank1) and rank0 != rank1
-    assert order(0) == rank0  # still deterministic per rank
+    assert len(rank0) == len(rank1) == 6 and not set(rank0) & set(rank1)  # 12 samples, halved
+    assert order(0) == rank0 and sorted(rank0) == sorted(order(0, shuffle=0)) != rank0
 
 
 def test_validate_names_an_unlisted_split_set_folder(tmp_path):
@@ -301,7 +303,7 @@ def test_copied_samples_give_the_bytes_written_ones_do(tmp_path):
             copied.copy_sample(sample.key, *store.read_block("u", sample.key))
     assert copied.sha256 == written.sha256 == sha256_file(tmp_path / "copied.tar")
     assert copied.offsets == written.offsets and copied.nbytes == written.nbytes
-    read_back = {s.key: s.fields for s in iter_tar_samples(tmp_path / "copied.tar")}
+    read_back = tar_fields([tmp_path / "copied.tar"])
     assert read_back == {s.key: s.fields for s in samples}
     with TarWriter(tmp_path / "mixed.tar") as mixed, pytest.raises(ValueError, match="one kind"):
         mixed.write(samples[0])
@@ -376,7 +378,7 @@ class _Recorder:
 
 
 def test_open_ahead_opens_the_next_shard_before_handing_on_this_one():
-    from mvitac.shards.reader import open_ahead
+    from mvitac.shards.pipeline import open_ahead
 
     opener = _Recorder()
     for shard in open_ahead(({"url": u} for u in "abc"), open_url=opener):
@@ -385,7 +387,7 @@ def test_open_ahead_opens_the_next_shard_before_handing_on_this_one():
 
 
 def test_open_ahead_raises_an_opening_error_in_its_turn_and_closes_what_it_opened_ahead():
-    from mvitac.shards.reader import open_ahead
+    from mvitac.shards.pipeline import open_ahead
 
     opener = _Recorder(fail={"b"})
     shards = open_ahead(({"url": u} for u in "abc"), open_url=opener)

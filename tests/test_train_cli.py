@@ -3,13 +3,15 @@
 import json
 
 import cv2
+import numpy as np
 import pytest
 import torch
 
+from mvitac.cli.train import main
 from mvitac.model.encoders import load_encoders
 from mvitac.shards import TarWriter, make_sample, schema
-from mvitac.cli.train import main
 from mvitac.train.checkpoint import load_checkpoint
+from shard_helpers import jpeg
 from train_helpers import write_shards
 
 pytestmark = pytest.mark.usefixtures("single_thread")
@@ -105,17 +107,19 @@ def test_user_mistakes_are_one_line_errors(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("workers", ["0", "1"])
 def test_undecodable_image_stops_training_with_one_line(tmp_path, capsys, workers):
+    good = jpeg(np.zeros((8, 8, 3), np.uint8))
     with TarWriter(tmp_path / "broken.tar") as tw:
-        for i in range(4):
+        for i in range(4):  # the first sample is fine: the others fail in the stream
             tw.write(make_sample(schema.tag_key("20220601_182052", i),
-                                 {schema.VISION: b"not a jpeg", schema.TACTILE: b"nor this"},
+                                 {schema.VISION: good if i == 0 else b"not a jpeg",
+                                  schema.TACTILE: good if i == 0 else b"nor this"},
                                  {"dataset": "tag", "episode": "20220601_182052"}))
     assert main([str(tmp_path / "broken.tar"), "--out", str(tmp_path / "r"), "--steps", "2",
                  "--backbone", "tiny", *FAST, "--workers", workers]) == 1
     error = one_line_error(capsys)
     assert error.startswith("Error: reading the training shards failed: sample "
                             "'20220601_182052-000000000")  # names the sample and its shard
-    assert "broken.tar" in error and error.endswith("image bytes do not decode")
+    assert "broken.tar" in error and error.endswith("image bytes do not decode (neither JPEG nor PNG)")
 
 
 def test_cli_nan_loss_exits_with_one_line(tmp_path, capsys, monkeypatch):
@@ -207,7 +211,7 @@ def test_a_launch_environment_that_describes_no_process_is_one_line(tmp_path, ca
 
 def test_shards_of_two_datasets_are_refused_before_training(tmp_path, capsys):
     """The mix was caught only when a sample of the other kind was drawn, possibly hours in."""
-    from converted_helpers import convert_calandra, convert_tag
+    from shard_helpers import convert_calandra, convert_tag
 
     tag, calandra = convert_tag(tmp_path / "a"), convert_calandra(tmp_path / "b")
     shards = [str(next((tag / "by_video").glob("train-*.tar"))),

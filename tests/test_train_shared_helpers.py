@@ -8,7 +8,7 @@ import torch
 
 from mvitac.runtime.distributed import DeviceError, resolve_device
 from mvitac.runtime.seeding import derive_seed, seeded
-from mvitac.shards.reader import count_samples
+from mvitac.shards import resolve_shards
 from mvitac.shards.urls import is_remote
 from mvitac.train.data import segment_seed
 from mvitac.worker_errors import one_line_message
@@ -55,12 +55,12 @@ def test_remote_urls_and_sample_counts(tmp_path):
     assert is_remote("https://host/a.tar") and is_remote("pipe:curl -s x") and is_remote("s3://b/a")
     assert not is_remote(tmp_path / "a.tar") and not is_remote("shards/train-000000.tar")
     shards = write_shards(tmp_path / "s", "tag", samples=7, shards=2)
-    assert count_samples(shards) == 7  # no manifest: from the tar headers
-    assert count_samples([str(shards[0]), "https://host/a.tar"]) is None
+    assert resolve_shards(shards).count == 7  # no manifest: from the tar headers
+    assert resolve_shards([str(shards[0]), "https://host/a.tar"]).count is None
     bad = tmp_path / "bad.tar"
     bad.write_bytes(b"not a tar")
     with pytest.raises(ValueError, match="cannot read shard .*bad.tar"):
-        count_samples([bad])
+        resolve_shards([bad])
 
 
 def test_worker_errors_keep_their_last_line_without_the_type():

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
+from shard_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "use-the-shards.md"
 WITHOUT_MVITAC = ("use-webdataset", "use-hf", "use-wids")

@@ -10,7 +10,7 @@ import numpy as np
 
 from mvitac.shards import make_sample, schema
 from mvitac.train import DataConfig, ModelConfig, RunConfig, TrainConfig
-from tiny_shards import jpeg, write_tars
+from shard_helpers import jpeg, write_tars
 
 
 def pattern(rng: np.random.Generator, size: int) -> np.ndarray:

@@ -17,7 +17,8 @@ from typing import Iterator, Sequence
 
 import h5py
 
-from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
+from mvitac.shards import Manifest, Sample, SkipLog, make_sample, new_manifest, schema
+from mvitac.shards.manifest import load_manifest_file
 
 from ..engine import (
     already_complete,
@@ -178,11 +179,9 @@ def phase_splits(split: CalandraSplit, phases: Sequence[str], extras: dict[str, 
 def check_output(dataset_dir: Path, split: str, opts: ConvertOptions) -> None:
     """One conversion per OUT/calandra: refuse to overwrite another split set's manifest."""
     path = dataset_dir / manifest_name(opts)
-    if not path.is_file():
-        return
     try:
-        sets = set(json.loads(path.read_text()).get("split_sets", {}))
-    except json.JSONDecodeError:
+        sets = set(load_manifest_file(path).split_sets) if path.is_file() else set()
+    except ValueError:  # unreadable: the conversion replaces it
         return
     if sets and sets != {split}:
         raise ConverterError(
@@ -198,15 +197,15 @@ def excluded_summary(split: str, extras: dict[str, dict]) -> dict:
             "objects": dict(sorted(by_object.items()))}
 
 
-def merge_extras(parts: list[dict]) -> dict:
+def merge_extras(parts: list[Manifest]) -> dict:
     """``excluded`` and ``completeness`` of job-array parts (disjoint sets of files), merged."""
     by_object = Counter()
     for part in parts:
-        by_object.update(part["excluded"]["objects"])
-    excluded = {**parts[0]["excluded"], "grasps": sum(by_object.values()),
+        by_object.update(part.extras["excluded"]["objects"])
+    excluded = {**parts[0].extras["excluded"], "grasps": sum(by_object.values()),
                 "objects": dict(sorted(by_object.items()))}
     return {"excluded": excluded,
-            "completeness": merge_completeness([p["completeness"] for p in parts],
+            "completeness": merge_completeness([p.extras["completeness"] for p in parts],
                                                published_objects())}
 
 
@@ -230,7 +229,7 @@ def calandra_manifest(chosen: CalandraSplit, phases: Sequence[str], options_json
 
 
 def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[str],
-                     opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
+                     opts: ConvertOptions, reporter: Reporter = SILENT) -> Manifest:
     """Convert every ``*.h5`` in ``raw_dir`` (this part's share of them) into
     ``out/calandra``; returns the manifest. Reports the summary and the completeness report.
     Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
@@ -249,7 +248,7 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     sources = [{"file": p.name, "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
                for p, st in ((p, p.stat()) for p in mine)]
     done = already_complete(dataset_dir, options_json, opts)
-    if done is not None and done.get("sources") == sources:
+    if done is not None and done.sources == sources:
         reporter.echo(f"{dataset_dir} is already complete with these options and files; "
                       "nothing to do")
         _report(done, published, part_label, reporter.echo)
@@ -273,11 +272,11 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     return manifest
 
 
-def _report(manifest: dict, published: dict, part_label: str | None, echo) -> None:
-    excluded = manifest["excluded"]
+def _report(manifest: Manifest, published: dict, part_label: str | None, echo) -> None:
+    excluded = manifest.extras["excluded"]
     if excluded["grasps"]:
         echo(f"excluded {excluded['grasps']:,} grasps of {len(excluded['objects'])} objects "
                    f"outside the split (manifest.json 'excluded')")
-    for line in report_lines(manifest["completeness"], published, part_label):
+    for line in report_lines(manifest.extras["completeness"], published, part_label):
         echo(line)
 

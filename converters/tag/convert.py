@@ -13,7 +13,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-from mvitac.shards import SkipLog, make_sample, new_manifest, schema
+from mvitac.shards import Manifest, SkipLog, make_sample, new_manifest, schema
 from mvitac.shards.published_splits import load_split
 
 from .. import engine
@@ -184,8 +184,8 @@ def by_video_assignment(inputs: TagInputs, videos: list[str]) -> tuple[dict[str,
 
 def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "auto",
                 split_set: str = "all", opts: ConvertOptions = ConvertOptions(),
-                reporter: Reporter = SILENT) -> dict:
-    """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/).
+                reporter: Reporter = SILENT) -> Manifest:
+    """Convert a raw Touch-and-Go tree; returns the manifest written to OUT/tag/.
     Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
     if source not in SOURCES:
         raise OptionError(f"--source must be one of {', '.join(SOURCES)}")
@@ -204,7 +204,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     done = engine.already_complete(dataset_dir, options, opts)
     if done is not None:
         reporter.echo(f"{dataset_dir} is already complete with these options and inputs")
-        engine.print_summary(done, SkipLog.from_json(done["skipped"]), reporter.echo)
+        engine.print_summary(done, engine.skip_log(done), reporter.echo)
         return done
 
     wanted = SPLIT_SETS[split_set]

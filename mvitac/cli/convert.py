@@ -6,10 +6,8 @@ from pathlib import Path
 
 import click
 
-from mvitac.shards import SkipLog
-
 from ..converters.calandra.convert import merge_extras as calandra_merge_extras
-from ..converters.engine import print_summary
+from ..converters.engine import print_summary, skip_log
 from ..converters.merge import merge_parts
 from .convert_calandra import calandra_command
 from .convert_support import user_errors
@@ -42,5 +40,5 @@ def merge_command(dataset_dir: Path, allow_empty_splits: bool) -> None:
     if not dataset_dir.is_dir():
         raise click.ClickException(f"{dataset_dir} is not a folder")
     merged = merge_parts(dataset_dir, {"calandra": calandra_merge_extras}, allow_empty_splits)
-    click.echo(f"merged {merged['parts']['num_parts']} parts into {dataset_dir / 'manifest.json'}")
-    print_summary(merged, SkipLog.from_json(merged["skipped"]), click.echo)
+    click.echo(f"merged {merged.parts['num_parts']} parts into {dataset_dir / 'manifest.json'}")
+    print_summary(merged, skip_log(merged), click.echo)

@@ -9,7 +9,7 @@ import click
 from ..errors import describe_os_error
 from ..shards import schema
 from ..shards.manifest import read_manifest
-from ..shards.resolve import UnknownSplitError, resolve_split, split_set_name
+from ..shards.resolve import resolve_split
 from .errors import os_errors_in_one_line
 from .synth import calandra_command, tag_command
 
@@ -112,33 +112,23 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
     from ..shards.contact_sheet import contact_sheet
     from ..shards.summary import format_summary
 
-    try:
+    try:  # the split of the sheet first: a wrong name is an error before anything is printed
         manifest = read_manifest(directory)
-    except (FileNotFoundError, ValueError) as e:
-        raise click.ClickException(str(e))
-    try:
+        first = next(manifest.splits(), None)
+        if first is None:
+            raise click.ClickException(f"{directory}: the manifest lists no split set")
+        split_set = manifest.split_set_name(split_set or first[0], directory)
+        chosen = resolve_split(directory, split_set, split or sorted(
+            manifest.split_sets[split_set].splits)[0], manifest)
+        out = sheet or Path(f"contact_sheet_{manifest.dataset}.png")
         click.echo(format_summary(directory, manifest))
-    except ValueError as e:
-        raise click.ClickException(str(e))
-    sets = manifest["split_sets"]
-    split_set = split_set or next(iter(sorted(sets)), None)
-    if split_set is None:
-        raise click.ClickException(f"{directory}: the manifest lists no split set")
-    try:
-        split_set = split_set_name(manifest, split_set, directory)
-        split = split or next(iter(sorted(sets[split_set]["splits"])), None)
-        chosen = resolve_split(directory, split_set, split, manifest)
-    except UnknownSplitError as e:
-        raise click.ClickException(str(e))
-    out = sheet or Path(f"contact_sheet_{manifest['dataset']}.png")
-    try:
-        contact_sheet(directory, manifest, split_set, split, samples, out)
-    except ValueError as e:
+        contact_sheet(directory, manifest, chosen.split_set, chosen.split, samples, out)
+    except (FileNotFoundError, ValueError) as e:
         raise click.ClickException(str(e))
     except OSError as e:
         raise click.ClickException(f"cannot write the contact sheet: {describe_os_error(e)}")
     shown = min(samples, chosen.count)
-    click.echo(f"\ncontact sheet ({split_set}/{split}, {shown} samples): {out}")
+    click.echo(f"\ncontact sheet ({chosen.name}, {shown} samples): {out}")
 
 
 @main.command("index")
@@ -160,7 +150,7 @@ def index_command(directory: Path) -> None:
     for dataset_dir in datasets:
         try:
             manifest = read_manifest(dataset_dir)
-            indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
+            indexes = write_wids_indexes(dataset_dir, manifest)  # the manifest checked every name
         except (FileNotFoundError, ValueError) as e:
             raise click.ClickException(str(e))
         card = write_card(dataset_dir, manifest)

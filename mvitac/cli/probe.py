@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import click
 
+from ..errors import ShardError
 from ..probe.config import ProbeConfig, ProbeError
-from ..shards.intact import ShardChangedError
 from ..worker_errors import one_line_message
 from .errors import os_errors_in_one_line
 from .options import build, click_options
@@ -24,7 +24,7 @@ def main(no_cache: bool, **options) -> None:
     config = build(ProbeConfig, options, **({"cache_dir": ""} if no_cache else {}))
     try:
         results = probe(config)
-    except (ProbeError, FileNotFoundError, ShardChangedError) as exc:
+    except (ProbeError, FileNotFoundError, ShardError) as exc:
         # e.g. shards of an unfinished conversion, a shard cut short (maybe from a worker)
         raise click.ClickException(one_line_message(exc)) from None
     acc = results["accuracy"]

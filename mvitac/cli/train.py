@@ -11,10 +11,10 @@ import click
 from click.core import ParameterSource
 
 from ..config_fields import cli_fields, flag_of
+from ..errors import ShardError
 from ..model.encoders import EncoderLoadError
 from ..model.network import InitError
 from ..runtime.distributed import DeviceError, LaunchError
-from ..shards.intact import ShardChangedError
 from ..train.checkpoint import CHECKPOINT, load_checkpoint
 from ..train.config import SECTIONS, ConfigError, TrainConfig
 from ..train.data import DataError
@@ -29,7 +29,7 @@ FIELDS = {f.name: (section, flag_of(f, spec)) for section, kind in SECTIONS.item
 RESUMABLE = {f.name for kind in SECTIONS.values() for f, spec, _ in cli_fields(kind)
              if spec.resumable}
 USER_ERRORS = (ConfigError, InitError, EncoderLoadError, DataError, NonFiniteLossError,
-               DeviceError, LaunchError, FileNotFoundError, ShardChangedError)
+               DeviceError, LaunchError, FileNotFoundError, ShardError)
 
 
 def _config_from_options(o: dict) -> TrainConfig:

@@ -23,17 +23,17 @@ from typing import Sequence
 
 import numpy as np
 import torch
-import webdataset as wds
 from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from ..errors import ShardError
 from ..model.augment import resize_size, test_transform
-from ..shards import schema
-from ..shards.intact import TarSamples, check_size
-from ..shards.reader import count_samples, decode_sample, sample_meta, tactile_image
-from ..shards.resolve import shards_of_urls
+from ..shards import ShardSet, schema
+from ..shards.pipeline import SampleStream
+from ..shards.reader import decode_sample, raw_meta, tactile_image
 from ..shards.tario import sha256_file, write_bytes_atomic
+from ..shards.tarread import check_size
 from ..shards.tasks import Task
 from ..shards.urls import is_remote
 from ..worker_errors import reraise_one_line
@@ -54,21 +54,21 @@ class FeatureSet:
     cache: dict[str, str] = field(default_factory=dict)  # stream -> "hit" | "miss" | "off"
 
 
-def shard_fingerprints(urls: Sequence[str]) -> list[dict]:
+def shard_fingerprints(shards: ShardSet) -> list[dict]:
     """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards. A shard its dataset's
     manifest lists takes the manifest's sha256 (``mvitac validate`` checks it) instead of being
     re-hashed, once its size matches the manifest's (so a cut shard is found on a cache hit too)."""
     out = []
-    for url, listed in zip(urls, shards_of_urls([str(u) for u in urls])):
-        if listed is not None and listed.path.is_file():
-            check_size(listed)
-            out.append({"url": str(url), "sha256": listed.sha256})
-        elif is_remote(url):
-            out.append({"url": url, "sha256": None})
-        elif not Path(url).is_file():
-            raise ProbeError(f"no shard at {url}")
+    for shard in shards.shards:
+        if shard.listed and shard.path.is_file():
+            check_size(shard)
+            out.append({"url": shard.url, "sha256": shard.sha256})
+        elif is_remote(shard.url):
+            out.append({"url": shard.url, "sha256": None})
+        elif not shard.path.is_file():
+            raise ProbeError(f"no shard at {shard.url}")
         else:
-            out.append({"url": str(url), "sha256": sha256_file(url)})
+            out.append({"url": shard.url, "sha256": sha256_file(shard.url)})
     return out
 
 
@@ -106,12 +106,10 @@ def refuse_shared_samples(train_keys, test_keys) -> None:
 def meta_of(raw: dict) -> dict:
     """A raw sample's json, checked: a json that does not parse or is no object stops the probe,
     named."""
-    if schema.META not in raw:
-        raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')} has no json")
     try:
-        return sample_meta(raw[schema.META])
+        return raw_meta(raw)
     except ValueError as exc:
-        raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')}: {exc}") from None
+        raise ProbeError(str(exc)) from None
 
 
 def decode_images(raw: dict, fields: Sequence[str]) -> dict:
@@ -148,16 +146,15 @@ class _Prepare:
         return {"key": key, "meta": meta, "images": images}
 
 
-def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task: Task,
+def extract_features(backbones: dict[str, nn.Module], shards: ShardSet, task: Task,
                      image_size: int, batch_size: int = 64, device="cpu", workers: int = 0,
                      progress: bool = True) -> FeatureSet:
-    """Run each ``backbones[stream]`` over the task's samples of ``urls`` (eval, no grad)."""
-    streams, urls = list(backbones), [str(u) for u in urls]
+    """Run each ``backbones[stream]`` over the task's samples of ``shards`` (eval, no grad)."""
+    streams = list(backbones)
     for net in backbones.values():
         net.eval()
-    pipeline = wds.DataPipeline(wds.SimpleShardList(list(urls)), wds.split_by_worker,
-                                TarSamples.of(urls), wds.map(_Prepare(task, streams, image_size)))
-    loader = DataLoader(pipeline, batch_size=None, num_workers=workers)
+    samples = SampleStream(shards, prepare=_Prepare(task, streams, image_size))
+    loader = DataLoader(samples, batch_size=None, num_workers=workers)
     keys, metas, chunks, pending = [], [], {s: [] for s in streams}, []
     excluded: dict[str, int] = {}
 
@@ -168,13 +165,9 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
                 chunks[stream].append(backbones[stream](batch).float().cpu().numpy())
         pending.clear()
 
-    try:
-        total = count_samples(urls)  # for the progress bar
-    except ValueError as exc:
-        raise ProbeError(str(exc)) from None
-    bar = tqdm(total=total, desc="features", unit="sample", disable=not progress,
+    bar = tqdm(total=shards.count, desc="features", unit="sample", disable=not progress,
                leave=False)
-    for item in reraise_one_line(loader, ProbeError):  # errors from workers: one line
+    for item in reraise_one_line(loader, (ProbeError, ShardError)):  # errors from workers: one line
         bar.update(1)
         if item["images"] is None:
             reason = f"phase is {item['meta'].get('phase')!r}, task {task.name} uses {task.phase!r}"
@@ -189,7 +182,7 @@ def extract_features(backbones: dict[str, nn.Module], urls: Sequence[str], task:
         flush()
     bar.close()
     if len(set(keys)) != len(keys):
-        raise ProbeError(f"duplicate sample keys in {list(urls)[:3]}...")
+        raise ProbeError(f"duplicate sample keys in {shards.urls[:3]}...")
     order = np.argsort(np.array(keys, dtype=object), kind="stable") if keys else np.array([], int)
     features = {}
     for stream in streams:
@@ -224,12 +217,11 @@ def _load_entry(cache_dir: Path, key: str):
 
 
 def load_features(backbones: dict[str, nn.Module], identities: dict[str, dict],
-                  urls: Sequence[str], task: Task, image_size: int, cache_dir: Path | None,
+                  shards: ShardSet, task: Task, image_size: int, cache_dir: Path | None,
                   fingerprints: list[dict] | None = None, **extract_kwargs) -> FeatureSet:
-    """Features of ``urls`` for every stream, from the cache where present; the streams that
+    """Features of ``shards`` for every stream, from the cache where present; the streams that
     miss are extracted in one pass and stored."""
-    urls = [str(u) for u in urls]
-    fingerprints = fingerprints if fingerprints is not None else shard_fingerprints(urls)
+    fingerprints = fingerprints if fingerprints is not None else shard_fingerprints(shards)
     options = extraction_options(task, image_size)
     keys = {s: (cache_key(identities[s], fingerprints, options, s) if cache_dir else None)
             for s in backbones}
@@ -243,7 +235,7 @@ def load_features(backbones: dict[str, nn.Module], identities: dict[str, dict],
         hits = {}  # entries disagree on the samples: recompute everything
     missing = {s: net for s, net in backbones.items() if s not in hits}
     if missing:
-        fs = extract_features(missing, urls, task, image_size, **extract_kwargs)
+        fs = extract_features(missing, shards, task, image_size, **extract_kwargs)
         if hits and next(iter(hits.values()))[1]["keys"] != fs.keys:
             raise ProbeError("cached features and the shards disagree on the samples; clear "
                              f"{cache_dir}")

@@ -15,8 +15,7 @@ import numpy as np
 
 from .. import __version__
 from ..report.tables import RESULTS_FORMAT
-from ..shards.reader import expand_urls
-from ..shards.resolve import dataset_of_urls
+from ..shards import ShardSet, resolve_shards
 from ..shards.tario import write_bytes_atomic
 from ..shards.tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
@@ -44,9 +43,9 @@ def method_name(config: ProbeConfig, encoder_meta: dict | None) -> str:
     return OBJECTIVE_METHODS.get(objective, objective)
 
 
-def expand(specs: list[str], what: str) -> list[str]:
+def resolve(specs: list[str], what: str) -> ShardSet:
     try:
-        return expand_urls(specs)
+        return resolve_shards(specs)
     except FileNotFoundError as exc:
         raise ProbeError(f"--{what}: {exc}") from None
 
@@ -83,29 +82,29 @@ def _inputs(config: ProbeConfig):
         raise ProbeError(str(exc)) from None
     if not config.seeds:
         raise ProbeError("--seeds: give at least one seed")
-    train_urls, test_urls = expand(config.train, "train"), expand(config.test, "test")
-    for dataset, folder in dataset_of_urls(train_urls + test_urls).items():
+    train, test = resolve(config.train, "train"), resolve(config.test, "test")
+    for dataset, folder in {**train.datasets, **test.datasets}.items():
         try:
             check_dataset(task, dataset, folder)
         except ValueError as exc:
             raise ProbeError(str(exc)) from None
     device = resolve_device(config.device)
-    prints = {"train": shard_fingerprints(train_urls), "test": shard_fingerprints(test_urls)}
+    prints = {"train": shard_fingerprints(train), "test": shard_fingerprints(test)}
     shared = {f["sha256"] for f in prints["train"]} & {f["sha256"] for f in prints["test"]} - {None}
     if shared:
         name = next(f["url"] for f in prints["test"] if f["sha256"] in shared)
         raise ProbeError(f"{len(shared)} shard(s) are in both --train and --test (e.g. {name}); "
                          "pass each split's shards (a glob per split, not the split-set folder)")
-    return task, train_urls, test_urls, device, prints
+    return task, train, test, device, prints
 
 
 def probe(config: ProbeConfig) -> dict:
     """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
-    task, train_urls, test_urls, device, prints = _inputs(config)
+    task, train, test, device, prints = _inputs(config)
     if config.supervised:
         from .supervised import probe_supervised
 
-        return finish(config, probe_supervised(config, task, train_urls, test_urls, device, prints))
+        return finish(config, probe_supervised(config, task, train, test, device, prints))
     encoders = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                 config.encoder_seed)
     image_size, config = resolve_image_size(config, encoders.source)
@@ -115,8 +114,8 @@ def probe(config: ProbeConfig) -> dict:
     identities = {s: encoders.identity(s) for s in streams}
     cache_dir = config.resolved_cache_dir()
     sets, summaries = {}, {}
-    for name, urls in (("train", train_urls), ("test", test_urls)):
-        fs = load_features(backbones, identities, urls, task, config.image_size, cache_dir,
+    for name, shards in (("train", train), ("test", test)):
+        fs = load_features(backbones, identities, shards, task, config.image_size, cache_dir,
                            fingerprints=prints[name], batch_size=config.extract_batch_size,
                            device=device, workers=config.workers, progress=config.progress)
         sets[name], summaries[name] = labelled_features(fs, streams, task, name, prints[name])

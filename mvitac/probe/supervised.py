@@ -16,16 +16,17 @@ from typing import Sequence
 
 import numpy as np
 import torch
-import webdataset as wds
 from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from ..errors import ShardError
 from ..model.augment import GRAYSCALE_P, test_transform, train_transform
 from ..runtime.seeding import derive_seed, seeded
-from ..shards import schema
-from ..shards.intact import TarSamples
+from ..shards import ShardSet, schema
+from ..shards.pipeline import SampleStream
 from ..shards.reader import tactile_image
+from ..shards.tarread import read_shard
 from ..shards.tasks import Task, task_labels
 from ..worker_errors import reraise_one_line
 from . import evaluate
@@ -53,11 +54,11 @@ class SupervisedNet(nn.Module):
         return self.head(features)
 
 
-def scan_labels(urls: Sequence[str], task: Task, where: str) -> tuple[dict[str, int], dict, dict]:
+def scan_labels(shards: ShardSet, task: Task, where: str) -> tuple[dict[str, int], dict, dict]:
     """({key: label} of the usable samples, {key: episode}, {reason: count} excluded), from the
-    json of every sample (images are not decoded)."""
+    json of every sample (images are skipped unread)."""
     metas, excluded = [], {}
-    for raw in wds.DataPipeline(wds.SimpleShardList(list(urls)), TarSamples.of(urls)):
+    for raw in (r for shard in shards.shards for r in read_shard(shard, fields=(schema.META,))):
         meta = meta_of(raw)
         check_phase(meta, task, raw.get("__url__"))
         if task.phase is not None and meta.get("phase") != task.phase:
@@ -99,23 +100,18 @@ def _collate(items):
     return torch.stack(tactile), torch.stack(vision), torch.tensor(labels)
 
 
-def _loader(urls, labels, transform, fields, batch_size, workers, shuffle_seed=None):
-    stages = [wds.SimpleShardList(list(urls))]
-    if shuffle_seed is not None:
-        stages.append(wds.shuffle(len(urls), initial=len(urls), seed=shuffle_seed))
-    stages += [wds.split_by_worker, TarSamples.of(urls)]
-    if shuffle_seed is not None:
-        stages.append(wds.shuffle(1000, initial=100, seed=shuffle_seed))
-    stages += [wds.map(_Prepare(labels, transform, fields)),
-               wds.batched(batch_size, collation_fn=_collate, partial=True)]
-    return DataLoader(wds.DataPipeline(*stages), batch_size=None, num_workers=workers)
+def _loader(shards, labels, transform, fields, batch_size, workers, shuffle_seed=None):
+    samples = SampleStream(shards, prepare=_Prepare(labels, transform, fields),
+                           shuffle=0 if shuffle_seed is None else 1000, seed=shuffle_seed or 0,
+                           batch_size=batch_size, collate=_collate)
+    return DataLoader(samples, batch_size=None, num_workers=workers)
 
 
 def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:
     model.eval()
     predicted, labels = [], []
     with torch.no_grad():
-        for tactile, vision, y in reraise_one_line(loader, ProbeError):
+        for tactile, vision, y in reraise_one_line(loader, (ProbeError, ShardError)):
             logits = model(tactile.to(device), vision.to(device) if model.vision is not None else None)
             predicted.append(logits.argmax(1).cpu().numpy())
             labels.append(y.numpy())
@@ -123,7 +119,8 @@ def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:
 
 
 def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val_labels,
-                     test_labels, train_urls, test_urls, seed: int, device) -> tuple[dict, nn.Module]:
+                     test_labels, train_shards: ShardSet, test_shards: ShardSet, seed: int,
+                     device) -> tuple[dict, nn.Module]:
     """One seed: train from a copy of ``initial``; returns (per-seed results, trained model)."""
     with_vision = "vision" in config.modality
     fields = task.fields(config.modality)
@@ -140,9 +137,9 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
         def train_epoch(epoch: int) -> float:
             model.train()
             total, count = 0.0, 0
-            loader = _loader(train_urls, train_labels, augmented, fields, config.batch_size,
+            loader = _loader(train_shards, train_labels, augmented, fields, config.batch_size,
                              config.workers, shuffle_seed=derive_seed("supervised", seed, epoch))
-            for tactile, vision, y in reraise_one_line(loader, ProbeError):
+            for tactile, vision, y in reraise_one_line(loader, (ProbeError, ShardError)):
                 logits = model(tactile.to(device), vision.to(device) if with_vision else None)
                 loss = loss_fn(logits, y.to(device))
                 optimizer.zero_grad(set_to_none=True)
@@ -152,7 +149,7 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
             return total / max(count, 1)
 
         def validate() -> float:
-            pred, y = _evaluate(model, _loader(train_urls, val_labels, evaluation, fields,
+            pred, y = _evaluate(model, _loader(train_shards, val_labels, evaluation, fields,
                                                config.batch_size, config.workers), device)
             return evaluate.top1(pred, y)
 
@@ -160,21 +157,21 @@ def train_supervised(config: ProbeConfig, task: Task, initial, train_labels, val
                       disable=not config.progress, leave=False)
         selected, history = fit_epochs(model, epochs, train_epoch,
                                        validate if val_labels else None)
-        predicted, y_test = _evaluate(model, _loader(test_urls, test_labels, evaluation, fields,
+        predicted, y_test = _evaluate(model, _loader(test_shards, test_labels, evaluation, fields,
                                                      config.batch_size, config.workers), device)
     return evaluate.seed_result(seed, predicted, y_test, task.num_classes, selected,
                                 history), model
 
 
-def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, device,
-                     fingerprints: dict[str, list]) -> dict:
+def probe_supervised(config: ProbeConfig, task: Task, train_shards: ShardSet,
+                     test_shards: ShardSet, device, fingerprints: dict[str, list]) -> dict:
     """The supervised baseline's results (same fields as the linear probe's)."""
     initial = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                config.encoder_seed)
 
     image_size, config = resolve_image_size(config, initial.source)
-    train_labels, train_episodes, train_excluded = scan_labels(train_urls, task, " in --train")
-    test_labels, test_episodes, test_excluded = scan_labels(test_urls, task, " in --test")
+    train_labels, train_episodes, train_excluded = scan_labels(train_shards, task, " in --train")
+    test_labels, test_episodes, test_excluded = scan_labels(test_shards, task, " in --test")
     refuse_shared_samples(train_labels, test_labels)
     for name, labels in (("train", train_labels), ("test", test_labels)):
         if not labels:
@@ -188,16 +185,17 @@ def probe_supervised(config: ProbeConfig, task: Task, train_urls, test_urls, dev
         train_labels = {k: v for k, v in train_labels.items() if k not in val_labels}
         summaries["validation"] = {"fraction": config.val_fraction, "count": len(val_labels),
                                    "episode_ids": sorted({train_episodes[k] for k in val_labels})}
-    for name, urls, labels, episodes, excluded in (
-            ("train", train_urls, train_labels, train_episodes, train_excluded),
-            ("test", test_urls, test_labels, test_episodes, test_excluded)):
+    for name, labels, episodes, excluded in (
+            ("train", train_labels, train_episodes, train_excluded),
+            ("test", test_labels, test_episodes, test_excluded)):
         summaries[name] = {"shards": fingerprints[name], "count": len(labels),
                            "excluded": excluded,
                            "class_counts": evaluate.class_counts(np.array(list(labels.values())),
                                                                  task.num_classes),
                            "episodes": len({episodes[k] for k in labels})}
     per_seed = [train_supervised(config, task, initial, train_labels, val_labels, test_labels,
-                                 train_urls, test_urls, seed, device)[0] for seed in config.seeds]
+                                 train_shards, test_shards, seed, device)[0]
+                for seed in config.seeds]
     return {
         "encoders": {"spec": config.encoders, "role": "initialisation, trained end to end",
                      **initial.source},

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from . import schema
 from .card_text import SOURCES, body_lines
+from .manifest_model import Manifest
 from .tario import write_bytes_atomic
 
 SIDES = ("train", "test")
@@ -28,23 +29,22 @@ class Config:
     default: bool = False
 
 
-def hf_configs(manifest: dict) -> list[Config]:
+def hf_configs(manifest: Manifest) -> list[Config]:
     """One config per (split set, group): a split ``material_train`` or ``train_during`` is the
     ``train`` side of group ``material`` or ``during``; plain ``train``/``test`` form the split
     set's own config. A split with neither side in its name is a config of its own."""
     groups: dict[tuple[str, str], dict] = {}
-    for set_name, entry in sorted(manifest["split_sets"].items()):
-        for split in sorted(entry["splits"]):
-            tokens = split.split("_")
-            side = next((t for t in SIDES if t in tokens), None)
-            if side is None:
-                groups[(set_name, split)] = {split: split}
-                continue
-            group = "_".join(t for t in tokens if t != side)
-            groups.setdefault((set_name, group), {})[side] = split
+    for set_name, split, _ in manifest.splits():
+        tokens = split.split("_")
+        side = next((t for t in SIDES if t in tokens), None)
+        if side is None:
+            groups[(set_name, split)] = {split: split}
+            continue
+        group = "_".join(t for t in tokens if t != side)
+        groups.setdefault((set_name, group), {})[side] = split
     configs = [Config(f"{s}_{g}" if g else s, s, dict(sorted(sides.items(), key=_side_order)))
                for (s, g), sides in groups.items()]
-    default = _default(manifest["dataset"], [c.name for c in configs])
+    default = _default(manifest.dataset, [c.name for c in configs])
     return [Config(c.name, c.split_set, c.splits, c.name == default) for c in configs]
 
 
@@ -76,12 +76,12 @@ def _feature_lines(name: str, kind, indent: str) -> list[str]:
     return [f"{indent}- name: {_q(name)}", f"{indent}  dtype: {kind}"]
 
 
-def features(manifest: dict) -> dict:
+def features(manifest: Manifest) -> dict:
     """Column name -> type of the rows ``datasets`` reads from these shards."""
     cols: dict = {"__key__": "string", "__url__": "string"}
-    for field in manifest["fields"]:
+    for field in manifest.fields:
         if field == schema.META:
-            cols[field] = schema.JSON_TYPES.get(manifest["dataset"])
+            cols[field] = schema.JSON_TYPES.get(manifest.dataset)
         elif field.rsplit(".", 1)[-1] in ("jpg", "jpeg", "png"):
             cols[field] = "image"
     return {k: v for k, v in cols.items() if v is not None}
@@ -95,10 +95,10 @@ def _size_category(n: int) -> str:
     return "1M<n<10M"
 
 
-def front_matter(manifest: dict) -> list[str]:
-    source = SOURCES.get(manifest["dataset"], SOURCES["unknown"])
-    splits = manifest["split_sets"]
-    total = max((sum(i["count"] for i in e["splits"].values()) for e in splits.values()), default=0)
+def front_matter(manifest: Manifest) -> list[str]:
+    source = SOURCES.get(manifest.dataset, SOURCES["unknown"])
+    splits = manifest.split_sets
+    total = max((sum(i.count for i in e.splits.values()) for e in splits.values()), default=0)
     lines = ["---", f"license: {source['license']}", f"pretty_name: {_q(source['pretty_name'])}",
              "task_categories:"] + [f"- {t}" for t in source["task_categories"]]
     lines += ["tags:"] + [f"- {t}" for t in source["tags"]]
@@ -109,8 +109,8 @@ def front_matter(manifest: dict) -> list[str]:
         lines.append("  data_files:")
         for hf_split, split in c.splits.items():
             lines += [f"  - split: {hf_split}", "    path:"]
-            lines += ["    - " + _q(f"{c.split_set}/{shard['name']}")
-                      for shard in splits[c.split_set]["splits"][split]["shards"]]
+            lines += ["    - " + _q(f"{c.split_set}/{shard.name}")
+                      for shard in splits[c.split_set].splits[split].shards]
     lines.append("dataset_info:")
     for c in configs:
         lines += [f"- config_name: {_q(c.name)}", "  features:"]
@@ -118,17 +118,17 @@ def front_matter(manifest: dict) -> list[str]:
             lines += _feature_lines(name, kind, "  ")
         lines.append("  splits:")
         for hf_split, split in c.splits.items():  # datasets checks num_examples when loading
-            info = splits[c.split_set]["splits"][split]
-            lines += [f"  - name: {hf_split}", f"    num_examples: {info['count']}",
-                      f"    num_bytes: {sum(s.get('bytes', 0) for s in info['shards'])}"]
+            info = splits[c.split_set].splits[split]
+            lines += [f"  - name: {hf_split}", f"    num_examples: {info.count}",
+                      f"    num_bytes: {sum(s.bytes for s in info.shards)}"]
     return lines + ["---"]
 
 
-def build_card(manifest: dict) -> str:
+def build_card(manifest: Manifest) -> str:
     return "\n".join(front_matter(manifest) + body_lines(manifest, hf_configs(manifest))) + "\n"
 
 
-def write_card(dataset_dir: Path, manifest: dict) -> Path:
+def write_card(dataset_dir: Path, manifest: Manifest) -> Path:
     """Write ``README.md`` beside the manifest (before it: the manifest is the commit record)."""
     path = Path(dataset_dir) / schema.CARD
     write_bytes_atomic(path, build_card(manifest).encode())

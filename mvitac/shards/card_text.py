@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from . import schema
+from .manifest_model import Manifest
 
 MVITAC_BIBTEX = """@inproceedings{dave2024mvitac,
   title     = {Multimodal Visual-Tactile Representation Learning through Self-Supervised Contrastive Pre-Training},
@@ -70,18 +71,18 @@ SOURCES = {
 }
 
 
-def _split_table(manifest: dict, configs) -> list[str]:
+def _split_table(manifest: Manifest, configs) -> list[str]:
     lines = ["| config | split | shards on disk | samples | episodes | shards |",
              "|---|---|---|---:|---:|---:|"]
     for c in configs:
         for hf_split, split in c.splits.items():
-            info = manifest["split_sets"][c.split_set]["splits"][split]
+            info = manifest.split_sets[c.split_set].splits[split]
             lines.append(f"| `{c.name}`{' (default)' if c.default else ''} | {hf_split} | "
-                         f"`{c.split_set}/{split}-*.tar` | {info['count']:,} | "
-                         f"{info['episodes']:,} | {len(info['shards'])} |")
+                         f"`{c.split_set}/{split}-*.tar` | {info.count:,} | "
+                         f"{info.episodes:,} | {len(info.shards)} |")
     lines.append("")
     for c in configs:
-        disjoint = manifest["split_sets"][c.split_set].get("disjoint", [])
+        disjoint = manifest.split_sets[c.split_set].disjoint
         pair = sorted(c.splits.values())
         if len(pair) == 2:
             leak_free = any(sorted(p) == pair for p in disjoint)
@@ -92,7 +93,7 @@ def _split_table(manifest: dict, configs) -> list[str]:
     return lines
 
 
-def _load_lines(manifest: dict, configs) -> list[str]:
+def _load_lines(manifest: Manifest, configs) -> list[str]:
     first = next((c for c in configs if c.default), configs[0] if configs else None)
     if first is None:
         return []
@@ -116,11 +117,11 @@ def _load_lines(manifest: dict, configs) -> list[str]:
     ]
 
 
-def body_lines(manifest: dict, configs) -> list[str]:
-    source = SOURCES.get(manifest["dataset"], SOURCES["unknown"])
+def body_lines(manifest: Manifest, configs) -> list[str]:
+    source = SOURCES.get(manifest.dataset, SOURCES["unknown"])
     lines = ["", f"# {source['pretty_name']}", "",
-             f"Written by `mvitac-convert {manifest['dataset']}` (mvitac {manifest['tool_version']}, "
-             f"shard format {manifest['format_version']}). `manifest.json` beside this card lists "
+             f"Written by `mvitac-convert {manifest.dataset}` (mvitac {manifest.tool_version}, "
+             f"shard format {manifest.format_version}). `manifest.json` beside this card lists "
              "every shard with its sample count and sha256, the options, the sources read and "
              "every input skipped; each split has a wids index `<split-set>/<split>.wids.json`.",
              "", "## Licence", ""]
@@ -131,15 +132,15 @@ def body_lines(manifest: dict, configs) -> list[str]:
     lines += _split_table(manifest, configs) + [""]
     lines += _load_lines(manifest, configs) + ["", "## Fields", "",
                                                "Per sample: " + ", ".join(
-                                                   f"`{f}`" for f in manifest["fields"]), ""]
-    types = schema.JSON_TYPES.get(manifest["dataset"], {})
-    for name, vocab in sorted(manifest["labels"].items()):
+                                                   f"`{f}`" for f in manifest.fields), ""]
+    types = schema.JSON_TYPES.get(manifest.dataset, {})
+    for name, vocab in sorted(manifest.labels.items()):
         if types.get(name) == "string":  # stored as its name, e.g. "during"
             lines.append(f"- `{name}` (text): " + ", ".join(vocab))
         else:
             lines.append(f"- `{name}`: " + ", ".join(f"{i} = {v}" for i, v in enumerate(vocab)))
     lines += ["", "A label unknown for a sample is `null`.", ""]
-    skipped = manifest.get("skipped", {}).get("counts", {})
+    skipped = manifest.skipped
     lines += [f"Skipped inputs: {sum(skipped.values()):,}"]
     lines += [f"- {reason}: {n:,}" for reason, n in sorted(skipped.items())]
     lines += ["", "## Citation", "",

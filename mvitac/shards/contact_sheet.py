@@ -11,9 +11,11 @@ import cv2
 import numpy as np
 
 from . import schema
+from .manifest_model import Manifest
 from .reader import decode_sample
-from .resolve import shard_paths
-from .tario import iter_tar_samples
+from .resolve import resolve_split
+from .shard_set import Split
+from .tarread import read_shard
 
 TILE_HEIGHT = 128
 TEXT_BAND = 22
@@ -75,27 +77,24 @@ def _column_header(sample: dict, width: int) -> np.ndarray:
     return band
 
 
-def pick_samples(paths: list[Path], n: int) -> list[dict]:
+def pick_samples(split: Split, n: int) -> list[dict]:
     """The first sample of each shard in turn, then the second, ...: a spread over shards."""
-    iterators = [iter_tar_samples(p) for p in paths]
     picked = []
-    for group in itertools.zip_longest(*iterators):
-        for raw in group:
-            if raw is not None and len(picked) < n:
-                picked.append(decode_sample({"__key__": raw.key, **raw.fields}))
+    for group in itertools.zip_longest(*(read_shard(s) for s in split.shards)):
+        picked += [decode_sample(raw) for raw in group if raw is not None][:n - len(picked)]
         if len(picked) >= n:
             break
     return picked
 
 
-def contact_sheet(dataset_dir: Path, manifest: dict, split_set: str, split: str, n: int,
+def contact_sheet(dataset_dir: Path, manifest: Manifest, split_set: str, split: str, n: int,
                   out: Path) -> Path:
     """Write ``n`` samples of ``split_set/split`` as a PNG grid to ``out`` (a PNG whatever
     the name's extension)."""
-    samples = pick_samples(shard_paths(dataset_dir, manifest, split_set, split), n)
+    samples = pick_samples(resolve_split(dataset_dir, split_set, split, manifest), n)
     if not samples:
         raise ValueError(f"{split_set}/{split} has no samples")
-    tiles = [_tile(s, manifest.get("labels", {})) for s in samples]
+    tiles = [_tile(s, manifest.labels) for s in samples]
     width = max(t.shape[1] for t in tiles)
     tiles = [np.pad(t, ((0, 0), (0, width - t.shape[1]), (0, 0)), constant_values=255)
              for t in tiles]
@@ -109,8 +108,7 @@ def contact_sheet(dataset_dir: Path, manifest: dict, split_set: str, split: str,
             [np.pad(t, ((PAD, PAD), (PAD, PAD), (0, 0)), constant_values=200) for t in group],
             axis=1))
     title = np.full((TITLE_BAND, header.shape[1], 3), 255, np.uint8)
-    dataset = manifest.get("dataset") or Path(dataset_dir).name
-    _text(title, f"{dataset}: split set {split_set}, split {split} ({len(samples)} samples)", 0,
+    _text(title, f"{manifest.dataset}: split set {split_set}, split {split} ({len(samples)} samples)", 0,
           header.shape[1], scale=0.6, thickness=1)
     sheet = np.concatenate([title] + rows, axis=0)
     out = Path(out)

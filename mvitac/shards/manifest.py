@@ -1,6 +1,7 @@
 """``manifest.json``: what a dataset folder holds and how it was made (the card is in ``card``).
 
-Shape (documented in docs/shards.md)::
+Writers build its json (``new_manifest``, ``add_split``); readers get the typed, checked
+``Manifest`` (``manifest_model``) from ``read_manifest``. Shape (documented in docs/shards.md)::
 
     {"format_version": 1, "tool": "mvitac", "tool_version": "0.1.0", "dataset": "tag",
      "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
@@ -9,7 +10,7 @@ Shape (documented in docs/shards.md)::
                                  "splits": {"material_train": {
                                      "count": 123, "episodes": 80, "episode_ids": [...],
                                      "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
-     "skipped": {"reason": count}, "skipped_examples": {"reason": ["...", ...]}, "notes": [...]}
+     "skipped": {"counts": {"reason": count}, "examples": {"reason": ["...", ...]}}, "notes": [...]}
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from collections import Counter
 from pathlib import Path
 
 from .. import __version__
+from ..errors import ManifestError
 from . import schema
 from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
-from .manifest_shape import shape_problem
+from .manifest_model import Manifest
 from .tario import write_bytes_atomic
 
 MAX_SKIP_EXAMPLES = 20
@@ -134,7 +136,9 @@ def conversion_unfinished(dataset_dir: Path) -> bool:
             or any(p.is_dir() for p in dataset_dir.glob(".staging*")))
 
 
-def read_manifest(dataset_dir: Path) -> dict:
+def read_manifest(dataset_dir: Path) -> Manifest:
+    """The dataset folder's manifest, checked; ``FileNotFoundError`` when it has none (saying so
+    when a conversion is in progress or was interrupted there)."""
     path = manifest_path(dataset_dir)
     if not path.is_file():
         if conversion_unfinished(dataset_dir):
@@ -144,17 +148,12 @@ def read_manifest(dataset_dir: Path) -> dict:
     return load_manifest_file(path)
 
 
-def load_manifest_file(path: Path) -> dict:
-    """A manifest file (``manifest.json`` or a job-array part's), checked: ValueError naming
-    the file for one that is not json, of another format version or of a wrong shape."""
+def load_manifest_file(path: Path) -> Manifest:
+    """A manifest file (``manifest.json``, a job-array part's, a retracted one), checked: a
+    ``ManifestError`` naming the file for one that is not json, of another format version or of
+    a wrong shape."""
     try:
-        manifest = json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text())
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
-        raise ValueError(f"{path}: not a manifest: {e}") from None
-    if isinstance(manifest, dict) and manifest.get("format_version") != schema.FORMAT_VERSION:
-        raise ValueError(f"{path}: format_version {manifest.get('format_version')!r}, this mvitac "
-                         f"reads {schema.FORMAT_VERSION}")
-    problem = shape_problem(manifest)
-    if problem:
-        raise ValueError(f"{path}: not a manifest mvitac can read: {problem}")
-    return manifest
+        raise ManifestError(f"{path}: not a manifest: {e}") from None
+    return Manifest.from_json(data, path)

@@ -1,201 +1,127 @@
-"""One split of a dataset folder, resolved from its manifest: shard paths, counts and sha256.
+"""The boundary: what a user names (a dataset folder and a split, or shard paths, globs, folders
+and URLs) resolved once into the ``Split`` or ``ShardSet`` that every reader receives.
 
-Everything that reads a split (the public ``mvitac.data`` API, the trainer, the probe, ``validate``
-and ``inspect``) goes through ``resolve_split``, so split names are checked in one place (with an
-error that lists the valid ones) and counts and hashes come from the manifest, which vouches for
-them, instead of being rescanned. Split-set names are accepted with ``-`` or ``_`` (``by-video``
-is ``by_video``).
+Split names are checked in one place (``Manifest.split``, with an error listing the valid ones;
+split-set names in either spelling, ``by-video`` is ``by_video``). A shard path is looked up in
+the manifest of its dataset folder (``D/<split-set>/<name>.tar`` → ``D/manifest.json``), as given
+made absolute and, failing that, where a symlink points; the manifest then vouches for its count,
+size and sha256, which readers take instead of rescanning.
 """
 
 from __future__ import annotations
 
+import glob
 import os
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Iterable, Iterator
 
 from . import schema
+from .manifest import conversion_unfinished, read_manifest
+from .manifest_model import Manifest, is_plain_name, normalise
+from .shard_set import Shard, ShardSet, Split
 from .urls import is_remote
 
-
-class UnknownSplitError(ValueError):
-    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
-
-
-class UnsafeNameError(ValueError):
-    """A manifest names a split set, split or shard that is no plain name inside the folder."""
+__all__ = ["Shard", "ShardSet", "Split", "resolve_split", "resolve_splits", "resolve_shards",
+           "expand_urls", "is_plain_name", "normalise"]
 
 
-def is_plain_name(name: object) -> bool:
-    """A name of a file or folder directly inside a folder: no folder part, not ``.``/``..``."""
-    return (isinstance(name, str) and bool(name) and name not in (".", "..")
-            and not any(c in name for c in "/\\\0"))
-
-
-def plain_name(name: object, what: str, dataset_dir: Path) -> str:
-    """``name`` if it names something inside the dataset folder (no folder part, not ``..``):
-    a manifest is data from whoever made the folder, and its names become paths."""
-    if not is_plain_name(name):
-        raise UnsafeNameError(f"{dataset_dir}/manifest.json names {what} {name!r}, which is not a "
-                              "plain name inside the dataset folder: refusing to use it")
-    return name
-
-
-@dataclass(frozen=True)
-class Shard:
-    path: Path
-    count: int
-    bytes: int
-    sha256: str
-
-
-@dataclass(frozen=True)
-class Split:
-    """One split as its manifest describes it. ``shards`` are in manifest order."""
-
-    dataset_dir: Path
-    dataset: str  # "tag" or "calandra"
-    split_set: str  # the on-disk name, e.g. "by_video"
-    split: str
-    shards: tuple[Shard, ...]
-    episodes: int
-
-    @property
-    def count(self) -> int:
-        return sum(s.count for s in self.shards)
-
-    @property
-    def paths(self) -> list[Path]:
-        return [s.path for s in self.shards]
-
-    @property
-    def urls(self) -> list[str]:
-        return [str(s.path) for s in self.shards]
-
-    @property
-    def wids_index(self) -> Path:
-        return schema.wids_index_path(self.dataset_dir, self.split_set, self.split)
-
-    @property
-    def name(self) -> str:
-        return f"{self.split_set}/{self.split}"
-
-
-def normalise(name: str) -> str:
-    """The spelling-independent form of a split-set name (``by-video`` and ``by_video`` agree)."""
-    return name.replace("-", "_")
-
-
-def split_set_name(manifest: dict, name: str, where: object = "") -> str:
-    """The on-disk name of split set ``name`` (either spelling), or a clear error."""
-    sets = manifest["split_sets"]
-    if name in sets:
-        return name
-    matches = [s for s in sets if normalise(s) == normalise(name)]
-    if len(matches) == 1:
-        return matches[0]
-    place = f" in {where}" if where else ""
-    raise UnknownSplitError(f"no split set {name!r}{place}; it has: {', '.join(sorted(sets)) or 'none'}")
-
-
-def resolve_split(dataset_dir: Path, split_set: str, split: str, manifest: dict | None = None) -> Split:
+def resolve_split(dataset_dir: Path, split_set: str, split: str,
+                  manifest: Manifest | None = None) -> Split:
     """The split ``split_set/split`` of ``dataset_dir`` (its manifest is read unless given)."""
-    from .manifest import read_manifest
-
     dataset_dir = Path(dataset_dir)
     manifest = read_manifest(dataset_dir) if manifest is None else manifest
-    set_name = split_set_name(manifest, split_set, dataset_dir)
-    splits = manifest["split_sets"][set_name]["splits"]
-    if split not in splits:
-        raise UnknownSplitError(f"no split {split!r} in {dataset_dir}/{set_name}; it has: "
-                                f"{', '.join(sorted(splits))}")
-    info = splits[split]
-    plain_name(set_name, "the split set", dataset_dir)
-    plain_name(split, "the split", dataset_dir)
+    set_name = manifest.split_set_name(split_set, dataset_dir)
+    info = manifest.split(set_name, split, dataset_dir)
     directory = schema.shard_set_dir(dataset_dir, set_name)
-    shards = tuple(Shard(directory / plain_name(s["name"], "the shard", dataset_dir), s["count"],
-                         s.get("bytes", 0), s["sha256"]) for s in info["shards"])
-    return Split(dataset_dir, manifest["dataset"], set_name, split, shards, info.get("episodes", 0))
+    shards = tuple(Shard(str(directory / s.name), s.count, s.bytes, s.sha256, manifest.dataset,
+                         dataset_dir) for s in info.shards)
+    return Split(shards, dataset_dir, manifest.dataset, set_name, split, info.episodes,
+                 manifest.fields)
 
 
-def shard_paths(dataset_dir: Path, manifest: dict, split_set: str, split: str) -> list[Path]:
-    """Paths of one split's shards, in manifest order (``resolve_split`` gives counts and sha256
-    too; a wrong name is an ``UnknownSplitError`` listing the valid ones)."""
-    return resolve_split(dataset_dir, split_set, split, manifest).paths
-
-
-def resolve_splits(dataset_dir: Path, manifest: dict) -> Iterator[Split]:
+def resolve_splits(dataset_dir: Path, manifest: Manifest) -> Iterator[Split]:
     """Every split of the dataset, sorted by split set and split."""
-    for set_name, entry in sorted(manifest["split_sets"].items()):
-        for split in sorted(entry["splits"]):
-            yield resolve_split(dataset_dir, set_name, split, manifest)
+    for set_name, split, _ in manifest.splits():
+        yield resolve_split(dataset_dir, set_name, split, manifest)
 
 
-def shards_of_urls(urls: Sequence[str]) -> list[Shard | None]:
-    """For each local shard path, what its dataset's manifest says about it (count, sha256), or
-    None where no manifest lists it (a loose tar, a URL, a renamed file). The manifest of a shard
-    ``D/<split-set>/<name>.tar`` is ``D/manifest.json``."""
-    return [shard for _, shard, _ in _lookup(urls)]
+def resolve_shards(specs: str | os.PathLike | Iterable[str]) -> ShardSet:
+    """Shard paths, folders, globs, brace patterns or URLs → the ``ShardSet`` to read. A shard
+    its dataset's manifest lists carries the manifest's count, size and sha256; a local tar no
+    manifest lists, the count of its tar headers (read with every check); a URL, nothing. A
+    shard of a folder whose conversion is in progress or was interrupted is a FileNotFoundError:
+    its shards may be of two runs at once."""
+    from .tarread import scan_shard
+
+    manifests: dict[Path, Manifest | None] = {}
+    shards = []
+    for url in expand_urls(specs):
+        shard = None if is_remote(url) else _listed(url, manifests)
+        if shard is None and not is_remote(url) and os.path.isfile(url):
+            shard = Shard(url, len(scan_shard(Shard(url))))
+        shards.append(shard or Shard(url))
+    return ShardSet(tuple(shards))
 
 
-def dataset_of_urls(urls: Sequence[str]) -> dict[str, str]:
-    """``{dataset name: dataset folder}`` of the manifests that list any of ``urls``."""
-    out: dict[str, str] = {}
-    for manifest, shard, dataset_dir in _lookup(urls):
-        if shard is not None:
-            out.setdefault(manifest["dataset"], str(dataset_dir))
-    return out
-
-
-def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None, Path | None]]:
-    """(manifest, its entry for the url, the dataset folder) per url. Raises FileNotFoundError
-    for a shard of a dataset folder whose conversion is in progress or was interrupted: its
-    shards may be of two runs at once."""
-    manifests: dict[Path, dict | None] = {}
-    found = []
-    for url in urls:
-        if is_remote(url):
-            found.append((None, None, None))
-            continue
-        # as given made absolute ("train-*.tar" run in the split-set folder), else where a
-        # symlink points (a folder of links to shards)
-        for where in dict.fromkeys((Path(os.path.abspath(url)), Path(url).resolve())):
-            dataset_dir = where.parent.parent
-            manifest = _manifest_of(dataset_dir, manifests)
-            shard = _listed(manifest, where, Path(url))
-            if shard is not None:
-                break
-        found.append((manifest, shard, dataset_dir))
-    return found
-
-
-def _manifest_of(dataset_dir: Path, manifests: dict[Path, dict | None]) -> dict | None:
-    from .manifest import conversion_unfinished, read_manifest
-
-    if dataset_dir not in manifests:
-        try:
-            manifests[dataset_dir] = read_manifest(dataset_dir)
-        except (FileNotFoundError, ValueError, OSError):
-            if conversion_unfinished(dataset_dir):
-                raise
-            manifests[dataset_dir] = None
-    return manifests[dataset_dir]
-
-
-def _listed(manifest: dict | None, where: Path, path: Path) -> Shard | None:
-    """The manifest's entry for the shard at ``where`` (absolute), as a Shard at ``path``."""
-    if manifest is None:
-        return None
-    entry = manifest["split_sets"].get(where.parent.name)
-    for info in (entry or {}).get("splits", {}).values():
-        for s in info["shards"]:
-            if s["name"] == where.name:
-                return Shard(path, s["count"], s.get("bytes", 0), s["sha256"])
+def _listed(url: str, manifests: dict[Path, Manifest | None]) -> Shard | None:
+    for where in dict.fromkeys((Path(os.path.abspath(url)), Path(url).resolve())):
+        dataset_dir = where.parent.parent
+        if dataset_dir not in manifests:
+            try:
+                manifests[dataset_dir] = read_manifest(dataset_dir)
+            except (FileNotFoundError, ValueError, OSError):
+                if conversion_unfinished(dataset_dir):
+                    raise
+                manifests[dataset_dir] = None
+        manifest = manifests[dataset_dir]
+        entry = manifest.shard(where.parent.name, where.name) if manifest else None
+        if entry is not None:
+            return Shard(url, entry.count, entry.bytes, entry.sha256, manifest.dataset, dataset_dir)
     return None
 
 
-def manifest_count(urls: Sequence[str]) -> int | None:
-    """Samples in ``urls`` as their manifests record them; None unless a manifest lists every one
-    (then the caller counts some other way)."""
-    shards = shards_of_urls(urls)
-    return None if not shards or any(s is None for s in shards) else sum(s.count for s in shards)
+def expand_urls(specs: str | os.PathLike | Iterable[str]) -> list[str]:
+    """Shard paths, directories (all ``*.tar`` inside), globs, brace patterns or URLs → a list."""
+    from braceexpand import braceexpand
+
+    if isinstance(specs, (str, os.PathLike)):
+        specs = [specs]
+    urls: list[str] = []
+    for spec in specs:
+        for item in braceexpand(str(spec)):
+            if is_remote(item):
+                urls.append(item)
+            elif os.path.isdir(item):
+                found = sorted(str(p) for p in Path(item).glob("*.tar"))
+                hint = None if found else dataset_folder_hint(Path(item))
+                if hint:
+                    raise FileNotFoundError(hint)
+                urls.extend(found)
+            elif any(c in item for c in "*?["):
+                urls.extend(sorted(glob.glob(item)))
+            else:
+                urls.append(item)
+    if not urls:
+        raise FileNotFoundError(f"no shards match {list(specs)!r}")
+    return urls
+
+
+def dataset_folder_hint(folder: Path) -> str | None:
+    """The error for a dataset folder (or a folder of datasets) given where shards are expected:
+    what is inside and an example of what to pass; None for any other folder."""
+    if not (folder / schema.MANIFEST).is_file():
+        inside = sorted(p.name for p in folder.iterdir() if (p / schema.MANIFEST).is_file())
+        if not inside:
+            return None
+        return (f"{folder} holds dataset folders ({', '.join(n + '/' for n in inside)}), not shards; "
+                f"pass one split's shards, e.g. '{folder}/{inside[0]}/<split-set>/<split>-*.tar'")
+    try:
+        splits = [(s, split) for s, split, _ in read_manifest(folder).splits()]
+    except (OSError, ValueError):
+        splits = []
+    listed = "; ".join(f"{name}/ ({', '.join(sp for s, sp in splits if s == name)})"
+                       for name in dict.fromkeys(s for s, _ in splits))
+    example = next((f"{folder}/{s}/{split}-*.tar" for s, split in splits
+                    if "train" in split.split("_")), f"{folder}/<split-set>/<split>-*.tar")
+    return (f"{folder} is a dataset folder; its shards are in its split-set folders: "
+            f"{listed or 'none listed'}. Pass one split's shards, e.g. '{example}'")

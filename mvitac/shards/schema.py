@@ -22,6 +22,14 @@ IMAGE_FIELDS = (VISION, TACTILE, TACTILE_LEFT, TACTILE_RIGHT)
 # Extensions the reader decodes. Everything else (pickle, pth, pyd, ...) is refused: shard
 # contents are untrusted data.
 SAFE_EXTENSIONS = ("jpg", "jpeg", "png", "json", "cls", "npy", "txt")
+IMAGE_EXTENSIONS = ("jpg", "jpeg", "png")  # holding JPEG or PNG bytes (by content, not by name)
+
+# What every reader takes in, checked before anything is decoded: an image header may claim any
+# size (a 49 KB PNG can claim 20000×20000 pixels) and a member any length; the datasets' images
+# are at most a few megapixels and their json a few hundred bytes.
+MAX_IMAGE_PIXELS = 100_000_000
+MAX_MEMBER_BYTES = 64 << 20  # an image or npy member
+MAX_TEXT_BYTES = 1 << 20  # a json, txt or cls member (parsed whole)
 
 # --- json ----------------------------------------------------------------------------
 # ``episode`` names the unit that must not cross a train/test boundary: a TAG video id or a

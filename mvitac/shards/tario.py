@@ -187,31 +187,3 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
         while block := f.read(chunk):
             sha.update(block)
     return sha.hexdigest()
-
-
-def iter_tar_samples(path: Path) -> Iterator[Sample]:
-    """Group a tar's members into samples by key (the name up to the first dot), in tar order.
-    Raises ``ValueError`` for members that are not regular files, are paths, or repeat a key or
-    a field (a later copy must not silently replace the first)."""
-    with tarfile.open(path, mode="r:") as tar:
-        key, fields, seen = None, {}, set()
-        for member in tar:
-            if not member.isfile():
-                raise ValueError(f"member {member.name!r} is not a regular file")
-            if "/" in member.name or member.name.startswith(".."):
-                raise ValueError(f"member {member.name!r} is a path, not a plain name")
-            k, dot, field = member.name.partition(".")
-            if not dot:
-                raise ValueError(f"member {member.name!r} has no field suffix")
-            if k != key:
-                if key is not None:
-                    yield Sample(key, fields)
-                if k in seen:
-                    raise ValueError(f"key {k!r} occurs twice")
-                seen.add(k)
-                key, fields = k, {}
-            if field in fields:
-                raise ValueError(f"member {member.name!r} occurs twice")
-            fields[field] = tar.extractfile(member).read()
-        if key is not None:
-            yield Sample(key, fields)

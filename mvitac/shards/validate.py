@@ -8,11 +8,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from ..errors import ShardError
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .reader import decode_image, sample_meta
-from .resolve import Shard, resolve_split, resolve_splits
-from .tario import TMP_PREFIX, iter_tar_samples, sha256_file
+from .resolve import resolve_splits
+from .shard_set import Shard, Split
+from .tario import TMP_PREFIX, sha256_file
+from .tarread import read_shard
 from .wids_index import wids_index
 
 MAX_PER_SHARD = 10  # sample-level problems reported per shard before summarising
@@ -31,55 +34,56 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
     """Every problem found in ``dataset_dir`` (OUT/<dataset>); an empty list means valid."""
     dataset_dir = Path(dataset_dir)
     try:
-        manifest = read_manifest(dataset_dir)
-        list(resolve_splits(dataset_dir, manifest))  # every name it holds must lie inside
+        manifest = read_manifest(dataset_dir)  # checked: every name it holds lies inside
     except (FileNotFoundError, ValueError) as e:
         return [Problem(str(dataset_dir), str(e))]
     problems: list[Problem] = []
-    fields = set(manifest["fields"])
-    shards = [(set_name, split, info)
-              for set_name, entry in manifest["split_sets"].items()
-              for split, info in entry["splits"].items()]
-    total = sum(len(info["shards"]) for *_, info in shards)
-    bar = tqdm(total=total, desc="validating", unit="shards", disable=not progress)
-    for set_name, entry in manifest["split_sets"].items():
-        directory = schema.shard_set_dir(dataset_dir, set_name)
-        episodes: dict[str, set[str]] = {}
-        listed = set()
-        for split, info in entry["splits"].items():
-            seen_keys: set[str] = set()
-            episodes[split] = set()
-            count = 0
-            resolved = resolve_split(dataset_dir, set_name, split, manifest)
-            problems += _check_wids_index(resolved)
-            for shard in resolved.shards:
-                listed.add(shard.path.name)
-                count += _check_shard(shard, manifest["dataset"], fields, seen_keys,
-                                      episodes[split], problems, manifest["labels"])
-                bar.update(1)
-            if count != info["count"]:
-                problems.append(Problem(f"{set_name}/{split}", f"{count} samples read, manifest "
-                                                               f"says {info['count']}"))
-            if "episode_ids" in info and set(info["episode_ids"]) != episodes[split]:
-                problems.append(Problem(f"{set_name}/{split}", "episodes in the shards differ "
-                                                               "from the manifest's episode_ids"))
-        for a, b in entry.get("disjoint", []):
-            leaked = episodes.get(a, set()) & episodes.get(b, set())
+    splits = list(resolve_splits(dataset_dir, manifest))
+    bar = tqdm(total=sum(len(s.shards) for s in splits), desc="validating", unit="shards",
+               disable=not progress)
+    for set_name, entry in manifest.split_sets.items():
+        episodes = {}
+        for split in (s for s in splits if s.split_set == set_name):
+            episodes[split.split] = _check_split(split, manifest, problems, bar)
+        for a, b in entry.disjoint:
+            leaked = episodes[a] & episodes[b]
             if leaked:
                 shown = ", ".join(sorted(leaked)[:10])
                 problems.append(Problem(f"{set_name}/{a} vs {b}",
                                         f"{len(leaked)} episodes in both splits: {shown}"))
-        if directory.is_dir():
-            for path in sorted(directory.glob("*.tar")):
-                if path.name not in listed and not path.name.startswith(TMP_PREFIX):
-                    problems.append(Problem(str(path), "shard not listed in the manifest"))
+        listed = {shard.path.name for split in splits if split.split_set == set_name
+                  for shard in split.shards}
+        for path in sorted(schema.shard_set_dir(dataset_dir, set_name).glob("*.tar")):
+            if path.name not in listed and not path.name.startswith(TMP_PREFIX):
+                problems.append(Problem(str(path), "shard not listed in the manifest"))
     bar.close()
     for folder in sorted(p for p in dataset_dir.iterdir() if p.is_dir()):
-        if folder.name not in manifest["split_sets"] and not folder.name.startswith(".") \
+        if folder.name not in manifest.split_sets and not folder.name.startswith(".") \
                 and any(folder.glob("*.tar")):
             problems.append(Problem(str(folder), "shards of a split set the manifest does not "
                                                  "list (left by an earlier run?)"))
     return problems
+
+
+def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[str]:
+    """Check a split's wids index and shards; returns the episodes its samples name."""
+    info = manifest.split(split.split_set, split.split)
+    seen_keys: set[str] = set()
+    episodes: set[str] = set()
+    problems += _check_wids_index(split)
+    counts = []
+    for shard in split.shards:
+        counts.append(_check_shard(shard, manifest, seen_keys, episodes, problems))
+        bar.update(1)
+    if None in counts:  # a refused shard: what the split holds is unknown, and named already
+        return episodes
+    count = sum(counts)
+    if count != info.count:
+        problems.append(Problem(split.name, f"{count} samples read, manifest says {info.count}"))
+    if set(info.episode_ids) != episodes:
+        problems.append(Problem(split.name, "episodes in the shards differ from the manifest's "
+                                            "episode_ids"))
+    return episodes
 
 
 def _check_wids_index(split) -> list[Problem]:
@@ -96,10 +100,11 @@ def _check_wids_index(split) -> list[Problem]:
         if stale else []
 
 
-def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[str],
-                 episodes: set[str], problems: list[Problem], labels: dict) -> int:
-    """Check one shard against its manifest entry (re-hashing it: that is what validate is for);
-    returns how many samples it holds."""
+def _check_shard(shard: Shard, manifest, seen_keys: set[str], episodes: set[str],
+                 problems: list[Problem]) -> int | None:
+    """Check one shard against its manifest entry (re-hashing it: that is what validate is for),
+    reading it as every reader does (``tarread``); returns how many samples it holds, None when
+    every reader refuses it."""
     path = shard.path
     if not path.is_file():
         problems.append(Problem(str(path), "shard is missing"))
@@ -109,56 +114,52 @@ def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[st
                                            "corrupt)"))
     count, local = 0, []
     try:
-        for sample in iter_tar_samples(path):
+        for raw in read_shard(shard):
             count += 1
-            local += [Problem(f"{path}:{sample.key}", what)
-                      for what in _check_sample(sample, dataset, fields, seen_keys, episodes,
-                                                labels)]
-    except Exception as e:  # a truncated or corrupt tar: name the shard, keep going
-        local.append(Problem(str(path), f"unreadable tar after {count} samples: {e}"))
+            local += [Problem(f"{path}:{raw['__key__']}", what)
+                      for what in _check_sample(raw, manifest, seen_keys, episodes)]
+    except ShardError as e:  # what every reader refuses: name the shard, keep going
+        local.append(Problem(str(path), f"every reader refuses it: {e}"))
+        count = None
     problems += local[:MAX_PER_SHARD]
     if len(local) > MAX_PER_SHARD:
         problems.append(Problem(str(path), f"... and {len(local) - MAX_PER_SHARD} more problems"))
-    if count != shard.count:
-        problems.append(Problem(str(path), f"{count} samples, manifest says {shard.count}"))
     return count
 
 
-def _check_sample(sample, dataset: str, fields: set[str], seen_keys: set[str],
-                  episodes: set[str], labels: dict) -> list[str]:
+def _check_sample(raw: dict, manifest, seen_keys: set[str], episodes: set[str]) -> list[str]:
+    key, fields = raw["__key__"], {f: d for f, d in raw.items() if not f.startswith("__")}
     found = []
-    if sample.key in seen_keys:
+    if key in seen_keys:
         found.append("duplicate key")
-    seen_keys.add(sample.key)
+    seen_keys.add(key)
     try:
-        schema.check_key(sample.key)
+        schema.check_key(key)
     except ValueError as e:
         found.append(str(e))
-    if set(sample.fields) != fields:
-        found.append(f"fields {sorted(sample.fields)} differ from the manifest's {sorted(fields)}")
-    for name, data in sample.fields.items():
-        if name.rsplit(".", 1)[-1] not in schema.SAFE_EXTENSIONS:
-            found.append(f"unsafe field {name!r}")
-        elif name.endswith((".jpg", ".png")) or name in ("jpg", "png"):
+    if set(fields) != set(manifest.fields):
+        found.append(f"fields {sorted(fields)} differ from the manifest's {sorted(manifest.fields)}")
+    for name, data in fields.items():
+        if name.rsplit(".", 1)[-1].lower() in schema.IMAGE_EXTENSIONS:
             try:
                 decode_image(data)
             except ValueError:
                 found.append(f"{name} does not decode")
     try:
-        meta = sample_meta(sample.fields.get(schema.META, b""))
+        meta = sample_meta(fields.get(schema.META, b""))
     except (json.JSONDecodeError, UnicodeDecodeError):
         return found + ["json does not parse"]
     except ValueError as e:  # nested too deep to parse, or not an object
         return found + [f"json: {e}"]
-    if meta.get("key") != sample.key:
+    if meta.get("key") != key:
         found.append(f"json key {meta.get('key')!r} differs from the sample key")
-    if meta.get("dataset") != dataset:
-        found.append(f"json dataset {meta.get('dataset')!r} is not {dataset!r}")
+    if meta.get("dataset") != manifest.dataset:
+        found.append(f"json dataset {meta.get('dataset')!r} is not {manifest.dataset!r}")
     if not meta.get("episode"):
         found.append("json has no episode")
     else:
         episodes.add(str(meta["episode"]))
-    return found + _label_problems(meta, labels)
+    return found + _label_problems(meta, manifest.labels)
 
 
 def _label_problems(meta: dict, labels: dict) -> list[str]:

@@ -11,7 +11,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .resolve import Split, resolve_splits
+from .manifest_model import Manifest
+from .resolve import resolve_splits
+from .shard_set import Split
 from .tario import write_bytes_atomic
 
 KIND = "wids-shard-index-v1"
@@ -27,7 +29,7 @@ def wids_index(split: Split) -> dict:
     }
 
 
-def write_wids_indexes(dataset_dir: Path, manifest: dict) -> list[Path]:
+def write_wids_indexes(dataset_dir: Path, manifest: Manifest) -> list[Path]:
     """Write ``<split-set>/<split>.wids.json`` for every split of the manifest."""
     written = []
     for split in resolve_splits(dataset_dir, manifest):

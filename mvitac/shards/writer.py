@@ -19,11 +19,11 @@ import os
 import re
 import shutil
 import threading
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
 from . import schema
+from .manifest_model import ShardInfo
 from .tario import HEADER, Sample, TarWriter, padded, sha256_file, tar_size, write_bytes_atomic
 
 STAGING = ".staging"
@@ -40,19 +40,6 @@ def make_sample(key: str, images: dict[str, bytes], meta: dict) -> Sample:
     fields = dict(images)
     fields[schema.META] = encode_meta({**meta, "key": key})
     return Sample(key, fields)
-
-
-@dataclass(frozen=True)
-class ShardInfo:
-    name: str
-    count: int
-    bytes: int
-    sha256: str
-    plan: str  # digest of the planned contents: unchanged plan + unchanged sha256 = skip on rerun
-
-    def to_json(self) -> dict:
-        return {"name": self.name, "count": self.count, "bytes": self.bytes,
-                "sha256": self.sha256, "plan": self.plan}
 
 
 class FragmentStore:
@@ -191,7 +178,7 @@ def pack_split(
     max_count: int,
     max_bytes: int,
     part: int | None = None,
-    previous: dict[str, dict] | None = None,
+    previous: dict[str, ShardInfo] | None = None,
     progress=None,
 ) -> list[ShardInfo]:
     """Write the samples ``selection`` = [(unit, key), ...] as the shards of one split.
@@ -212,8 +199,8 @@ def pack_split(
         plan = _plan_digest(store, chunk)
         old = (previous or {}).get(name)
         path = directory / name
-        if old and old.get("plan") == plan and path.exists() and sha256_file(path) == old["sha256"]:
-            infos.append(ShardInfo(name, old["count"], old["bytes"], old["sha256"], plan))
+        if old and old.plan == plan and path.exists() and sha256_file(path) == old.sha256:
+            infos.append(old)
         else:
             with TarWriter(path) as tw:
                 for unit, key in chunk:

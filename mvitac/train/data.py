@@ -1,33 +1,35 @@
-"""The training input pipeline: resampled shards → two augmented views per modality → batches.
+"""The training input pipeline: the rank's share of the shards, epoch after epoch (every sample
+once per epoch: ``mvitac.shards.pipeline``) → two augmented views per modality → batches.
 
 Reproducible by construction, so that a resumed run sees the data an uninterrupted one would:
-``BatchStream`` rebuilds the stream at every checkpoint boundary, the stream for the steps starting
-at ``step`` from ``segment_seed(seed, step)`` (shard draws, shuffle buffer), and every augmentation
-draws from its own seeded RNG, never from torch's global one (in the workers: ``TwoViews``; on the
+the order of each epoch comes from (seed, epoch, rank, worker), and ``BatchStream`` rebuilds the
+stream at every checkpoint boundary, starting at that step's batch (each worker skips the samples
+it handed on before, undecoded); every augmentation draws from its own RNG seeded from
+``segment_seed(seed, step)``, never from torch's global one (in the workers: ``TwoViews``; on the
 device: the segment's generator for ``BatchViews``), so the model never changes what is drawn.
-(The number of workers does: each worker draws its own shards, so a resume reproduces the stream
-exactly with the same ``workers``.)
+(The number of workers changes who reads what, so a resume reproduces the stream exactly with
+the same ``workers``.) Every rank takes the same number of steps from an endless stream, so a
+rank with a few samples more per epoch never leaves the others waiting.
 """
 
 from __future__ import annotations
 
 import os
-import tarfile
 from typing import Iterator, Sequence
 
 import torch
-import webdataset as wds
 from torch.utils.data import DataLoader, default_collate, get_worker_info
 
+from ..errors import DataError
 from ..model.augment import BatchViews, random_view_transform, resize_transform
 from ..runtime.seeding import derive_seed
-from ..shards import reader, schema, shard_pipeline, tactile_image
+from ..shards import ShardSet, resolve_shards, schema, tactile_image
+from ..shards.pipeline import Decoded, SampleStream
+from ..shards.tarread import read_shard
 from ..worker_errors import one_line_message
 from .config import DataConfig, grayscale_probability, views_in_workers
 
-
-class DataError(ValueError):
-    """A sample or shard the trainer cannot use (named in the message)."""
+__all__ = ["DataError", "BatchStream", "train_loader", "detect_tactile_channels", "check_ranks"]
 
 
 def segment_seed(seed: int, step: int) -> int:
@@ -56,30 +58,28 @@ def check_not_test_shards(urls: Sequence[str]) -> None:
                         "--allow-test-shards")
 
 
-def detect_tactile_channels(urls: Sequence[str]) -> int:
+def detect_tactile_channels(shards: ShardSet) -> int:
     """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked), from the first sample."""
-    first = wds.DataPipeline(wds.SimpleShardList(list(urls[:1])), wds.tarfile_to_samples())
+    first = shards.shards[0]
     try:
-        sample = next(iter(first))
-    except StopIteration:
-        raise DataError(f"shard {urls[0]} holds no samples") from None
-    except (OSError, tarfile.TarError, ValueError) as exc:
-        # webdataset's errors carry (message, stream, url) as args: keep the message; an OSError's
-        # first arg is its errno, so use its text
-        reason = (exc.strerror if isinstance(exc, OSError) and exc.strerror else
-                  exc.args[0] if exc.args and isinstance(exc.args[0], str) else str(exc))
-        raise DataError(f"cannot read shard {urls[0]}: {reason}") from None
+        sample = next(iter(read_shard(first)), None)
+    except OSError as exc:
+        raise DataError(f"cannot read shard {first.url}: {exc.strerror or exc}") from None
+    if sample is None:
+        raise DataError(f"shard {first.url} holds no samples")
     if schema.VISION not in sample:
-        raise DataError(f"sample {sample.get('__key__')!r} in {urls[0]} has no {schema.VISION}")
+        raise DataError(f"sample {sample.get('__key__')!r} in {first.url} has no {schema.VISION}")
     return tactile_channels_of(sample)
 
 
-def count_samples(urls: Sequence[str]) -> int | None:
-    """Samples in the shards (manifest or tar headers); None for remote URLs."""
-    try:
-        return reader.count_samples(urls)
-    except ValueError as exc:
-        raise DataError(str(exc)) from None
+def check_ranks(shards: ShardSet, world_size: int) -> None:
+    """Every rank needs a sample: a rank without any would never take its steps (and the others
+    would wait for it at the first all-gather)."""
+    stream = SampleStream(shards, world=world_size)
+    counts = [stream.count(stream.pieces(rank=r)) for r in range(world_size)]
+    if 0 in counts:
+        raise DataError(f"{shards.count} samples cannot feed {world_size} ranks (rank "
+                        f"{counts.index(0)} would get none): give more shards or fewer ranks")
 
 
 def vision_and_tactile(sample: dict, tactile_channels: int):
@@ -150,22 +150,23 @@ def collate_views(samples: list[tuple]) -> tuple[torch.Tensor, ...]:
     return tuple(default_collate(samples))
 
 
-def train_loader(urls: Sequence[str], *, image_size: int, batch_size: int, shuffle_buffer: int,
-                 workers: int, grayscale_p: float, tactile_channels: int, seed: int,
-                 rank: int = 0, pin_memory: bool = False, views_in_workers: bool = True
-                 ) -> DataLoader:
+def train_loader(shards: ShardSet | Sequence[str], *, image_size: int, batch_size: int,
+                 shuffle_buffer: int, workers: int, grayscale_p: float, tactile_channels: int,
+                 seed: int, rank: int = 0, world_size: int = 1, start: int = 0,
+                 pin_memory: bool = False, views_in_workers: bool = True) -> DataLoader:
     """An endless loader of batches (vision_q, vision_k, tactile_q, tactile_k), each B×C×S×S
     float; or, without ``views_in_workers``, (vision, tactile) resized uint8 for ``BatchViews``.
-    Shards are drawn with replacement, per rank and worker, so every rank can take the same
-    number of steps."""
-    map_fn = (TwoViews(image_size, grayscale_p, tactile_channels, seed, rank) if views_in_workers
-              else Resized(image_size, tactile_channels))
-    pipeline = shard_pipeline(
-        list(urls), map_fn=map_fn,
-        fields=schema.IMAGE_FIELDS, resampled=True, shuffle_buffer=shuffle_buffer, seed=seed,
-        batch_size=batch_size, collate_fn=collate_views, rank=rank)
-    return DataLoader(pipeline, batch_size=None, num_workers=workers, pin_memory=pin_memory,
-                      persistent_workers=False)
+    It starts at the rank's ``start``-th batch; its views are drawn from
+    ``segment_seed(seed, start)``."""
+    views_seed = segment_seed(seed, start)
+    map_fn = (TwoViews(image_size, grayscale_p, tactile_channels, views_seed, rank)
+              if views_in_workers else Resized(image_size, tactile_channels))
+    stream = SampleStream(shards if isinstance(shards, ShardSet) else resolve_shards(shards),
+                          prepare=Decoded(schema.IMAGE_FIELDS, map_fn), rank=rank,
+                          world=world_size, shuffle=shuffle_buffer, seed=seed, endless=True,
+                          batch_size=batch_size, collate=collate_views, start=start)
+    return DataLoader(stream, batch_size=None, num_workers=stream.workers_with_samples(workers),
+                      pin_memory=pin_memory, persistent_workers=False)
 
 
 def next_batch(batches):
@@ -174,7 +175,9 @@ def next_batch(batches):
         return next(batches)
     except DataError:
         raise
-    except (OSError, tarfile.TarError, ValueError) as exc:
+    except StopIteration:
+        raise DataError("the training shards ran out of samples") from None
+    except (OSError, ValueError) as exc:
         # from a DataLoader worker the message carries the worker's traceback: keep its last line
         raise DataError(f"reading the training shards failed: {one_line_message(exc)}") from None
 
@@ -187,9 +190,10 @@ class BatchStream:
     ``segment_seed(seed, step)``, so a run resumed from the checkpoint at that step sees exactly
     the batches the uninterrupted run saw."""
 
-    def __init__(self, urls: Sequence[str], config: DataConfig, *, seed: int, rank: int,
-                 device: torch.device, tactile_channels: int, segment_steps: int):
-        self.urls, self.config, self.seed, self.rank = list(urls), config, seed, rank
+    def __init__(self, shards: ShardSet, config: DataConfig, *, seed: int, rank: int,
+                 world_size: int, device: torch.device, tactile_channels: int, segment_steps: int):
+        self.shards, self.config, self.seed, self.rank = shards, config, seed, rank
+        self.world_size = world_size
         self.device, self.tactile_channels = device, tactile_channels
         self.segment_steps = segment_steps
         self.in_workers = views_in_workers(config, device.type)
@@ -205,15 +209,15 @@ class BatchStream:
             step = stop
 
     def _segment(self, start: int, stop: int):
-        seed = segment_seed(self.seed, start)
         c = self.config
         batches = iter(train_loader(
-            self.urls, image_size=c.image_size, batch_size=c.batch_size,
+            self.shards, image_size=c.image_size, batch_size=c.batch_size,
             shuffle_buffer=c.shuffle_buffer, workers=c.workers, grayscale_p=self.grayscale_p,
-            tactile_channels=self.tactile_channels, seed=seed, rank=self.rank,
-            pin_memory=self.device.type == "cuda", views_in_workers=self.in_workers))
+            tactile_channels=self.tactile_channels, seed=self.seed, rank=self.rank,
+            world_size=self.world_size, start=start, pin_memory=self.device.type == "cuda",
+            views_in_workers=self.in_workers))
         generator = None if self.in_workers else torch.Generator(self.device).manual_seed(
-            derive_seed("device-views", seed, self.rank))
+            derive_seed("device-views", segment_seed(self.seed, start), self.rank))
         for step in range(start, stop):
             batch = next_batch(batches)
             if self.batch_views is not None:

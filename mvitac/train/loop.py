@@ -34,17 +34,10 @@ from ..runtime.distributed import (
     resolve_sync_bn,
     shutdown,
 )
-from ..shards import expand_urls
-from ..shards.resolve import dataset_of_urls
+from ..shards import ShardSet, resolve_shards
 from . import checkpoint as ckpt
 from .config import ConfigError, TrainConfig
-from .data import (
-    BatchStream,
-    DataError,
-    check_not_test_shards,
-    count_samples,
-    detect_tactile_channels,
-)
+from .data import BatchStream, DataError, check_not_test_shards, check_ranks, detect_tactile_channels
 from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
 from .schedules import lr_at, momentum_at
 
@@ -167,7 +160,7 @@ class Run:
     config: TrainConfig
     dist: DistInfo
     run_dir: Path
-    urls: list[str]
+    shards: ShardSet
     tactile_channels: int
     dataset_samples: int | None
     steps: int  # the last step
@@ -226,15 +219,16 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
     if not resume and (run_dir / ckpt.CHECKPOINT).exists():
         raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
                           "or choose another --out")
-    urls = expand_urls(config.data.shards)
+    shards = resolve_shards(config.data.shards)
     if not config.data.allow_test_shards:
-        check_not_test_shards(urls)
-    datasets = dataset_of_urls(urls)  # by their manifests: a mix would surface only when drawn
+        check_not_test_shards(shards.urls)
+    datasets = shards.datasets  # by their manifests: a mix would surface only when drawn
     if len(datasets) > 1:
         raise DataError(f"the shards come from {' and '.join(sorted(datasets))} datasets "
-                        f"({', '.join(sorted(datasets.values()))}): one run trains on one")
-    tactile_channels = detect_tactile_channels(urls)
-    dataset_samples = count_samples(urls)
+                        f"({', '.join(sorted(map(str, datasets.values())))}): one run trains on one")
+    tactile_channels = detect_tactile_channels(shards)
+    check_ranks(shards, dist_info.world_size)
+    dataset_samples = shards.count
     steps = total_steps(config, dataset_samples, dist_info.world_size)
     _resolve_sync_bn(config, dist_info)
     # a resumed run takes every weight from its checkpoint: no need for the original init file
@@ -254,7 +248,7 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / CONFIG_JSON).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
         log = MetricsLog(run_dir / METRICS, resume_step=start if resume else None)
-    return Run(config, dist_info, run_dir, urls, tactile_channels, dataset_samples, steps, start,
+    return Run(config, dist_info, run_dir, shards, tactile_channels, dataset_samples, steps, start,
                model, engine, optimizer, log, last_saved=start if resume else None)
 
 
@@ -285,8 +279,9 @@ def _step(run: Run, batch, step: int) -> dict[str, float]:
 def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     run = setup(config, dist_info, resume)
     optim, run_config = config.optim, config.run
-    stream = BatchStream(run.urls, config.data, seed=run_config.seed, rank=dist_info.rank,
-                         device=dist_info.device, tactile_channels=run.tactile_channels,
+    stream = BatchStream(run.shards, config.data, seed=run_config.seed, rank=dist_info.rank,
+                         world_size=dist_info.world_size, device=dist_info.device,
+                         tactile_channels=run.tactile_channels,
                          segment_steps=run_config.checkpoint_every)
     global_batch = config.data.batch_size * dist_info.world_size
     window, final_loss = LossWindow(), None
@@ -324,8 +319,8 @@ def _finish(run: Run, final_loss: float | None) -> RunResult:
     metrics_path = run.run_dir / METRICS
     if run.dist.is_main:
         save_encoders(encoders_path, run.model.vision.backbone, run.model.tactile.backbone,
-                      _encoder_meta(config, run.tactile_channels, steps, run.urls))
-        plot_loss_curve(metrics_path, curve_path, dataset=dataset_of(run.urls) or "?",
+                      _encoder_meta(config, run.tactile_channels, steps, run.shards.urls))
+        plot_loss_curve(metrics_path, curve_path, dataset=dataset_of(run.shards.urls) or "?",
                         objective=config.objective.objective,
                         weights=term_weights(config.objective.objective,
                                              config.objective.lambda_inter))

@@ -1,0 +1,265 @@
+"""The one pipeline constructor: every stream of samples (``mvitac.data.load_split``,
+``read_split``, the trainer, the probe's features and its supervised baseline) is a
+``SampleStream`` over a resolved ``ShardSet``, read by ``tarread`` with every check on.
+
+Who reads what: the shards are split among DDP ranks first, then a rank's share among its
+DataLoader workers, by one rule at each level (``share``): with at least as many shards (or
+pieces) as readers, reader *r* takes every shard *i* with *i* mod readers = *r*; with fewer,
+the readers of one shard take its samples in turn (position mod the number of them), skipping
+the others' members unread. Every sample is read once per epoch by exactly one (rank, worker),
+for any number of both (one shard, 3 ranks × 2 workers included), and each reader's count
+follows from the manifest's, so ``len()`` is exact; a rank's count does not depend on its
+number of workers. Order: shard order shuffled and a sample buffer, seeded by (seed, epoch,
+rank, worker).
+
+Endless streams (the trainer) run epoch after epoch without a gap, batched in the workers; a
+stream can start at its ``start``-th batch: the DataLoader takes batches from its workers in
+turn, so each worker knows how many of its samples came before and skips them unread-undecoded.
+"""
+
+from __future__ import annotations
+
+import random
+from bisect import bisect_right
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Sequence
+
+import numpy as np
+from torch.utils.data import IterableDataset, default_collate, get_worker_info
+
+from ..runtime.distributed import rank_and_world
+from ..runtime.seeding import derive_seed
+from .reader import decode_sample
+from .resolve import resolve_shards, resolve_split
+from .shard_set import ShardSet
+from .tarread import check_images, check_size, open_shard, read_members, read_shard, scan_shard
+
+Piece = tuple[int, int, int]  # (shard index, stride, offset): positions offset, offset + stride, ...
+
+
+def share(pieces: Sequence[Piece], readers: int, reader: int) -> list[Piece]:
+    """What reader ``reader`` of ``readers`` reads of ``pieces``: whole pieces dealt in turn when
+    there are enough, else one piece shared by its readers sample by sample."""
+    if not pieces:
+        return []
+    if len(pieces) >= readers:
+        return list(pieces[reader::readers])
+    index = reader % len(pieces)
+    shard, stride, offset = pieces[index]
+    sharing = len(range(index, readers, len(pieces)))
+    return [(shard, stride * sharing, offset + stride * (reader // len(pieces)))]
+
+
+def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Iterator[dict]:
+    """Shards (``{"url", ...}``) with their ``stream``, one opened ahead: while shard k is read
+    the next one's request is under way (over HTTP its time to first byte passes meanwhile). An
+    opening error is raised in its shard's turn, naming the URL; the shard opened ahead is
+    closed when the consumer stops early."""
+    def opened(shard: dict):
+        try:
+            return dict(shard, stream=open_url(shard["url"])), None
+        except Exception as error:  # raised again in this shard's turn
+            return shard, error
+
+    pending = None
+    try:
+        for shard in shards:
+            current, pending = pending, opened(shard)
+            if current is not None:
+                yield _handed_on(*current)
+        if pending is not None:
+            current, pending = pending, None
+            yield _handed_on(*current)
+    finally:
+        if pending is not None and "stream" in pending[0]:
+            pending[0]["stream"].close()
+
+
+def _handed_on(shard: dict, error: Exception | None) -> dict:
+    if error is not None:
+        error.args = (*error.args, shard["url"])
+        raise error
+    return shard
+
+
+class Decoded:
+    """Raw sample → decoded ``fields`` (all by default) → ``map_fn``. (Classes, not lambdas, in
+    a stream: DataLoader workers started by spawn get it pickled.)"""
+
+    def __init__(self, fields: Sequence[str] | None = None, map_fn: Callable | None = None):
+        self.fields, self.map_fn = fields, map_fn
+
+    def __call__(self, raw: dict):
+        sample = decode_sample(raw, self.fields)
+        return sample if self.map_fn is None else self.map_fn(sample)
+
+
+class _Take:
+    """Positions of a piece (and, with ``kept``, only those kept)."""
+
+    def __init__(self, stride: int, offset: int, kept: set[int] | None):
+        self.stride, self.offset, self.kept = stride, offset, kept
+
+    def __call__(self, position: int) -> bool:
+        return (position >= self.offset and (position - self.offset) % self.stride == 0
+                and (self.kept is None or position in self.kept))
+
+
+class SampleStream(IterableDataset):
+    """A rank's share of a ``ShardSet``, dealt to its DataLoader workers, as ``prepare(raw)``
+    items (None: dropped), optionally shuffled, endless and batched.
+
+    ``kept``: per shard, the positions to read (e.g. the samples with a task's label); the
+    others are skipped unread. ``len()`` is this rank's number of items before batching."""
+
+    def __init__(self, shards: ShardSet, *, prepare: Callable[[dict], object] | None = None,
+                 rank: int = 0, world: int = 1, kept: Sequence[Sequence[int]] | None = None,
+                 shuffle: int = 0, seed: int = 0, endless: bool = False,
+                 batch_size: int | None = None, collate: Callable = default_collate, start: int = 0):
+        for shard in shards.shards:  # a cut or changed copy fails here, not halfway through
+            check_size(shard)
+        self.shards, self.prepare = shards, prepare or Decoded()
+        self.rank, self.world, self.kept = rank, world, kept
+        self.shuffle, self.seed, self.epoch, self.endless = shuffle, seed, 0, endless
+        self.batch_size, self.collate, self.start = batch_size, collate, start
+
+    def set_epoch(self, epoch: int) -> None:
+        """A new shuffle order per epoch (with ``shuffle``), as with a DistributedSampler."""
+        self.epoch = epoch
+
+    def pieces(self, worker: int = 0, workers: int = 1, rank: int | None = None) -> list[Piece]:
+        whole = [(i, 1, 0) for i in range(len(self.shards.shards))]
+        return share(share(whole, self.world, self.rank if rank is None else rank), workers, worker)
+
+    def count(self, pieces: Sequence[Piece]) -> int | None:
+        """Items the pieces hold (before ``prepare`` drops any); None when a shard's is unknown."""
+        total = 0
+        for shard, stride, offset in pieces:
+            if self.kept is not None:
+                total += sum(1 for p in self.kept[shard] if _Take(stride, offset, None)(p))
+            elif (n := self.shards.shards[shard].count) is None:
+                return None
+            else:
+                total += len(range(offset, n, stride))
+        return total
+
+    def __len__(self) -> int:
+        n = self.count(self.pieces())
+        if n is None:
+            raise TypeError(f"the length of {self.shards.name} is unknown (shards no manifest lists)")
+        return n
+
+    def workers_with_samples(self, workers: int) -> int:
+        """The most workers (at most ``workers``) that each get a sample on every rank: an endless
+        worker without any would never hand on a batch. ``workers`` when counts are unknown."""
+        for w in range(workers, 0, -1):
+            counts = [self.count(self.pieces(i, w, r)) for r in range(self.world) for i in range(w)]
+            if None in counts or min(counts) > 0:
+                return w
+        return 0
+
+    def __iter__(self):
+        info = get_worker_info()
+        worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        pieces = self.pieces(worker, workers)
+        raw = (self._endless(pieces, worker, workers) if self.endless
+               else self._epoch(pieces, self.epoch, worker))
+        items = (item for item in map(self.prepare, raw) if item is not None)
+        return items if self.batch_size is None else self._batches(items)
+
+    def _epoch(self, pieces: list[Piece], epoch: int, worker: int) -> Iterator[dict]:
+        rng = random.Random(derive_seed("split", self.seed, epoch, self.rank, worker))
+        if self.shuffle:
+            pieces = rng.sample(pieces, len(pieces))
+        raw = self._read(pieces)
+        if self.shuffle:
+            import webdataset as wds
+
+            raw = wds.shuffle(self.shuffle, min(self.shuffle, 100), rng=rng)(raw)
+        return raw
+
+    def _read(self, pieces: list[Piece]) -> Iterator[dict]:
+        shards = self.shards.shards
+        for opened in open_ahead({"url": shards[j].url, "piece": (j, s, o)} for j, s, o in pieces):
+            j, stride, offset = opened["piece"]
+            kept = None if self.kept is None else set(self.kept[j])
+            yield from read_shard(shards[j], take=_Take(stride, offset, kept), stream=opened["stream"])
+
+    def _endless(self, pieces: list[Piece], worker: int, workers: int) -> Iterator[dict]:
+        """Epoch after epoch, from this worker's first sample after ``start`` batches."""
+        skip = len(range(worker, self.start, workers)) * (self.batch_size or 1)
+        epoch, known = self.epoch, self.count(pieces)
+        if known:
+            epoch, skip = epoch + skip // known, skip % known
+        while True:
+            seen = 0
+            for raw in self._epoch(pieces, epoch, worker):
+                seen += 1
+                if skip:
+                    skip -= 1
+                    continue
+                yield raw
+            if not seen:
+                return  # nothing to read here: end instead of spinning
+            epoch, skip = epoch + 1 + skip // seen, skip % seen
+
+    def _batches(self, items: Iterator) -> Iterator:
+        batch = []
+        for item in items:
+            batch.append(item)
+            if len(batch) == self.batch_size:
+                yield self.collate(batch)
+                batch = []
+        if batch and not self.endless:
+            yield self.collate(batch)
+
+
+def shard_pipeline(shards: ShardSet | str | Iterable[str], *, fields: Sequence[str] | None = None,
+                   map_fn: Callable | None = None, shuffle_buffer: int = 0, seed: int = 0,
+                   endless: bool = False, batch_size: int | None = None,
+                   collate_fn: Callable = default_collate, split_by_node: bool = True,
+                   rank: int | None = None, world_size: int | None = None,
+                   start: int = 0) -> SampleStream:
+    """A ``SampleStream`` of decoded samples (``fields`` only; then ``map_fn``) over ``shards``
+    (a ShardSet, or paths, folders, globs, brace patterns and URLs, resolved here); split among
+    DDP ranks (given, else torch.distributed or RANK/WORLD_SIZE) unless ``split_by_node`` is
+    False, and among DataLoader workers."""
+    shard_set = shards if isinstance(shards, ShardSet) else resolve_shards(shards)
+    r, w = rank_and_world(rank, world_size) if split_by_node else (0, 1)
+    return SampleStream(shard_set, prepare=Decoded(fields, map_fn), rank=r, world=w,
+                        shuffle=shuffle_buffer, seed=seed, endless=endless, batch_size=batch_size,
+                        collate=collate_fn, start=start)
+
+
+def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[str] | None = None):
+    """Iterate one split of a converted dataset in manifest order, decoded (no shuffling); its
+    ``len()`` is the manifest's count. For PyTorch training or evaluation (tensors, integer
+    labels, DDP) use ``mvitac.data.load_split``."""
+    return SampleStream(resolve_split(dataset_dir, split_set, split),
+                        prepare=Decoded(fields))
+
+
+class SampleIndex:
+    """Random access to the samples of local shards by position (0..count-1, in order): each
+    shard's members are scanned once per process (with every check of ``tarread``), then a
+    sample is its members read at their offsets, image headers checked."""
+
+    def __init__(self, shards: ShardSet):
+        for shard in shards.shards:
+            check_size(shard)
+        self.shards = shards
+        self.starts = np.cumsum([0] + [s.count for s in shards.shards]).tolist()
+        self._scanned: dict[int, list] = {}
+
+    def __len__(self) -> int:
+        return self.starts[-1]
+
+    def raw(self, position: int) -> dict:
+        j = bisect_right(self.starts, position) - 1
+        shard = self.shards.shards[j]
+        if j not in self._scanned:  # the count must match: else positions land in other samples
+            self._scanned[j] = scan_shard(shard)
+        key, members = self._scanned[j][position - self.starts[j]]
+        return check_images({"__key__": key, "__url__": shard.url,
+                             **read_members(shard.url, members)})
+

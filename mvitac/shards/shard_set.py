@@ -1,0 +1,86 @@
+"""What every reader receives: a ``ShardSet`` (the shards to read, each with what its manifest
+vouches for) or a ``Split`` (one split of a dataset folder, from its manifest). They are made
+once, at the boundary (``resolve``): from a manifest, or from the paths and URLs a user gave,
+where a shard no manifest lists is "unlisted" (its count from its tar headers when it is a local
+file, unknown for a URL)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import schema
+
+
+@dataclass(frozen=True)
+class Shard:
+    url: str  # a local path or a URL
+    count: int | None = None  # samples; None: unknown (a URL no manifest lists)
+    bytes: int | None = None  # file size its manifest records (None: unlisted)
+    sha256: str | None = None
+    dataset: str | None = None  # the dataset of the manifest that lists it
+    dataset_dir: Path | None = None
+
+    @property
+    def listed(self) -> bool:
+        """A manifest lists it: its size, count and sha256 are the manifest's."""
+        return self.dataset is not None
+
+    @property
+    def path(self) -> Path:
+        return Path(self.url)
+
+    @property
+    def expected(self) -> str:
+        """Where the expected count comes from, for error messages."""
+        return "its manifest says" if self.listed else "its tar headers said"
+
+
+@dataclass(frozen=True)
+class ShardSet:
+    """Shards in reading order."""
+
+    shards: tuple[Shard, ...]
+
+    @property
+    def count(self) -> int | None:
+        """Samples in all shards; None when some shard's count is unknown."""
+        counts = [s.count for s in self.shards]
+        return None if None in counts else sum(counts)
+
+    @property
+    def urls(self) -> list[str]:
+        return [s.url for s in self.shards]
+
+    @property
+    def paths(self) -> list[Path]:
+        return [s.path for s in self.shards]
+
+    @property
+    def datasets(self) -> dict[str, Path]:
+        """``{dataset: folder}`` of the manifests that list any of the shards."""
+        return {s.dataset: s.dataset_dir for s in self.shards if s.listed}
+
+    @property
+    def name(self) -> str:
+        return f"{len(self.shards)} shards"
+
+
+@dataclass(frozen=True)
+class Split(ShardSet):
+    """One split as its manifest describes it; ``shards`` in manifest order."""
+
+    dataset_dir: Path = field(default=Path("."))
+    dataset: str = ""  # "tag" or "calandra"
+    split_set: str = ""  # the on-disk name, e.g. "by_video"
+    split: str = ""
+    episodes: int = 0
+    fields: tuple[str, ...] = ()  # the manifest's: every sample holds exactly these
+
+    @property
+    def wids_index(self) -> Path:
+        return schema.wids_index_path(self.dataset_dir, self.split_set, self.split)
+
+    @property
+    def name(self) -> str:
+        return f"{self.split_set}/{self.split}"
