@@ -32,6 +32,10 @@ class ShardChangedError(ShardError):
     not a tar that reads."""
 
 
+class BadSampleError(ShardError):
+    """A sample whose json or image does not decode (named with its shard)."""
+
+
 class UnsafeFieldError(ShardError):
     """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
 

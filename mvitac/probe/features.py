@@ -32,10 +32,10 @@ from ..model.augment import resize_size, test_transform
 from ..shards import ShardSet, schema
 from ..shards.pipeline import SampleStream
 from ..shards.reader import decode_sample, raw_meta, tactile_image
+from ..shards.shard_set import is_remote
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.tarread import check_size
 from ..shards.tasks import Task
-from ..shards.urls import is_remote
 from ..worker_errors import reraise_one_line
 from .config import ProbeError
 
@@ -103,23 +103,6 @@ def refuse_shared_samples(train_keys, test_keys) -> None:
                          f"{shared[0]!r}): give the train and test splits of one split set")
 
 
-def meta_of(raw: dict) -> dict:
-    """A raw sample's json, checked: a json that does not parse or is no object stops the probe,
-    named."""
-    try:
-        return raw_meta(raw)
-    except ValueError as exc:
-        raise ProbeError(str(exc)) from None
-
-
-def decode_images(raw: dict, fields: Sequence[str]) -> dict:
-    """Decode ``fields`` of a raw sample; an image that does not decode stops the probe, named."""
-    try:
-        return decode_sample(raw, fields)
-    except ValueError as exc:
-        raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')}: {exc}") from None
-
-
 class _Prepare:
     """Raw sample → {key, meta, images | None}; runs in DataLoader workers. Samples of another
     phase are passed on without decoding their images, so that the main process counts them."""
@@ -129,7 +112,7 @@ class _Prepare:
         self.transform = test_transform(image_size)
 
     def __call__(self, raw: dict) -> dict:
-        key, meta = raw["__key__"], meta_of(raw)
+        key, meta = raw["__key__"], raw_meta(raw)
         check_phase(meta, self.task, raw.get("__url__"))
         if self.task.phase is not None and meta["phase"] != self.task.phase:
             return {"key": key, "meta": meta, "images": None}
@@ -138,7 +121,7 @@ class _Prepare:
         if missing:
             raise ProbeError(f"sample {key!r} in {raw.get('__url__')} lacks {', '.join(missing)} "
                              f"(task {self.task.name} reads {self.task.dataset} shards)")
-        decoded = decode_images(raw, sorted(needed))
+        decoded = decode_sample(raw, sorted(needed))
         images = {}
         for stream in self.streams:
             image = decoded[schema.VISION] if stream == "vision" else tactile_image(decoded)

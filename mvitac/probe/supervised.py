@@ -25,14 +25,14 @@ from ..model.augment import GRAYSCALE_P, test_transform, train_transform
 from ..runtime.seeding import derive_seed, seeded
 from ..shards import ShardSet, schema
 from ..shards.pipeline import SampleStream
-from ..shards.reader import tactile_image
+from ..shards.reader import decode_sample, raw_meta, tactile_image
 from ..shards.tarread import read_shard
 from ..shards.tasks import Task, task_labels
 from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders, resolve_image_size
 from .config import ProbeConfig, ProbeError
-from .features import check_phase, decode_images, meta_of, refuse_shared_samples
+from .features import check_phase, refuse_shared_samples
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .validation import carve_validation
 
@@ -59,7 +59,7 @@ def scan_labels(shards: ShardSet, task: Task, where: str) -> tuple[dict[str, int
     json of every sample (images are skipped unread)."""
     metas, excluded = [], {}
     for raw in (r for shard in shards.shards for r in read_shard(shard, fields=(schema.META,))):
-        meta = meta_of(raw)
+        meta = raw_meta(raw)
         check_phase(meta, task, raw.get("__url__"))
         if task.phase is not None and meta.get("phase") != task.phase:
             reason = f"phase is {meta.get('phase')!r}, task {task.name} uses {task.phase!r}"
@@ -90,7 +90,7 @@ class _Prepare:
         if missing:
             raise ProbeError(f"sample {raw['__key__']!r} in {raw.get('__url__')} lacks "
                              f"{', '.join(missing)}")
-        decoded = decode_images(raw, self.fields)
+        decoded = decode_sample(raw, self.fields)
         vision = self.transform(decoded[schema.VISION]) if self.with_vision else torch.zeros(0)
         return self.transform(tactile_image(decoded)), vision, label
 

@@ -2,9 +2,8 @@
 
 A manifest is data from whoever made the folder, so ``Manifest.from_json`` checks everything a
 reader relies on (types, counts, names that become paths) and raises one ``ManifestError``
-naming the first thing wrong; code past it never meets a KeyError or a name like ``../x``.
-Writers build the json as before (``manifest.new_manifest``, ``add_split``); ``to_json`` of
-each part gives back the json it was read from, key for key (docs/shards.md is the format).
+naming the first thing wrong; no reader meets a KeyError or a name like ``../x``. Writers build
+the json (``manifest.new_manifest``, ``add_split``); its format is docs/shards.md.
 """
 
 from __future__ import annotations
@@ -42,6 +41,11 @@ def _strings(value: object) -> bool:
     return isinstance(value, list) and all(isinstance(v, str) for v in value)
 
 
+def _need(ok: bool, problem: str) -> None:
+    if not ok:
+        raise _Bad(problem)
+
+
 @dataclass(frozen=True)
 class ShardInfo:
     """A shard as its manifest lists it (and as the packer records it)."""
@@ -56,16 +60,6 @@ class ShardInfo:
         out = {"name": self.name, "count": self.count, "bytes": self.bytes, "sha256": self.sha256}
         return out if self.plan is None else {**out, "plan": self.plan}
 
-    @classmethod
-    def parse(cls, data: object, where: str) -> "ShardInfo":
-        if not (isinstance(data, dict) and isinstance(data.get("name"), str)
-                and _count(data.get("count")) and isinstance(data.get("sha256"), str)
-                and _count(data.get("bytes", 0))):
-            raise _Bad(f"split {where} lists a shard without a name, count and sha256: "
-                       f"{str(data)[:80]}")
-        return cls(data["name"], data["count"], data.get("bytes", 0), data["sha256"],
-                   data.get("plan"))
-
 
 @dataclass(frozen=True)
 class SplitInfo:
@@ -74,38 +68,11 @@ class SplitInfo:
     episode_ids: tuple[str, ...]
     shards: tuple[ShardInfo, ...]
 
-    @classmethod
-    def parse(cls, data: object, where: str) -> "SplitInfo":
-        if not isinstance(data, dict) or not _count(data.get("count")):
-            raise _Bad(f"split {where} has no 'count'")
-        if not _count(data.get("episodes", 0)) or not _strings(data.get("episode_ids", [])):
-            raise _Bad(f"split {where} has an 'episodes' that is no number or 'episode_ids' "
-                       "that is no list of names")
-        if not isinstance(data.get("shards"), list):
-            raise _Bad(f"split {where} has no 'shards' list")
-        return cls(data["count"], data.get("episodes", 0), tuple(data.get("episode_ids", [])),
-                   tuple(ShardInfo.parse(s, where) for s in data["shards"]))
-
 
 @dataclass(frozen=True)
 class SplitSet:
     splits: dict[str, SplitInfo]
     disjoint: tuple[tuple[str, str], ...] = ()  # pairs of splits that share no episode
-
-    @classmethod
-    def parse(cls, name: str, data: object) -> "SplitSet":
-        splits = data.get("splits") if isinstance(data, dict) else None
-        if not isinstance(splits, dict):
-            raise _Bad(f"split set {name!r} has no 'splits' object")
-        disjoint = data.get("disjoint", [])
-        if not isinstance(disjoint, list) or not all(_strings(p) and len(p) == 2 for p in disjoint):
-            raise _Bad(f"split set {name!r} has a 'disjoint' that is no list of split pairs")
-        unknown = sorted({s for pair in disjoint for s in pair} - set(splits))
-        if unknown:  # a rule about a split that is not there checks nothing
-            raise _Bad(f"split set {name!r} declares disjoint a split it does not hold: "
-                       f"{unknown[0]!r}")
-        return cls({split: SplitInfo.parse(info, f"{name}/{split}") for split, info in splits.items()},
-                   tuple((a, b) for a, b in disjoint))
 
 
 @dataclass(frozen=True)
@@ -129,14 +96,11 @@ class Manifest:
 
     def split_set_name(self, name: str, where: object = "") -> str:
         """The on-disk name of split set ``name`` (either spelling), or an error listing them."""
-        if name in self.split_sets:
-            return name
         matches = [s for s in self.split_sets if normalise(s) == normalise(name)]
-        if len(matches) == 1:
-            return matches[0]
-        place = f" in {where}" if where else ""
-        raise UnknownSplitError(f"no split set {name!r}{place}; it has: "
-                                f"{', '.join(sorted(self.split_sets)) or 'none'}")
+        if name in self.split_sets or len(matches) == 1:
+            return name if name in self.split_sets else matches[0]
+        raise UnknownSplitError(f"no split set {name!r}{f' in {where}' if where else ''}; it "
+                                f"has: {', '.join(sorted(self.split_sets)) or 'none'}")
 
     def split(self, split_set: str, split: str, where: object = "") -> SplitInfo:
         """One split (split-set name in either spelling), or an error listing the valid ones."""
@@ -166,48 +130,67 @@ class Manifest:
             raise ManifestError(f"{where}: format_version {data.get('format_version')!r}, this "
                                 f"mvitac reads {schema.FORMAT_VERSION}")
         try:
-            manifest = _parse(data)
+            manifest = _manifest(data)
         except _Bad as bad:
             raise ManifestError(f"{where}: not a manifest mvitac can read: {bad}") from None
-        _check_names(manifest, where)
+        for set_name, entry in manifest.split_sets.items():  # names that become paths
+            names = [("the split set", set_name)] + [("the split", s) for s in entry.splits]
+            names += [("the shard", s.name) for info in entry.splits.values() for s in info.shards]
+            for what, name in names:
+                if not is_plain_name(name):
+                    raise UnsafeNameError(f"{where} names {what} {name!r}, which is not a plain "
+                                          "name inside the dataset folder: refusing to use it")
         return manifest
 
 
-def _parse(data: object) -> Manifest:
-    if not isinstance(data, dict):
-        raise _Bad(f"it is a json {type(data).__name__}, not an object")
+def _shard(data: object, where: str) -> ShardInfo:
+    _need(isinstance(data, dict) and isinstance(data.get("name"), str) and _count(data.get("count"))
+          and isinstance(data.get("sha256"), str) and _count(data.get("bytes", 0)),
+          f"split {where} lists a shard without a name, count and sha256: {str(data)[:80]}")
+    return ShardInfo(data["name"], data["count"], data.get("bytes", 0), data["sha256"],
+                     data.get("plan"))
+
+
+def _split(data: object, where: str) -> SplitInfo:
+    _need(isinstance(data, dict) and _count(data.get("count")), f"split {where} has no 'count'")
+    _need(_count(data.get("episodes", 0)) and _strings(data.get("episode_ids", [])),
+          f"split {where} has an 'episodes' that is no number or 'episode_ids' that is no list")
+    _need(isinstance(data.get("shards"), list), f"split {where} has no 'shards' list")
+    return SplitInfo(data["count"], data.get("episodes", 0), tuple(data.get("episode_ids", [])),
+                     tuple(_shard(s, where) for s in data["shards"]))
+
+
+def _split_set(name: str, data: object) -> SplitSet:
+    splits = data.get("splits") if isinstance(data, dict) else None
+    _need(isinstance(splits, dict), f"split set {name!r} has no 'splits' object")
+    disjoint = data.get("disjoint", [])
+    _need(isinstance(disjoint, list) and all(_strings(p) and len(p) == 2 for p in disjoint),
+          f"split set {name!r} has a 'disjoint' that is no list of split pairs")
+    unknown = sorted({s for pair in disjoint for s in pair} - set(splits))
+    _need(not unknown, f"split set {name!r} declares disjoint a split it does not hold: "
+                       f"{', '.join(map(repr, unknown))}")  # such a rule checks nothing
+    return SplitSet({split: _split(info, f"{name}/{split}") for split, info in splits.items()},
+                    tuple((a, b) for a, b in disjoint))
+
+
+def _manifest(data: object) -> Manifest:
+    _need(isinstance(data, dict), f"it is a json {type(data).__name__}, not an object")
     for name in ("dataset", "tool_version"):
-        if not isinstance(data.get(name), str):
-            raise _Bad(f"it has no {name!r} string")
-    if not _strings(data.get("fields")):
-        raise _Bad("it has no 'fields' list")
-    if not isinstance(data.get("options"), dict):
-        raise _Bad("it has no 'options' object")
+        _need(isinstance(data.get(name), str), f"it has no {name!r} string")
+    _need(_strings(data.get("fields")), "it has no 'fields' list")
+    _need(isinstance(data.get("options"), dict), "it has no 'options' object")
     labels = data.get("labels")
-    if not isinstance(labels, dict) or not all(_strings(v) for v in labels.values()):
-        raise _Bad("its 'labels' is not an object of lists of names")
+    _need(isinstance(labels, dict) and all(_strings(v) for v in labels.values()),
+          "its 'labels' is not an object of lists of names")
     skipped = data.get("skipped", {})
     counts = skipped.get("counts", {}) if isinstance(skipped, dict) else None
-    if not isinstance(counts, dict) or not all(_count(n) for n in counts.values()):
-        raise _Bad("its 'skipped' is not an object with 'counts' of numbers")
-    if not isinstance(data.get("split_sets"), dict):
-        raise _Bad("it has no 'split_sets' object")
+    _need(isinstance(counts, dict) and all(_count(n) for n in counts.values()),
+          "its 'skipped' is not an object with 'counts' of numbers")
+    _need(isinstance(data.get("split_sets"), dict), "it has no 'split_sets' object")
     return Manifest(
         data["dataset"], data["tool_version"], tuple(data["fields"]),
         {k: tuple(v) for k, v in labels.items()}, data["options"],
-        {name: SplitSet.parse(name, entry) for name, entry in data["split_sets"].items()},
+        {name: _split_set(name, entry) for name, entry in data["split_sets"].items()},
         dict(counts), dict(skipped.get("examples", {})), list(data.get("sources", [])),
         tuple(data.get("notes", [])), data.get("parts"),
         {k: v for k, v in data.items() if k not in ENGINE_KEYS}, data.get("tool", "mvitac"))
-
-
-def _check_names(manifest: Manifest, where: object) -> None:
-    """Split-set, split and shard names become paths: each must name something inside the
-    dataset folder."""
-    for set_name, entry in manifest.split_sets.items():
-        names = [("the split set", set_name)] + [("the split", s) for s in entry.splits]
-        names += [("the shard", s.name) for info in entry.splits.values() for s in info.shards]
-        for what, name in names:
-            if not is_plain_name(name):
-                raise UnsafeNameError(f"{where} names {what} {name!r}, which is not a plain name "
-                                      "inside the dataset folder: refusing to use it")

@@ -1,38 +1,35 @@
 """The one pipeline constructor: every stream of samples (``mvitac.data.load_split``,
-``read_split``, the trainer, the probe's features and its supervised baseline) is a
-``SampleStream`` over a resolved ``ShardSet``, read by ``tarread`` with every check on.
+``read_split``, the trainer, the probe's features and supervised baseline) is a ``SampleStream``
+over a resolved ``ShardSet``, read by ``tarread`` with every check on.
 
-Who reads what: the shards are split among DDP ranks first, then a rank's share among its
-DataLoader workers, by one rule at each level (``share``): with at least as many shards (or
-pieces) as readers, reader *r* takes every shard *i* with *i* mod readers = *r*; with fewer,
-the readers of one shard take its samples in turn (position mod the number of them), skipping
-the others' members unread. Every sample is read once per epoch by exactly one (rank, worker),
-for any number of both (one shard, 3 ranks × 2 workers included), and each reader's count
-follows from the manifest's, so ``len()`` is exact; a rank's count does not depend on its
-number of workers. Order: shard order shuffled and a sample buffer, seeded by (seed, epoch,
-rank, worker).
-
-Endless streams (the trainer) run epoch after epoch without a gap, batched in the workers; a
-stream can start at its ``start``-th batch: the DataLoader takes batches from its workers in
-turn, so each worker knows how many of its samples came before and skips them unread-undecoded.
+Who reads what (``share``): the shards are split among DDP ranks, then a rank's share among its
+DataLoader workers. With at least as many shards as readers, reader *r* takes the shards *i*
+with *i* mod readers = *r*; with fewer, a shard's readers take its samples in turn (position
+mod their number) and skip the others' unread. So every sample is read once per epoch, for any
+number of ranks and workers, and each reader's count follows from the manifest: ``len()`` is
+exact, and a rank's does not depend on its number of workers. Endless streams (the trainer) run
+epoch after epoch, batched in the workers; one that starts at its ``start``-th batch skips, in
+each worker, the samples its earlier batches held (the DataLoader takes batches from its workers
+in turn).
 """
 
 from __future__ import annotations
 
+import itertools
 import random
 from bisect import bisect_right
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
-import numpy as np
 from torch.utils.data import IterableDataset, default_collate, get_worker_info
 
+from ..errors import ShardChangedError
 from ..runtime.distributed import rank_and_world
 from ..runtime.seeding import derive_seed
 from .reader import decode_sample
 from .resolve import resolve_shards, resolve_split
 from .shard_set import ShardSet
-from .tarread import check_images, check_size, open_shard, read_members, read_shard, scan_shard
+from .tarread import VALIDATE, check_images, check_size, open_shard, read_shard, scan_shard
 
 Piece = tuple[int, int, int]  # (shard index, stride, offset): positions offset, offset + stride, ...
 
@@ -55,31 +52,24 @@ def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Itera
     the next one's request is under way (over HTTP its time to first byte passes meanwhile). An
     opening error is raised in its shard's turn, naming the URL; the shard opened ahead is
     closed when the consumer stops early."""
-    def opened(shard: dict):
+    def opened(shard: dict) -> dict:
         try:
-            return dict(shard, stream=open_url(shard["url"])), None
+            return dict(shard, stream=open_url(shard["url"]))
         except Exception as error:  # raised again in this shard's turn
-            return shard, error
+            error.args = (*error.args, shard["url"])
+            return dict(shard, error=error)
 
     pending = None
     try:
-        for shard in shards:
-            current, pending = pending, opened(shard)
+        for current in itertools.chain(map(opened, shards), [None]):
+            current, pending = pending, current
+            if current is not None and "error" in current:
+                raise current["error"]
             if current is not None:
-                yield _handed_on(*current)
-        if pending is not None:
-            current, pending = pending, None
-            yield _handed_on(*current)
+                yield current
     finally:
-        if pending is not None and "stream" in pending[0]:
-            pending[0]["stream"].close()
-
-
-def _handed_on(shard: dict, error: Exception | None) -> dict:
-    if error is not None:
-        error.args = (*error.args, shard["url"])
-        raise error
-    return shard
+        if pending is not None and "stream" in pending:
+            pending["stream"].close()
 
 
 class Decoded:
@@ -133,15 +123,11 @@ class SampleStream(IterableDataset):
 
     def count(self, pieces: Sequence[Piece]) -> int | None:
         """Items the pieces hold (before ``prepare`` drops any); None when a shard's is unknown."""
-        total = 0
-        for shard, stride, offset in pieces:
-            if self.kept is not None:
-                total += sum(1 for p in self.kept[shard] if _Take(stride, offset, None)(p))
-            elif (n := self.shards.shards[shard].count) is None:
-                return None
-            else:
-                total += len(range(offset, n, stride))
-        return total
+        counts = [sum(map(_Take(s, o, None), self.kept[j])) if self.kept is not None
+                  else self.shards.shards[j].count for j, s, o in pieces]
+        if self.kept is None and None not in counts:
+            counts = [len(range(o, n, s)) for (j, s, o), n in zip(pieces, counts)]
+        return None if None in counts else sum(counts)
 
     def __len__(self) -> int:
         n = self.count(self.pieces())
@@ -235,8 +221,7 @@ def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[s
     """Iterate one split of a converted dataset in manifest order, decoded (no shuffling); its
     ``len()`` is the manifest's count. For PyTorch training or evaluation (tensors, integer
     labels, DDP) use ``mvitac.data.load_split``."""
-    return SampleStream(resolve_split(dataset_dir, split_set, split),
-                        prepare=Decoded(fields))
+    return SampleStream(resolve_split(dataset_dir, split_set, split), prepare=Decoded(fields))
 
 
 class SampleIndex:
@@ -247,9 +232,8 @@ class SampleIndex:
     def __init__(self, shards: ShardSet):
         for shard in shards.shards:
             check_size(shard)
-        self.shards = shards
-        self.starts = np.cumsum([0] + [s.count for s in shards.shards]).tolist()
-        self._scanned: dict[int, list] = {}
+        self.shards, self._scanned = shards, {}
+        self.starts = list(itertools.accumulate((s.count for s in shards.shards), initial=0))
 
     def __len__(self) -> int:
         return self.starts[-1]
@@ -260,6 +244,12 @@ class SampleIndex:
         if j not in self._scanned:  # the count must match: else positions land in other samples
             self._scanned[j] = scan_shard(shard)
         key, members = self._scanned[j][position - self.starts[j]]
-        return check_images({"__key__": key, "__url__": shard.url,
-                             **read_members(shard.url, members)})
-
+        raw = {"__key__": key, "__url__": shard.url}
+        with open(shard.url, "rb") as f:
+            for field, member in members.items():
+                f.seek(member.offset)
+                raw[field] = f.read(member.size)
+                if len(raw[field]) < member.size:
+                    raise ShardChangedError(f"cannot read shard {shard.url}: it ends inside "
+                                            f"{key}.{field} (cut short; {VALIDATE})")
+        return check_images(raw)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import simplejpeg
 
-from ..errors import UnsafeFieldError, UnsafeShardError
+from ..errors import BadSampleError, UnsafeFieldError, UnsafeShardError
 from . import schema
 
 __all__ = ["UnsafeFieldError", "decode_image", "decode_field", "decode_sample", "image_problem",
@@ -95,13 +95,14 @@ def sample_meta(data: bytes) -> dict:
 
 
 def raw_meta(raw: dict) -> dict:
-    """A raw sample's json object; ValueError naming the sample and shard for anything else."""
+    """A raw sample's json object; a ``BadSampleError`` naming the sample and shard for anything
+    else."""
     try:
         return sample_meta(raw[schema.META])
     except KeyError:
-        raise ValueError(f"sample {raw['__key__']!r} ({raw.get('__url__')}) has no json") from None
+        raise BadSampleError(f"sample {raw['__key__']!r} ({raw.get('__url__')}) has no json") from None
     except ValueError as e:
-        raise ValueError(f"sample {raw['__key__']!r} ({raw.get('__url__')}): {e}") from None
+        raise BadSampleError(f"sample {raw['__key__']!r} ({raw.get('__url__')}): {e}") from None
 
 
 def decode_field(name: str, data: bytes):
@@ -135,9 +136,9 @@ def decode_sample(sample: dict, fields: Sequence[str] | None = None) -> dict:
             except UnsafeFieldError:
                 raise
             except ValueError as e:  # name the sample: a corrupt field must be traceable
-                kind = UnsafeShardError if isinstance(e, UnsafeShardError) else ValueError
+                kind = UnsafeShardError if isinstance(e, UnsafeShardError) else BadSampleError
                 raise kind(f"sample {sample.get('__key__')!r} "
-                           f"({sample.get('__url__', 'unknown shard')}): {name}: {e}") from e
+                           f"({sample.get('__url__', 'unknown shard')}): {name}: {e}") from None
     return out
 
 
@@ -156,18 +157,3 @@ def tactile_image(sample: dict) -> np.ndarray:
         return stack_tactile(sample[schema.TACTILE_LEFT], sample[schema.TACTILE_RIGHT])
     raise KeyError(f"sample {sample.get('__key__')} has no tactile field")
 
-
-_MOVED = {"read_split": "pipeline", "shard_pipeline": "pipeline", "open_ahead": "pipeline",
-          "expand_urls": "resolve"}
-
-
-def __getattr__(name: str):
-    """Names that lived here before the one pipeline, with a DeprecationWarning naming where."""
-    if name in _MOVED:
-        import importlib
-        import warnings
-
-        warnings.warn(f"mvitac.shards.reader.{name} is deprecated: use mvitac.shards.{name}",
-                      DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module(f"mvitac.shards.{_MOVED[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,8 +18,7 @@ from typing import Iterable, Iterator
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .manifest_model import Manifest, is_plain_name, normalise
-from .shard_set import Shard, ShardSet, Split
-from .urls import is_remote
+from .shard_set import Shard, ShardSet, Split, is_remote
 
 __all__ = ["Shard", "ShardSet", "Split", "resolve_split", "resolve_splits", "resolve_shards",
            "expand_urls", "is_plain_name", "normalise"]

@@ -6,10 +6,17 @@ file, unknown for a URL)."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import schema
+
+
+def is_remote(url: str | os.PathLike) -> bool:
+    """A URL with a scheme or a ``pipe:`` command (opened by WebDataset; it cannot be listed,
+    hashed or matched to a manifest), not a local path."""
+    return "://" in str(url) or str(url).startswith("pipe:")
 
 
 @dataclass(frozen=True)
