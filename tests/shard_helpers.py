@@ -15,7 +15,9 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import struct
 import tarfile
+import zlib
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -119,6 +121,25 @@ def rewrite_shard(folder, shard: Path, change: Callable[[list], list], mode: str
     write_tar(shard, change(read_tar(shard)), mode)
     match_manifest(folder, shard)
     return shard
+
+
+def png_bomb(width: int = 20000, height: int = 20000) -> bytes:
+    """A 1-bit grey PNG of ``width``×``height`` zero pixels: ~50 KB that decode to 1.2 GB RGB."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    packer, row = zlib.compressobj(9), bytes(1 + (width + 7) // 8)  # filter byte + packed bits
+    idat = b"".join(packer.compress(row) for _ in range(height)) + packer.flush()
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 1, 0, 0, 0, 0))
+            + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
+
+
+def jpeg_bomb() -> bytes:
+    """A small JPEG whose header claims 60000×60000 pixels (10 GiB decoded)."""
+    data = bytearray(jpeg(np.zeros((8, 8, 3), np.uint8)))
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5:sof + 9] = (60000).to_bytes(2, "big") * 2
+    return bytes(data)
 
 
 # --- factories -------------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ from shard_helpers import (
     convert_calandra,
     convert_tag,
     count_of,
+    jpeg_bomb,
     manifest_json,
     manifest_paths,
     rewrite_shard,
@@ -315,17 +316,6 @@ def _with_json(members, update):
             for n, d in members]
 
 
-def _bomb_jpeg() -> bytes:
-    """A small JPEG whose header claims 60000×60000 pixels (a decompression bomb)."""
-    import numpy as np
-    import simplejpeg
-
-    data = bytearray(simplejpeg.encode_jpeg(np.zeros((8, 8, 3), np.uint8)))
-    sof = data.index(b"\xff\xc0")
-    data[sof + 5:sof + 9] = (60000).to_bytes(2, "big") * 2
-    return bytes(data)
-
-
 HOSTILE = {  # what a hostile shard holds, and what validate must say about it
     "material out of range": (lambda m: _with_json(m, {"material": 999}), "outside"),
     "material a string": (lambda m: _with_json(m, {"material": "3"}), "not an integer"),
@@ -335,7 +325,7 @@ HOSTILE = {  # what a hostile shard holds, and what validate must say about it
                          "lacks the label 'material'"),
     "a second json member": (lambda m: m[:1] + m[:1] + m[1:], "occurs twice"),
     "a member that is a path": (lambda m: [("../" + m[0][0], m[0][1])] + m[1:], "is a path"),
-    "a decompression bomb": (lambda m: [(n, _bomb_jpeg() if n == m[1][0] else d) for n, d in m],
+    "a decompression bomb": (lambda m: [(n, jpeg_bomb() if n == m[1][0] else d) for n, d in m],
                              "60000×60000 pixels is larger than"),
     "json nested too deep": (lambda m: _replace_json(m, b"[" * 100_000 + b"]" * 100_000),
                              "json nested too deep to parse"),
@@ -365,7 +355,7 @@ def test_a_decompression_bomb_is_refused_before_it_is_decoded():
     from mvitac.shards.reader import decode_image
 
     with pytest.raises(ValueError, match="60000×60000 pixels is larger than"):
-        decode_image(_bomb_jpeg())
+        decode_image(jpeg_bomb())
 
 
 @pytest.mark.parametrize("data", [b"", b"\xff\xd8", b"not an image"], ids=["empty", "jpeg magic only",

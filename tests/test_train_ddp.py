@@ -82,16 +82,18 @@ def test_two_gloo_ranks_match_one_process_on_the_concatenated_batch(tmp_path):
 
 
 @pytest.mark.slow  # real processes over gloo
-def test_torchrun_two_processes_trains_end_to_end(tmp_path):
-    write_shards(tmp_path / "shards", "tag", samples=16, shards=4)
+@pytest.mark.parametrize("ranks, shards, workers", [(2, 4, 0), (3, 1, 2)])
+def test_torchrun_trains_end_to_end(tmp_path, ranks, shards, workers):
+    """(3, 1, 2): one shard for 3 ranks × 2 workers, which crashed every rank but one."""
+    write_shards(tmp_path / "shards", "tag", samples=16, shards=shards)
     run = tmp_path / "run"
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
-               "--nproc_per_node", "2", "-m", "mvitac.train", str(tmp_path / "shards"),
+               "--nproc_per_node", str(ranks), "-m", "mvitac.train", str(tmp_path / "shards"),
                "--out", str(run), "--steps", "3", "--backbone", "tiny", "--init", "random",
-               "--image-size", "32", "--batch-size", "4", "--workers", "0",
+               "--image-size", "32", "--batch-size", "4", "--workers", str(workers),
                "--shuffle-buffer", "8", "--log-every", "1", "--no-progress", "--device", "cpu"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.count("trained 3 steps") == 1  # only rank 0 reports
     # gloo cannot run SyncBatchNorm: the default stays off and says so, once, in one line
@@ -99,7 +101,7 @@ def test_torchrun_two_processes_trains_end_to_end(tmp_path):
     assert len(warnings) == 1, done.stderr[-3000:]
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records] == [1, 2, 3]  # written once, by rank 0
-    assert records[-1]["samples_seen"] == 3 * 4 * 2
+    assert records[-1]["samples_seen"] == 3 * 4 * ranks
     assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 3
     assert (run / "encoders.pt").is_file() and (run / "loss_curve.png").is_file()
 

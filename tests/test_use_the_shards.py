@@ -1,5 +1,6 @@
 """Every snippet of docs/use-the-shards.md runs on both datasets converted from synthetic raw
-data, and prints what the manifest says it should."""
+data, in the demo's shard layout (one shard per split: fewer shards than DataLoader workers) and
+in many small shards, with ``num_workers`` 0 and 2, and prints what the manifest says it should."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from shard_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
+from shard_helpers import convert_calandra, convert_tag, count_of, manifest_paths, tar_samples
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "use-the-shards.md"
 WITHOUT_MVITAC = ("use-webdataset", "use-hf", "use-wids")
@@ -29,19 +30,20 @@ def snippets() -> dict[str, tuple[str, str]]:
     return {name: (lang, code) for lang, name, code in blocks}
 
 
-@pytest.fixture(scope="module")
-def out(tmp_path_factory):
-    root = tmp_path_factory.mktemp("use")
-    convert_tag(root), convert_calandra(root)
+@pytest.fixture(scope="module", params=["demo", "small"])
+def out(request, tmp_path_factory):
+    root = tmp_path_factory.mktemp(f"use-{request.param}")
+    max_count = "1000" if request.param == "demo" else "7"  # 1000: the converters' default
+    convert_tag(root, "--shard-max-count", max_count)
+    convert_calandra(root, "--shard-max-count", max_count)
     return root / "out"
 
 
 def count(out, dataset, split_set, split):
-    manifest = json.loads((out / dataset / "manifest.json").read_text())
-    return manifest["split_sets"][split_set]["splits"][split]["count"]
+    return count_of(out / dataset, split_set, split)
 
 
-def run_python(name, out, tmp_path, monkeypatch) -> list[str]:
+def run_python(name, out, tmp_path, monkeypatch, workers: int = 2) -> list[str]:
     monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
     monkeypatch.setenv("HF_DATASETS_CACHE", str(tmp_path / "hf" / "datasets"))
     import datasets.config
@@ -49,6 +51,7 @@ def run_python(name, out, tmp_path, monkeypatch) -> list[str]:
     monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", tmp_path / "hf" / "datasets")
     lang, code = snippets()[name]
     assert lang == "python"
+    code = code.replace("num_workers=2", f"num_workers={workers}")
     before = set(sys.modules)
     buffer = StringIO()
     with redirect_stdout(buffer):
@@ -64,8 +67,9 @@ def test_the_page_has_every_way(out):
                                "use-wids", "use-tar"}
 
 
-def test_pytorch(out, tmp_path, monkeypatch):
-    lines = run_python("use-pytorch", out, tmp_path, monkeypatch)
+@pytest.mark.parametrize("workers", [0, 2])
+def test_pytorch(out, tmp_path, monkeypatch, workers):
+    lines = run_python("use-pytorch", out, tmp_path, monkeypatch, workers)
     metas = tar_samples(manifest_paths(out / "tag", "by_video", "train"))
     null = sum(m["rough_smooth"] is None for m in metas.values())
     assert lines[0] == f"samples {len(metas) - null} dropped {{'rough_smooth is null': {null}}}"
@@ -73,8 +77,9 @@ def test_pytorch(out, tmp_path, monkeypatch):
     assert lines[2] == f"grasp {count(out, 'calandra', 'mvitac-40', 'test_during')} 6"
 
 
-def test_pytorch_map(out, tmp_path, monkeypatch):
-    lines = run_python("use-pytorch-map", out, tmp_path, monkeypatch)
+@pytest.mark.parametrize("workers", [0, 2])
+def test_pytorch_map(out, tmp_path, monkeypatch, workers):
+    lines = run_python("use-pytorch-map", out, tmp_path, monkeypatch, workers)
     assert lines[0] == f"map {count(out, 'tag', 'by_video', 'test')} True"
     labels = json.loads(lines[1].removeprefix("labels "))
     assert len(labels) == 4 and set(labels) <= {0, 1, 7, 8}

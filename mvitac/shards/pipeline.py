@@ -147,6 +147,7 @@ class SampleStream(IterableDataset):
     def __iter__(self):
         info = get_worker_info()
         worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        worker = (worker + self.start) % workers  # the DataLoader's first batch is batch ``start``
         pieces = self.pieces(worker, workers)
         raw = (self._endless(pieces, worker, workers) if self.endless
                else self._epoch(pieces, self.epoch, worker))
