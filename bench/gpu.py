@@ -1,7 +1,7 @@
 """GPU: loader-only, model-only and end-to-end training samples/s at 224 px, bf16, batch 256, on
 one CUDA GPU (named in the output). A few minutes in all.
 
-- loader-only: ``mvitac.train.data.train_loader`` (the trainer's pipeline: resampled shards →
+- loader-only: ``mvitac.train.data.train_loader`` (the trainer's pipeline: the rank's share of the shards →
   decode → 2 views × 2 modalities → batches, pinned memory) over synthetic 640×480 TAG-like
   shards, batches pulled as fast as the workers make them.
 - model-only: ``mvitac.train.loop.train_step`` + ``update_momentum`` (ResNet-18 towers,

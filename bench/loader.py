@@ -169,7 +169,7 @@ def device_mode_cpu(shards, size: LoaderSize, samples: int = 24) -> dict[str, fl
         for mode, map_fn in (("workers", TwoViews(size.image, GRAYSCALE_P, 3, seed=0)),
                              ("device", Resized(size.image, 3))):
             pipeline = shard_pipeline([str(s) for s in shards], map_fn=map_fn,
-                                      fields=IMAGE_FIELDS, resampled=True, shuffle_buffer=0,
+                                      fields=IMAGE_FIELDS, endless=True, shuffle_buffer=0,
                                       seed=0)
             items = iter(pipeline)
             next(items)

@@ -24,6 +24,7 @@ from mvitac.probe import ProbeConfig, get_task, probe
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.features import extract_features
 from mvitac.probe.linear import PAPER_ADAM, LinearClassifier, LinearOptions, linear_epoch, predict
+from mvitac.shards import resolve_shards
 from mvitac.shards.tasks import task_labels
 
 from .data import write_frame_set
@@ -72,7 +73,7 @@ def reencoding_probe(train_dir: Path, test_dir: Path, size: ProbeSize, seed: int
 
     def labelled(urls):
         with torch.random.fork_rng(devices=[]):  # the loader's seed draw must not shift the
-            fs = extract_features(backbones, urls, task, size.image, batch_size=64, workers=0,
+            fs = extract_features(backbones, resolve_shards(urls), task, size.image, batch_size=64, workers=0,
                                   progress=False)  # classifier's RNG stream (as in train_linear)
         idx, labels, _ = task_labels(fs.metas, task)
         return fs.features["tactile"][idx], np.asarray(labels, np.int64)

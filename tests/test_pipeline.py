@@ -95,9 +95,8 @@ class KeyOf:
 
 def training_batches(split, rank: int, world: int, workers: int, start: int, n: int) -> list:
     stream = shard_pipeline(split, fields=["json"], map_fn=KeyOf(), rank=rank, world_size=world,
-                            endless=True, batch_size=2, collate_fn=list, shuffle_buffer=5, seed=3,
-                            start=start)
-    batches = iter(DataLoader(stream, batch_size=None, num_workers=workers))
+                            endless=True, shuffle_buffer=5, seed=3, start=start, batch_size=2)
+    batches = iter(DataLoader(stream, batch_size=2, collate_fn=list, num_workers=workers))
     return [next(batches) for _ in range(n)]
 
 

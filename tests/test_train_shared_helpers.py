@@ -9,7 +9,7 @@ import torch
 from mvitac.runtime.distributed import DeviceError, resolve_device
 from mvitac.runtime.seeding import derive_seed, seeded
 from mvitac.shards import resolve_shards
-from mvitac.shards.shard_set import is_remote
+from mvitac.shards.resolve import is_remote
 from mvitac.train.data import segment_seed
 from mvitac.worker_errors import one_line_message
 from train_helpers import write_shards

@@ -32,7 +32,7 @@ from ..model.augment import resize_size, test_transform
 from ..shards import ShardSet, schema
 from ..shards.pipeline import SampleStream
 from ..shards.reader import decode_sample, raw_meta, tactile_image
-from ..shards.shard_set import is_remote
+from ..shards.resolve import is_remote
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.tarread import check_size
 from ..shards.tasks import Task
@@ -60,15 +60,11 @@ def shard_fingerprints(shards: ShardSet) -> list[dict]:
     re-hashed, once its size matches the manifest's (so a cut shard is found on a cache hit too)."""
     out = []
     for shard in shards.shards:
-        if shard.listed and shard.path.is_file():
-            check_size(shard)
-            out.append({"url": shard.url, "sha256": shard.sha256})
-        elif is_remote(shard.url):
-            out.append({"url": shard.url, "sha256": None})
-        elif not shard.path.is_file():
+        if not is_remote(shard.url) and not shard.path.is_file():
             raise ProbeError(f"no shard at {shard.url}")
-        else:
-            out.append({"url": shard.url, "sha256": sha256_file(shard.url)})
+        check_size(shard)
+        sha = shard.sha256 if shard.listed or is_remote(shard.url) else sha256_file(shard.url)
+        out.append({"url": shard.url, "sha256": sha})
     return out
 
 

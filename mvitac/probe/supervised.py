@@ -102,9 +102,8 @@ def _collate(items):
 
 def _loader(shards, labels, transform, fields, batch_size, workers, shuffle_seed=None):
     samples = SampleStream(shards, prepare=_Prepare(labels, transform, fields),
-                           shuffle=0 if shuffle_seed is None else 1000, seed=shuffle_seed or 0,
-                           batch_size=batch_size, collate=_collate)
-    return DataLoader(samples, batch_size=None, num_workers=workers)
+                           shuffle=0 if shuffle_seed is None else 1000, seed=shuffle_seed or 0)
+    return DataLoader(samples, batch_size=batch_size, collate_fn=_collate, num_workers=workers)
 
 
 def _evaluate(model, loader, device) -> tuple[np.ndarray, np.ndarray]:

@@ -11,8 +11,7 @@ from . import schema
 from .manifest import SkipLog, add_split, new_manifest, read_manifest, write_card, write_manifest
 from .manifest_model import Manifest, ShardInfo
 from .reader import decode_field, decode_image, decode_sample, stack_tactile, tactile_image
-from .resolve import expand_urls, resolve_shards, resolve_split, resolve_splits
-from .shard_set import Shard, ShardSet, Split
+from .resolve import Shard, ShardSet, Split, expand_urls, resolve_shards, resolve_split, resolve_splits
 from .tario import Sample, TarWriter, sha256_file
 from .tarread import iter_tar_samples
 from .writer import FragmentStore, encode_meta, make_sample, pack_split, plan_shards

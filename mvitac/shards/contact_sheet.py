@@ -13,8 +13,7 @@ import numpy as np
 from . import schema
 from .manifest_model import Manifest
 from .reader import decode_sample
-from .resolve import resolve_split
-from .shard_set import Split
+from .resolve import Split, resolve_split
 from .tarread import read_shard
 
 TILE_HEIGHT = 128

@@ -15,20 +15,20 @@ in turn).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import random
 from bisect import bisect_right
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
-from torch.utils.data import IterableDataset, default_collate, get_worker_info
+from torch.utils.data import IterableDataset, get_worker_info
 
 from ..errors import ShardChangedError
 from ..runtime.distributed import rank_and_world
 from ..runtime.seeding import derive_seed
 from .reader import decode_sample
-from .resolve import resolve_shards, resolve_split
-from .shard_set import ShardSet
+from .resolve import ShardSet, resolve_shards, resolve_split
 from .tarread import VALIDATE, check_images, check_size, open_shard, read_shard, scan_shard
 
 Piece = tuple[int, int, int]  # (shard index, stride, offset): positions offset, offset + stride, ...
@@ -72,46 +72,39 @@ def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Itera
             pending["stream"].close()
 
 
-class Decoded:
-    """Raw sample → decoded ``fields`` (all by default) → ``map_fn``. (Classes, not lambdas, in
-    a stream: DataLoader workers started by spawn get it pickled.)"""
-
-    def __init__(self, fields: Sequence[str] | None = None, map_fn: Callable | None = None):
-        self.fields, self.map_fn = fields, map_fn
-
-    def __call__(self, raw: dict):
-        sample = decode_sample(raw, self.fields)
-        return sample if self.map_fn is None else self.map_fn(sample)
+def _decoded(fields: Sequence[str] | None, map_fn: Callable | None, raw: dict):
+    sample = decode_sample(raw, fields)
+    return sample if map_fn is None else map_fn(sample)
 
 
-class _Take:
-    """Positions of a piece (and, with ``kept``, only those kept)."""
+def decoded(fields: Sequence[str] | None = None, map_fn: Callable | None = None) -> Callable:
+    """Raw sample → decoded ``fields`` (all by default) → ``map_fn``. (No lambda in a stream:
+    DataLoader workers started by spawn get it pickled.)"""
+    return functools.partial(_decoded, fields, map_fn)
 
-    def __init__(self, stride: int, offset: int, kept: set[int] | None):
-        self.stride, self.offset, self.kept = stride, offset, kept
 
-    def __call__(self, position: int) -> bool:
-        return (position >= self.offset and (position - self.offset) % self.stride == 0
-                and (self.kept is None or position in self.kept))
+def _in_piece(position: int, stride: int, offset: int) -> bool:
+    return position >= offset and (position - offset) % stride == 0
 
 
 class SampleStream(IterableDataset):
     """A rank's share of a ``ShardSet``, dealt to its DataLoader workers, as ``prepare(raw)``
-    items (None: dropped), optionally shuffled, endless and batched.
+    items (None: dropped), optionally shuffled and endless; ``len()`` is the rank's number.
 
-    ``kept``: per shard, the positions to read (e.g. the samples with a task's label); the
-    others are skipped unread. ``len()`` is this rank's number of items before batching."""
+    ``kept``: per shard, the positions to read (e.g. the samples with a task's label), the others
+    skipped unread. An endless stream continues after ``start`` batches of ``batch_size`` (the
+    DataLoader's batches)."""
 
     def __init__(self, shards: ShardSet, *, prepare: Callable[[dict], object] | None = None,
                  rank: int = 0, world: int = 1, kept: Sequence[Sequence[int]] | None = None,
-                 shuffle: int = 0, seed: int = 0, endless: bool = False,
-                 batch_size: int | None = None, collate: Callable = default_collate, start: int = 0):
+                 shuffle: int = 0, seed: int = 0, endless: bool = False, start: int = 0,
+                 batch_size: int = 1):
         for shard in shards.shards:  # a cut or changed copy fails here, not halfway through
             check_size(shard)
-        self.shards, self.prepare = shards, prepare or Decoded()
+        self.shards, self.prepare = shards, prepare or decoded()
         self.rank, self.world, self.kept = rank, world, kept
         self.shuffle, self.seed, self.epoch, self.endless = shuffle, seed, 0, endless
-        self.batch_size, self.collate, self.start = batch_size, collate, start
+        self.start, self.batch_size = start, batch_size
 
     def set_epoch(self, epoch: int) -> None:
         """A new shuffle order per epoch (with ``shuffle``), as with a DistributedSampler."""
@@ -123,7 +116,7 @@ class SampleStream(IterableDataset):
 
     def count(self, pieces: Sequence[Piece]) -> int | None:
         """Items the pieces hold (before ``prepare`` drops any); None when a shard's is unknown."""
-        counts = [sum(map(_Take(s, o, None), self.kept[j])) if self.kept is not None
+        counts = [sum(_in_piece(p, s, o) for p in self.kept[j]) if self.kept is not None
                   else self.shards.shards[j].count for j, s, o in pieces]
         if self.kept is None and None not in counts:
             counts = [len(range(o, n, s)) for (j, s, o), n in zip(pieces, counts)]
@@ -151,8 +144,7 @@ class SampleStream(IterableDataset):
         pieces = self.pieces(worker, workers)
         raw = (self._endless(pieces, worker, workers) if self.endless
                else self._epoch(pieces, self.epoch, worker))
-        items = (item for item in map(self.prepare, raw) if item is not None)
-        return items if self.batch_size is None else self._batches(items)
+        return (item for item in map(self.prepare, raw) if item is not None)
 
     def _epoch(self, pieces: list[Piece], epoch: int, worker: int) -> Iterator[dict]:
         rng = random.Random(derive_seed("split", self.seed, epoch, self.rank, worker))
@@ -170,11 +162,12 @@ class SampleStream(IterableDataset):
         for opened in open_ahead({"url": shards[j].url, "piece": (j, s, o)} for j, s, o in pieces):
             j, stride, offset = opened["piece"]
             kept = None if self.kept is None else set(self.kept[j])
-            yield from read_shard(shards[j], take=_Take(stride, offset, kept), stream=opened["stream"])
+            yield from read_shard(shards[j], stream=opened["stream"], take=lambda p: _in_piece(
+                p, stride, offset) and (kept is None or p in kept))
 
     def _endless(self, pieces: list[Piece], worker: int, workers: int) -> Iterator[dict]:
         """Epoch after epoch, from this worker's first sample after ``start`` batches."""
-        skip = len(range(worker, self.start, workers)) * (self.batch_size or 1)
+        skip = len(range(worker, self.start, workers)) * self.batch_size
         epoch, known = self.epoch, self.count(pieces)
         if known:
             epoch, skip = epoch + skip // known, skip % known
@@ -190,39 +183,27 @@ class SampleStream(IterableDataset):
                 return  # nothing to read here: end instead of spinning
             epoch, skip = epoch + 1 + skip // seen, skip % seen
 
-    def _batches(self, items: Iterator) -> Iterator:
-        batch = []
-        for item in items:
-            batch.append(item)
-            if len(batch) == self.batch_size:
-                yield self.collate(batch)
-                batch = []
-        if batch and not self.endless:
-            yield self.collate(batch)
-
-
 def shard_pipeline(shards: ShardSet | str | Iterable[str], *, fields: Sequence[str] | None = None,
                    map_fn: Callable | None = None, shuffle_buffer: int = 0, seed: int = 0,
-                   endless: bool = False, batch_size: int | None = None,
-                   collate_fn: Callable = default_collate, split_by_node: bool = True,
-                   rank: int | None = None, world_size: int | None = None,
-                   start: int = 0) -> SampleStream:
+                   endless: bool = False, split_by_node: bool = True, rank: int | None = None,
+                   world_size: int | None = None, start: int = 0,
+                   batch_size: int = 1) -> SampleStream:
     """A ``SampleStream`` of decoded samples (``fields`` only; then ``map_fn``) over ``shards``
     (a ShardSet, or paths, folders, globs, brace patterns and URLs, resolved here); split among
     DDP ranks (given, else torch.distributed or RANK/WORLD_SIZE) unless ``split_by_node`` is
     False, and among DataLoader workers."""
     shard_set = shards if isinstance(shards, ShardSet) else resolve_shards(shards)
     r, w = rank_and_world(rank, world_size) if split_by_node else (0, 1)
-    return SampleStream(shard_set, prepare=Decoded(fields, map_fn), rank=r, world=w,
-                        shuffle=shuffle_buffer, seed=seed, endless=endless, batch_size=batch_size,
-                        collate=collate_fn, start=start)
+    return SampleStream(shard_set, prepare=decoded(fields, map_fn), rank=r, world=w,
+                        shuffle=shuffle_buffer, seed=seed, endless=endless, start=start,
+                        batch_size=batch_size)
 
 
 def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[str] | None = None):
     """Iterate one split of a converted dataset in manifest order, decoded (no shuffling); its
     ``len()`` is the manifest's count. For PyTorch training or evaluation (tensors, integer
     labels, DDP) use ``mvitac.data.load_split``."""
-    return SampleStream(resolve_split(dataset_dir, split_set, split), prepare=Decoded(fields))
+    return SampleStream(resolve_split(dataset_dir, split_set, split), prepare=decoded(fields))
 
 
 class SampleIndex:

@@ -15,40 +15,28 @@ import simplejpeg
 from ..errors import BadSampleError, UnsafeFieldError, UnsafeShardError
 from . import schema
 
-__all__ = ["UnsafeFieldError", "decode_image", "decode_field", "decode_sample", "image_problem",
-           "load_json", "raw_meta", "sample_meta", "stack_tactile", "tactile_image"]
-
 JPEG_MAGIC = b"\xff\xd8"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-MAX_IMAGE_PIXELS = schema.MAX_IMAGE_PIXELS
 # OpenCV ≥ 4.11 decodes straight to RGB (same pixels as BGR + cvtColor, one pass fewer)
 _IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
 
 
-def _dimensions(data: bytes) -> tuple[int, int] | str:
-    """(width, height) from a JPEG or PNG header, or why there is none."""
+def image_problem(data: bytes) -> str | None:
+    """Why ``data`` is not an image mvitac decodes, from its header (None if it is): neither JPEG
+    nor PNG (the formats of a shard; OpenCV would open a dozen others, each a header to trust), or
+    over ``schema.MAX_IMAGE_PIXELS`` (a decompression bomb: a 49 KB PNG can claim 20000×20000)."""
     if data[:2] == JPEG_MAGIC:
         try:
             height, width = simplejpeg.decode_jpeg_header(data)[:2]
         except ValueError:
             return "image bytes do not decode (no readable JPEG header)"
-        return width, height
-    if data[:8] == PNG_MAGIC and data[12:16] == b"IHDR" and len(data) >= 24:
-        return struct.unpack(">II", data[16:24])
-    return "image bytes do not decode (neither JPEG nor PNG)" if data else "image is empty (0 bytes)"
-
-
-def image_problem(data: bytes) -> str | None:
-    """Why ``data`` is not an image mvitac decodes: not JPEG or PNG (the formats a shard holds;
-    OpenCV would open a dozen others, each a header to trust), or over ``MAX_IMAGE_PIXELS`` by
-    its header (a decompression bomb: a 49 KB PNG can claim 20000×20000 pixels); None if fine."""
-    size = _dimensions(data)
-    if isinstance(size, str):
-        return size
-    width, height = size
-    if width * height > MAX_IMAGE_PIXELS:
-        return (f"image of {width}×{height} pixels is larger than {MAX_IMAGE_PIXELS:,} (refused "
-                "undecoded: a decompression bomb?)")
+    elif data[:8] == PNG_MAGIC and data[12:16] == b"IHDR" and len(data) >= 24:
+        width, height = struct.unpack(">II", data[16:24])
+    else:
+        return "image bytes do not decode (neither JPEG nor PNG)" if data else "image is empty (0 bytes)"
+    if width * height > schema.MAX_IMAGE_PIXELS:
+        return (f"image of {width}×{height} pixels is larger than {schema.MAX_IMAGE_PIXELS:,} "
+                "(refused undecoded: a decompression bomb?)")
     return None
 
 

@@ -1,5 +1,8 @@
-"""The boundary: what a user names (a dataset folder and a split, or shard paths, globs, folders
-and URLs) resolved once into the ``Split`` or ``ShardSet`` that every reader receives.
+"""What every reader receives: a ``ShardSet`` (the shards to read, each with what its manifest
+vouches for) or a ``Split`` (one split of a dataset folder), resolved once, at the boundary, from
+what a user names: a dataset folder and a split, or shard paths, globs, folders and URLs (a shard
+no manifest lists is "unlisted": its count from its tar headers when it is a local file, unknown
+for a URL).
 
 Split names are checked in one place (``Manifest.split``, with an error listing the valid ones;
 split-set names in either spelling, ``by-video`` is ``by_video``). A shard path is looked up in
@@ -12,16 +15,89 @@ from __future__ import annotations
 
 import glob
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
-from .manifest_model import Manifest, is_plain_name, normalise
-from .shard_set import Shard, ShardSet, Split, is_remote
+from .manifest_model import Manifest
 
-__all__ = ["Shard", "ShardSet", "Split", "resolve_split", "resolve_splits", "resolve_shards",
-           "expand_urls", "is_plain_name", "normalise"]
+
+def is_remote(url: str | os.PathLike) -> bool:
+    """A URL with a scheme or a ``pipe:`` command (opened by WebDataset; it cannot be listed,
+    hashed or matched to a manifest), not a local path."""
+    return "://" in str(url) or str(url).startswith("pipe:")
+
+
+@dataclass(frozen=True)
+class Shard:
+    url: str  # a local path or a URL
+    count: int | None = None  # samples; None: unknown (a URL no manifest lists)
+    bytes: int | None = None  # file size its manifest records (None: unlisted)
+    sha256: str | None = None
+    dataset: str | None = None  # the dataset of the manifest that lists it
+    dataset_dir: Path | None = None
+
+    @property
+    def listed(self) -> bool:
+        """A manifest lists it: its size, count and sha256 are the manifest's."""
+        return self.dataset is not None
+
+    @property
+    def path(self) -> Path:
+        return Path(self.url)
+
+
+@dataclass(frozen=True)
+class ShardSet:
+    """Shards in reading order."""
+
+    shards: tuple[Shard, ...]
+
+    @property
+    def count(self) -> int | None:
+        """Samples in all shards; None when some shard's count is unknown."""
+        counts = [s.count for s in self.shards]
+        return None if None in counts else sum(counts)
+
+    @property
+    def urls(self) -> list[str]:
+        return [s.url for s in self.shards]
+
+    @property
+    def paths(self) -> list[Path]:
+        return [s.path for s in self.shards]
+
+    @property
+    def datasets(self) -> dict[str, Path]:
+        """``{dataset: folder}`` of the manifests that list any of the shards."""
+        return {s.dataset: s.dataset_dir for s in self.shards if s.listed}
+
+    @property
+    def name(self) -> str:
+        return f"{len(self.shards)} shards"
+
+
+@dataclass(frozen=True)
+class Split(ShardSet):
+    """One split as its manifest describes it; ``shards`` in manifest order."""
+
+    dataset_dir: Path = field(default=Path("."))
+    dataset: str = ""  # "tag" or "calandra"
+    split_set: str = ""  # the on-disk name, e.g. "by_video"
+    split: str = ""
+    episodes: int = 0
+    fields: tuple[str, ...] = ()  # the manifest's: every sample holds exactly these
+
+    @property
+    def wids_index(self) -> Path:
+        return schema.wids_index_path(self.dataset_dir, self.split_set, self.split)
+
+    @property
+    def name(self) -> str:
+        return f"{self.split_set}/{self.split}"
+
 
 
 def resolve_split(dataset_dir: Path, split_set: str, split: str,

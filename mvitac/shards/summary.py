@@ -4,23 +4,12 @@ from __future__ import annotations
 
 from collections import Counter
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from . import schema
 from .manifest_model import Manifest
 from .reader import raw_meta
 from .resolve import resolve_splits
-from .shard_set import Shard
 from .tarread import read_shard
-
-
-def listed_meta(shards: Iterable[Shard]) -> Iterator[dict]:
-    """The json of every sample, read through ``tarread`` (checked against the manifest; the
-    images are skipped unread): else the histograms of a cut or changed shard would not add up
-    to the counts printed beside them."""
-    for shard in shards:
-        for raw in read_shard(shard, fields=(schema.META,)):
-            yield raw_meta(raw)
 
 
 def label_histograms(manifest: Manifest, metas) -> dict[str, Counter]:
@@ -44,7 +33,10 @@ def format_summary(dataset_dir: Path, manifest: Manifest) -> str:
              f"{'split set':<12} {'split':<16} {'shards':>6} {'samples':>9} {'episodes':>8}"]
     hist_lines = []
     for split in resolve_splits(dataset_dir, manifest):  # counts from the manifest, labels read
-        hist = label_histograms(manifest, listed_meta(split.shards))
+        # every json, checked against the manifest as always (images skipped unread): else the
+        # histograms of a cut or changed shard would not add up to the counts beside them
+        hist = label_histograms(manifest, (raw_meta(raw) for shard in split.shards
+                                           for raw in read_shard(shard, fields=(schema.META,))))
         lines.append(f"{split.split_set:<12} {split.split:<16} {len(split.shards):>6} "
                      f"{split.count:>9,} {split.episodes:>8}")
         for name, counter in hist.items():

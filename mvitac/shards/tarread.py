@@ -19,7 +19,7 @@ from typing import BinaryIO, Callable, Iterator, NamedTuple
 from ..errors import ShardChangedError, UnsafeFieldError, UnsafeShardError
 from . import schema
 from .reader import image_problem
-from .shard_set import Shard, is_remote
+from .resolve import Shard, is_remote
 from .tario import Sample
 
 BLOCK = 512
@@ -174,7 +174,8 @@ def _count_checked(shard: Shard, samples: Iterator) -> Iterator:
     for count, sample in enumerate(samples, 1):
         yield sample
     if shard.count is not None and count != shard.count:
-        raise ShardChangedError(f"shard {shard.url} holds {count:,} samples, {shard.expected} "
+        said = "its manifest says" if shard.listed else "its tar headers said"
+        raise ShardChangedError(f"shard {shard.url} holds {count:,} samples, {said} "
                                 f"{shard.count:,} ({VALIDATE})")
 
 

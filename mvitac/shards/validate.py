@@ -12,8 +12,7 @@ from ..errors import ShardError
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .reader import decode_image, sample_meta
-from .resolve import resolve_splits
-from .shard_set import Shard, Split
+from .resolve import Shard, Split, resolve_splits
 from .tario import TMP_PREFIX, sha256_file
 from .tarread import read_shard
 from .wids_index import wids_index

@@ -12,8 +12,7 @@ import json
 from pathlib import Path
 
 from .manifest_model import Manifest
-from .resolve import resolve_splits
-from .shard_set import Split
+from .resolve import Split, resolve_splits
 from .tario import write_bytes_atomic
 
 KIND = "wids-shard-index-v1"

@@ -24,7 +24,7 @@ from ..errors import DataError
 from ..model.augment import BatchViews, random_view_transform, resize_transform
 from ..runtime.seeding import derive_seed
 from ..shards import ShardSet, resolve_shards, schema, tactile_image
-from ..shards.pipeline import Decoded, SampleStream
+from ..shards.pipeline import SampleStream, decoded
 from ..shards.tarread import read_shard
 from ..worker_errors import one_line_message
 from .config import DataConfig, grayscale_probability, views_in_workers
@@ -75,11 +75,9 @@ def detect_tactile_channels(shards: ShardSet) -> int:
 def check_ranks(shards: ShardSet, world_size: int) -> None:
     """Every rank needs a sample: a rank without any would never take its steps (and the others
     would wait for it at the first all-gather)."""
-    stream = SampleStream(shards, world=world_size)
-    counts = [stream.count(stream.pieces(rank=r)) for r in range(world_size)]
-    if 0 in counts:
-        raise DataError(f"{shards.count} samples cannot feed {world_size} ranks (rank "
-                        f"{counts.index(0)} would get none): give more shards or fewer ranks")
+    if SampleStream(shards, world=world_size).workers_with_samples(1) == 0:
+        raise DataError(f"{shards.count} samples cannot feed {world_size} ranks (some would get "
+                        "none): give more shards or fewer ranks")
 
 
 def vision_and_tactile(sample: dict, tactile_channels: int):
@@ -162,11 +160,12 @@ def train_loader(shards: ShardSet | Sequence[str], *, image_size: int, batch_siz
     map_fn = (TwoViews(image_size, grayscale_p, tactile_channels, views_seed, rank)
               if views_in_workers else Resized(image_size, tactile_channels))
     stream = SampleStream(shards if isinstance(shards, ShardSet) else resolve_shards(shards),
-                          prepare=Decoded(schema.IMAGE_FIELDS, map_fn), rank=rank,
+                          prepare=decoded(schema.IMAGE_FIELDS, map_fn), rank=rank,
                           world=world_size, shuffle=shuffle_buffer, seed=seed, endless=True,
-                          batch_size=batch_size, collate=collate_views, start=start)
-    return DataLoader(stream, batch_size=None, num_workers=stream.workers_with_samples(workers),
-                      pin_memory=pin_memory, persistent_workers=False)
+                          start=start, batch_size=batch_size)
+    return DataLoader(stream, batch_size=batch_size, collate_fn=collate_views,
+                      num_workers=stream.workers_with_samples(workers), pin_memory=pin_memory,
+                      persistent_workers=False)
 
 
 def next_batch(batches):
