@@ -18,9 +18,9 @@ read through the one checked pipeline, ``mvitac.shards.pipeline``.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 import torch
@@ -70,12 +70,11 @@ class SampleMaker:
         return out
 
 
-@dataclass
-class Labelled:
+class Labelled(NamedTuple):
     """Which samples of each shard carry the task's label (positions within the shard)."""
 
     positions: list[list[int]]
-    dropped: dict = field(default_factory=dict)
+    dropped: dict
 
 
 def labelled_positions(split: Split, task: Task) -> Labelled:

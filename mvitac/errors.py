@@ -16,7 +16,7 @@ class ManifestError(MvitacError, ValueError):
 
 
 class UnknownSplitError(MvitacError, ValueError):
-    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
+    """A split set or split the dataset folder does not hold (the message lists those it does)."""
 
 
 class UnsafeNameError(ManifestError):
@@ -28,8 +28,8 @@ class ShardError(MvitacError, ValueError):
 
 
 class ShardChangedError(ShardError):
-    """A shard that is not what its dataset's manifest says (size, sample count, repeated key), or
-    not a tar that reads."""
+    """A shard that is not what its manifest says (size, count, a key twice), or a tar that does
+    not read."""
 
 
 class BadSampleError(ShardError):

@@ -116,7 +116,7 @@ def test_the_training_stream_reads_every_sample_once_per_epoch_and_resumes(folde
             assert sorted(mine[share:2 * share]) == sorted(mine[:share])  # the next epoch
             every.update(mine[:share])
         assert training_batches(split, rank, 3, 2, 5, 6) == batches[5:11]
-    assert every == Counter(list(tar_samples(split.paths)))
+    assert every == Counter(list(tar_samples(split.urls)))
 
 
 def test_the_trainer_refuses_ranks_that_would_get_no_sample(tmp_path):
@@ -141,4 +141,4 @@ def test_the_probe_reads_a_single_shard_with_two_workers(tmp_path):
     assert len(shards.shards) == 1
     fs = extract_features({"tactile": build_backbone("tiny", 3)}, shards, get_task("material"), 32,
                           workers=2, progress=False)
-    assert fs.keys == sorted(tar_samples(shards.paths))
+    assert fs.keys == sorted(tar_samples(shards.urls))

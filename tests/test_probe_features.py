@@ -58,7 +58,7 @@ def test_features_match_an_independent_forward_pass(tag):
     net = build_backbone("resnet18", 3).eval()
     fs = extract_features({"tactile": net}, tag, get_task("material"), SIZE, batch_size=4,
                           progress=False)
-    samples = {s.key: s for path in tag.paths for s in iter_tar_samples(path)}
+    samples = {s.key: s for path in tag.urls for s in iter_tar_samples(path)}
     assert fs.keys == sorted(samples)
     key = fs.keys[5]
     image = decode_image(samples[key].fields[schema.TACTILE])
@@ -110,7 +110,7 @@ def test_cache_key_changes_with_the_encoder_file_and_the_shards(tmp_path, tag):
     assert other.cache == {"tactile": "miss", "vision": "miss"}
     assert len(set(cache.glob("*.npy")) - entries) == 2
     # a changed shard (one sample removed) misses too, and gives features of the new content
-    shards = [shutil.copy(p, tmp_path / f"copy{i}.tar") for i, p in enumerate(tag.paths)]
+    shards = [shutil.copy(p, tmp_path / f"copy{i}.tar") for i, p in enumerate(tag.urls)]
     assert probe_features(enc, shards, cache).cache["tactile"] == "hit"  # same bytes, other path
     fewer = drop_first_sample(shards[0])
     changed = probe_features(enc, shards, cache)
@@ -131,7 +131,7 @@ def drop_first_sample(path):
 def test_fingerprints_are_shard_hashes(tag):
     from mvitac.shards import sha256_file
 
-    assert [f["sha256"] for f in shard_fingerprints(tag)] == [sha256_file(p) for p in tag.paths]
+    assert [f["sha256"] for f in shard_fingerprints(tag)] == [sha256_file(p) for p in tag.urls]
 
 
 def test_worker_processes_give_the_same_features_and_one_line_errors(tmp_path, tag):
@@ -162,7 +162,7 @@ def test_a_corrupt_cache_entry_is_extracted_again(tmp_path, tag):
 def test_an_image_that_does_not_decode_is_named(tmp_path, tag):
     from mvitac.shards import Sample, TarWriter, UnsafeShardError
 
-    samples = list(iter_tar_samples(tag.paths[0]))
+    samples = list(iter_tar_samples(tag.urls[0]))
     broken = tmp_path / "broken.tar"
     with TarWriter(broken) as tw:
         for s in samples:

@@ -1,17 +1,6 @@
-"""``manifest.json``: what a dataset folder holds and how it was made (the card is in ``card``).
-
-Writers build its json (``new_manifest``, ``add_split``); readers get the typed, checked
-``Manifest`` (``manifest_model``) from ``read_manifest``. Shape (documented in docs/shards.md)::
-
-    {"format_version": 1, "tool": "mvitac", "tool_version": "0.1.0", "dataset": "tag",
-     "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
-     "labels": {"material": ["concrete", ...], ...},
-     "split_sets": {"official": {"disjoint": [["rough_train", "rough_test"]],
-                                 "splits": {"material_train": {
-                                     "count": 123, "episodes": 80, "episode_ids": [...],
-                                     "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
-     "skipped": {"counts": {"reason": count}, "examples": {"reason": ["...", ...]}}, "notes": [...]}
-"""
+"""``manifest.json``, what a dataset folder holds and how it was made (docs/shards.md): writers
+build its json (``new_manifest``, ``add_split``) and commit it last; readers get the typed,
+checked ``Manifest`` (``manifest_model``) from ``read_manifest``. The card is in ``card``."""
 
 from __future__ import annotations
 

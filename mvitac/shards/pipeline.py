@@ -1,16 +1,13 @@
-"""The one pipeline constructor: every stream of samples (``mvitac.data.load_split``,
-``read_split``, the trainer, the probe's features and supervised baseline) is a ``SampleStream``
-over a resolved ``ShardSet``, read by ``tarread`` with every check on.
+"""The one pipeline constructor: every stream of samples (``load_split``, ``read_split``, the
+trainer, the probe) is a ``SampleStream`` over a ``ShardSet``, read by ``tarread``'s checks.
 
-Who reads what (``share``): the shards are split among DDP ranks, then a rank's share among its
-DataLoader workers. With at least as many shards as readers, reader *r* takes the shards *i*
-with *i* mod readers = *r*; with fewer, a shard's readers take its samples in turn (position
-mod their number) and skip the others' unread. So every sample is read once per epoch, for any
-number of ranks and workers, and each reader's count follows from the manifest: ``len()`` is
-exact, and a rank's does not depend on its number of workers. Endless streams (the trainer) run
-epoch after epoch, batched in the workers; one that starts at its ``start``-th batch skips, in
-each worker, the samples its earlier batches held (the DataLoader takes batches from its workers
-in turn).
+Who reads what (``share``): shards are split among ranks, then a rank's share among its workers.
+With at least as many shards as readers, reader *r* takes shards *i* ≡ *r* (mod readers); with
+fewer, a shard's readers take its samples in turn, skipping the others' unread. So every sample is
+read once per epoch for any ranks × workers, and each reader's count follows from the manifest
+(``len()`` is exact; a rank's does not depend on its workers). An endless stream (the trainer)
+that starts at batch k skips, in each worker, the samples of its earlier batches (the DataLoader
+takes batches from its workers in turn).
 """
 
 from __future__ import annotations

@@ -1,14 +1,9 @@
-"""What every reader receives: a ``ShardSet`` (the shards to read, each with what its manifest
-vouches for) or a ``Split`` (one split of a dataset folder), resolved once, at the boundary, from
-what a user names: a dataset folder and a split, or shard paths, globs, folders and URLs (a shard
-no manifest lists is "unlisted": its count from its tar headers when it is a local file, unknown
-for a URL).
-
-Split names are checked in one place (``Manifest.split``, with an error listing the valid ones;
-split-set names in either spelling, ``by-video`` is ``by_video``). A shard path is looked up in
-the manifest of its dataset folder (``D/<split-set>/<name>.tar`` → ``D/manifest.json``), as given
-made absolute and, failing that, where a symlink points; the manifest then vouches for its count,
-size and sha256, which readers take instead of rescanning.
+"""What every reader receives: a ``ShardSet`` (shards, each with what its manifest vouches for)
+or a ``Split`` of a dataset folder, resolved once, at the boundary, from what a user names: a
+folder and a split (names checked by ``Manifest.split``), or shard paths, globs, folders and URLs.
+A shard path is looked up in its dataset folder's manifest (``D/<split-set>/<name>.tar`` →
+``D/manifest.json``; as given made absolute, else where a symlink points); a shard none lists is
+"unlisted" (a local tar's count from its headers, a URL's unknown).
 """
 
 from __future__ import annotations
@@ -64,10 +59,6 @@ class ShardSet:
     @property
     def urls(self) -> list[str]:
         return [s.url for s in self.shards]
-
-    @property
-    def paths(self) -> list[Path]:
-        return [s.path for s in self.shards]
 
     @property
     def datasets(self) -> dict[str, Path]:

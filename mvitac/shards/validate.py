@@ -70,15 +70,13 @@ def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[st
     seen_keys: set[str] = set()
     episodes: set[str] = set()
     problems += _check_wids_index(split)
-    counts = []
-    for shard in split.shards:
-        counts.append(_check_shard(shard, manifest, seen_keys, episodes, problems))
-        bar.update(1)
-    if None in counts:  # a refused shard: what the split holds is unknown, and named already
+    read = [_check_shard(shard, manifest, seen_keys, episodes, problems) for shard in split.shards]
+    bar.update(len(read))
+    if not all(read):  # a shard missing or refused: what the split holds is unknown, and named
         return episodes
-    count = sum(counts)
-    if count != info.count:
-        problems.append(Problem(split.name, f"{count} samples read, manifest says {info.count}"))
+    if split.count != info.count:  # each shard held what the manifest lists for it
+        problems.append(Problem(split.name, f"{split.count} samples in its shards, manifest says "
+                                            f"{info.count}"))
     if set(info.episode_ids) != episodes:
         problems.append(Problem(split.name, "episodes in the shards differ from the manifest's "
                                             "episode_ids"))
@@ -88,42 +86,37 @@ def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[st
 def _check_wids_index(split) -> list[Problem]:
     """A wids index that no longer matches the manifest (a folder converted by an older mvitac
     has none, which is fine: ``mvitac index`` writes it)."""
-    path = split.wids_index
-    if not path.is_file():
-        return []
     try:
-        stale = json.loads(path.read_text()) != wids_index(split)
+        if not split.wids_index.is_file() or json.loads(split.wids_index.read_text()) == wids_index(split):
+            return []
     except (json.JSONDecodeError, UnicodeDecodeError):
-        stale = True
-    return [Problem(str(path), "wids index differs from the manifest (run 'mvitac index')")] \
-        if stale else []
+        pass
+    return [Problem(str(split.wids_index), "wids index differs from the manifest (run 'mvitac index')")]
 
 
 def _check_shard(shard: Shard, manifest, seen_keys: set[str], episodes: set[str],
-                 problems: list[Problem]) -> int | None:
+                 problems: list[Problem]) -> bool:
     """Check one shard against its manifest entry (re-hashing it: that is what validate is for),
-    reading it as every reader does (``tarread``); returns how many samples it holds, None when
-    every reader refuses it."""
+    reading it as every reader does (``tarread``); False when it is missing or refused."""
     path = shard.path
     if not path.is_file():
         problems.append(Problem(str(path), "shard is missing"))
-        return 0
+        return False
     if sha256_file(path) != shard.sha256:
         problems.append(Problem(str(path), "sha256 differs from the manifest (modified or "
                                            "corrupt)"))
-    count, local = 0, []
+    local, read = [], True
     try:
         for raw in read_shard(shard):
-            count += 1
             local += [Problem(f"{path}:{raw['__key__']}", what)
                       for what in _check_sample(raw, manifest, seen_keys, episodes)]
     except ShardError as e:  # what every reader refuses: name the shard, keep going
         local.append(Problem(str(path), f"every reader refuses it: {e}"))
-        count = None
+        read = False
     problems += local[:MAX_PER_SHARD]
     if len(local) > MAX_PER_SHARD:
         problems.append(Problem(str(path), f"... and {len(local) - MAX_PER_SHARD} more problems"))
-    return count
+    return read
 
 
 def _check_sample(raw: dict, manifest, seen_keys: set[str], episodes: set[str]) -> list[str]:

@@ -1,15 +1,12 @@
 """The training input pipeline: the rank's share of the shards, epoch after epoch (every sample
 once per epoch: ``mvitac.shards.pipeline``) → two augmented views per modality → batches.
 
-Reproducible by construction, so that a resumed run sees the data an uninterrupted one would:
-the order of each epoch comes from (seed, epoch, rank, worker), and ``BatchStream`` rebuilds the
-stream at every checkpoint boundary, starting at that step's batch (each worker skips the samples
-it handed on before, undecoded); every augmentation draws from its own RNG seeded from
-``segment_seed(seed, step)``, never from torch's global one (in the workers: ``TwoViews``; on the
-device: the segment's generator for ``BatchViews``), so the model never changes what is drawn.
-(The number of workers changes who reads what, so a resume reproduces the stream exactly with
-the same ``workers``.) Every rank takes the same number of steps from an endless stream, so a
-rank with a few samples more per epoch never leaves the others waiting.
+Reproducible by construction, so that a resumed run sees the data an uninterrupted one would
+(with the same ``workers``): each epoch's order comes from (seed, epoch, rank, worker);
+``BatchStream`` rebuilds the stream at every checkpoint boundary, from that step's batch on; every
+augmentation draws from its own RNG seeded from ``segment_seed(seed, step)`` (``TwoViews`` in the
+workers, the segment's generator for ``BatchViews`` on the device), never torch's global one.
+Every rank takes the same number of steps from its endless stream: none waits for another.
 """
 
 from __future__ import annotations
