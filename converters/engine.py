@@ -20,6 +20,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+from mvitac.errors import BadInputError, ConversionError
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
 from mvitac.shards.manifest import (
     RETRACTED_PREFIX,
@@ -35,7 +36,6 @@ from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
 
-from .errors import BadInputError, ConversionError
 from .options import ConvertOptions
 from .packing import pack_splits
 from .reporter import SILENT, Reporter

@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from mvitac.errors import ConversionError
 from mvitac.shards import SkipLog, schema
 from mvitac.shards.manifest import load_manifest_file, write_card
 from mvitac.shards.wids_index import write_wids_indexes
 
 from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
-from .errors import ConversionError
 
 MergeExtras = Callable[[list[dict]], dict]
 

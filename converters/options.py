@@ -6,9 +6,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from mvitac.config_fields import option
-
-from .errors import OptionError
+from mvitac.config_fields import check_fields, option
+from mvitac.errors import OptionError
 
 GIB = 1 << 30
 
@@ -24,17 +23,18 @@ MAX_RESIZE = 8192  # far above the largest side of either dataset's raw images (
 class ConvertOptions:
     workers: int = option(1, "Parallel worker processes (one unit of work each: a video or a "
                              "file); a TAG worker's encoder threads use its share of the usable "
-                             "cores (cores // workers).")
-    num_parts: int = option(1, "Split the work into this many disjoint parts (for a job array).")
+                             "cores (cores // workers).", minimum=1)
+    num_parts: int = option(1, "Split the work into this many disjoint parts (for a job array).",
+                            minimum=1)
     part: int = option(0, "Which part this run converts (0-based); merge parts with "
-                          "'mvitac-convert merge'.")
+                          "'mvitac-convert merge'.", minimum=0)
     strict: bool = option(False, "Fail on the first bad input instead of counting it as skipped.")
     resize: int | None = option(None, "Resize images so the short side is this many pixels "
                                       "(default: native).", metavar="SHORT_SIDE",
-                                show_default=False)
+                                show_default=False, minimum=8, maximum=MAX_RESIZE)
     quality: int = option(95, "JPEG quality for images that are encoded (passed-through JPEGs "
-                              "are kept).")
-    seed: int = option(0, "Seed of the shuffle that spreads samples across shards.")
+                              "are kept).", minimum=1, maximum=100)
+    seed: int = option(0, "Seed of the shuffle that spreads samples across shards.", minimum=0)
     max_count: int = option(1000, "At most this many samples per shard.", flag="--shard-max-count",
                             minimum=1)
     max_bytes: int = option(GIB, "At most this many bytes per shard.", flag="--shard-max-bytes",
@@ -45,20 +45,10 @@ class ConvertOptions:
                "default that is an error. A run with no sample at all always fails.")
 
     def __post_init__(self):
-        if self.workers < 1:
-            raise OptionError("--workers must be at least 1")
-        if self.num_parts < 1:
-            raise OptionError("--num-parts must be at least 1")
-        if not 0 <= self.part < self.num_parts:
+        check_fields(self, OptionError)  # bounds from the metadata above, as on the command line
+        if self.part >= self.num_parts:
             raise OptionError(f"--part must be in 0..{self.num_parts - 1} (--num-parts "
                               f"{self.num_parts})")
-        if self.resize is not None and not 8 <= self.resize <= MAX_RESIZE:
-            raise OptionError(f"--resize is the short side in pixels (e.g. 256), 8 to "
-                              f"{MAX_RESIZE:,}")
-        if not 1 <= self.quality <= 100:
-            raise OptionError("--quality must be in 1..100")
-        if self.max_count < 1 or self.max_bytes < 1:
-            raise OptionError("--shard-max-count and --shard-max-bytes must be positive")
 
     def output_options(self) -> dict:
         """Options that change the shards' bytes (recorded in the manifest, compared on rerun);

@@ -33,6 +33,8 @@ MOVED = {
     "mvitac.report_ordering": "mvitac.report.ordering",
     "mvitac.published_splits": "mvitac.shards.published_splits",
     "mvitac.tasks": "mvitac.shards.tasks",
+    "mvitac.worker_errors": "mvitac.errors",
+    "mvitac.converters.errors": "mvitac.errors",
 }
 
 

@@ -9,6 +9,7 @@ the configuration modules stay free of click.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import MISSING, dataclass
 from typing import Any, Callable, Iterator, Sequence
@@ -63,3 +64,47 @@ def flag_of(f: dataclasses.Field, spec: Cli) -> str:
     if spec.argument:
         return f.name.upper()
     return (spec.flag or "--" + f.name.replace("_", "-")).split("/")[0]
+
+
+def _bound_problem(value: float, spec: Cli) -> str | None:
+    """Click's wording (``8193 is not in the range 8<=x<=8192``) for a value out of bounds."""
+    low, high = spec.minimum, spec.maximum
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{value!r} is not a finite number"
+    below = low is not None and (value <= low if spec.min_open else value < low)
+    above = high is not None and (value >= high if spec.max_open else value > high)
+    if not (below or above):
+        return None
+    low_op, high_op = ("<" if spec.min_open else "<="), ("<" if spec.max_open else "<=")
+    if high is None:
+        limits = f"x{'>' if spec.min_open else '>='}{low:g}"
+    elif low is None:
+        limits = f"x{high_op}{high:g}"
+    else:
+        limits = f"{low:g}{low_op}x{high_op}{high:g}"
+    return f"{value!r} is not in the range {limits}"
+
+
+def check_fields(config, error: type[Exception]) -> None:
+    """Check every command-line field of ``config`` against its metadata (choices, bounds,
+    finiteness), the same rules click applies on the command line, so that code calling the
+    library directly meets them too. Raises ``error`` naming the flag."""
+    for f, spec, _ in cli_fields(type(config)):
+        value = getattr(config, f.name)
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for one in values:
+            if one is None or isinstance(one, bool):
+                continue
+            if spec.parse is not None and isinstance(value, str):  # parse reads CLI text
+                try:
+                    spec.parse(one)
+                except ValueError as exc:
+                    raise error(f"{flag_of(f, spec)}: {exc}") from None
+            if spec.choices and one not in spec.choices:
+                problem = f"{one!r} is not one of {', '.join(map(str, spec.choices))}"
+            elif isinstance(one, (int, float)):
+                problem = _bound_problem(one, spec)
+            else:
+                problem = None
+            if problem:
+                raise error(f"{flag_of(f, spec)}: {problem}")

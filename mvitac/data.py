@@ -33,13 +33,14 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
+from .errors import ShardChangedError, UnknownSplitError
 from .runtime.distributed import rank_and_world
 from .runtime.seeding import derive_seed
 from .shards import schema
-from .shards.intact import ShardChangedError, TarSamples, check_count, check_size
+from .shards.intact import TarSamples, check_count, check_size
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, sample_meta, tactile_image
-from .shards.resolve import Split, UnknownSplitError, resolve_split
+from .shards.resolve import Split, resolve_split
 from .shards.summary import listed_meta
 from .shards.tasks import Task, check_dataset, get_task, task_labels
 

@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import DemoError
 from .shards import schema
 from .shards.manifest import read_manifest
 from .shards.resolve import shard_paths
@@ -48,10 +49,6 @@ PRETRAIN = {"tag": ["official/material_train"],
             "calandra": [f"mvitac-40/train_{phase}" for phase in schema.CALANDRA_PHASES]}
 MODALITIES = ("tactile", "tactile+vision")
 ABLATION_OBJECTIVES = ("inter", "intra")  # inter-modal only (SSVTP-style), intra-modal only
-
-
-class DemoError(RuntimeError):
-    """The demo cannot run (its output folder is someone else's) or its data failed a check."""
 
 
 def _stage(title: str) -> float:

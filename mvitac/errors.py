@@ -1,9 +1,111 @@
-"""Turning operating-system errors into the one line a user needs: the path and the cause."""
+"""Every error meant for a user, in one hierarchy. Each derives from ``MvitacError``: its message
+is the one line a command prints (``mvitac.cli.errors.one_line_errors`` does that in one place),
+and a Python caller catches ``MvitacError``. The second base (ValueError, RuntimeError) is the
+kind of mistake, kept so that callers catching it go on working."""
 
 from __future__ import annotations
 
 import errno
+import re
 
+
+class MvitacError(Exception):
+    """A mistake the user can fix, or an input mvitac refuses; the message names it."""
+
+
+# -- datasets and shards ---------------------------------------------------------------------
+class ManifestError(MvitacError, ValueError):
+    """A manifest.json that is missing, not json, or not the shape mvitac writes."""
+
+
+class ShardChangedError(MvitacError, ValueError):
+    """A shard that is not what its dataset's manifest says (size, sample count, repeated key)."""
+
+
+class UnsafeFieldError(MvitacError, ValueError):
+    """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
+
+
+class UnknownSplitError(MvitacError, ValueError):
+    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
+
+
+class UnsafeNameError(MvitacError, ValueError):
+    """A manifest names a split set, split or shard that is no plain name inside the folder."""
+
+
+# -- conversion --------------------------------------------------------------------------------
+class ConverterError(MvitacError):
+    """A conversion that cannot go on; the message says why and names the input."""
+
+
+class InputLayoutError(ConverterError):
+    """The raw folder or the split folder is not what the converter reads (a usage mistake)."""
+
+
+class OptionError(ConverterError, ValueError):
+    """An option value out of range (named by its command-line flag)."""
+
+
+class BadInputError(ConverterError):
+    """A bad input under ``--strict``: the run stops and names it."""
+
+
+class ConversionError(ConverterError):
+    """A conversion that cannot give a usable dataset (e.g. no sample at all); nothing is written."""
+
+
+class UnsupportedCompression(ConversionError):
+    """A dataset compressed with an HDF5 filter that this installation cannot decode: every grasp
+    of the file would be lost, so the run stops instead of counting them as skips."""
+
+
+class VideoWriteError(MvitacError, RuntimeError):
+    """OpenCV could not open an mp4v writer (a codec missing from its build, an unwritable folder)."""
+
+
+# -- training, probing, reporting ----------------------------------------------------------------
+class ConfigError(MvitacError, ValueError):
+    """A configuration that cannot run, or a value out of its option's range."""
+
+
+class DataError(MvitacError, ValueError):
+    """A sample or shard the trainer cannot use (named in the message)."""
+
+
+class LaunchError(MvitacError, ValueError):
+    """The launcher's environment variables do not describe a process of a run."""
+
+
+class DeviceError(MvitacError, ValueError):
+    """A --device that names no usable device."""
+
+
+class InitError(MvitacError, RuntimeError):
+    """Backbone weights that cannot be provided (e.g. ImageNet weights not in the torch cache)."""
+
+
+class EncoderLoadError(MvitacError, ValueError):
+    """An encoders file that does not hold exactly the expected backbones."""
+
+
+class NonFiniteLossError(MvitacError, RuntimeError):
+    """The loss became NaN or infinite; the run stopped before applying that step."""
+
+
+class ProbeError(MvitacError, ValueError):
+    """A probe that cannot run on what it was given."""
+
+
+class ReportError(MvitacError, ValueError):
+    """Results that cannot be put in one table (named in the message)."""
+
+
+class DemoError(MvitacError, RuntimeError):
+    """The demo cannot run (its output folder is someone else's) or its data failed a check."""
+
+
+# -- turning errors into the one line a user needs -------------------------------------------------
 _HINTS = {
     errno.ENOSPC: "free some space and rerun: finished shards and staged units are kept",
     errno.EDQUOT: "free some space and rerun: finished shards and staged units are kept",
@@ -23,3 +125,25 @@ def describe_os_error(exc: OSError) -> str:
     hint = _HINTS.get(exc.errno)
     return f"{where}: {cause}" + (f" ({hint})" if hint else "")
 
+
+# torch re-raises an exception from a DataLoader worker as the same type whose message is the
+# worker's whole traceback, ending in ``package.module.X: <message>``: the user needs the message.
+_TYPE_PREFIX = re.compile(r"^[\w.]+(Error|Exception): ")
+
+
+def one_line_message(exc: BaseException) -> str:
+    """The last non-empty line of ``exc``'s message without a leading ``module.SomeError: ``;
+    the exception's type name when it has no message."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if not lines:
+        return type(exc).__name__
+    return _TYPE_PREFIX.sub("", lines[-1])
+
+
+def reraise_one_line(iterable, kind: type[Exception]):
+    """Iterate ``iterable`` (a DataLoader); a ``kind`` error, from a worker or not, is raised
+    again as ``kind`` with its one-line message."""
+    try:
+        yield from iterable
+    except kind as exc:
+        raise kind(one_line_message(exc)) from None

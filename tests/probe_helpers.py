@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mvitac.model.backbones import build_backbone
 from mvitac.model.encoders import save_encoders
-from mvitac.model.network import build_backbone
 from mvitac.shards import make_sample, schema
 from tiny_shards import jpeg, write_tars
 

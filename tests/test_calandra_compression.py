@@ -9,8 +9,8 @@ import pytest
 import mvitac.converters.calandra.h5read as h5read
 from calandra_helpers import shard_hashes
 from mvitac.converters.calandra.convert import convert_calandra
-from mvitac.converters.engine import ConversionError
 from mvitac.converters.options import ConvertOptions
+from mvitac.errors import ConversionError
 from mvitac.synthetic.calandra import COMPRESSIONS, generate_calandra
 
 PHASES = ("before", "during", "after")

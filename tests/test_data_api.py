@@ -15,7 +15,8 @@ from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar
 from mvitac.cli.convert_calandra import calandra_command
 from mvitac.cli.main import main
 from mvitac.converters.merge import merge_parts
-from mvitac.data import UnknownSplitError, load_split
+from mvitac.data import load_split
+from mvitac.errors import UnknownSplitError
 
 
 @pytest.fixture(scope="module")
@@ -273,7 +274,7 @@ def test_map_access_reads_the_manifests_shards_not_urls_from_the_wids_index(fold
 def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where, name):
     """Names in a manifest become paths: one that is no plain name inside the folder is refused
     by every reader, by validate, and by index, which would otherwise write outside the folder."""
-    from mvitac.shards.resolve import UnsafeNameError
+    from mvitac.errors import UnsafeNameError
     from mvitac.shards.validate import validate_dataset
 
     copy = tmp_path / "data" / "tag"

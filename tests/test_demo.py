@@ -10,7 +10,8 @@ import pytest
 from click.testing import CliRunner
 
 from mvitac.cli.main import main
-from mvitac.demo import MODALITIES, PROBES, QUICK, DemoError, run_demo
+from mvitac.demo import MODALITIES, PROBES, QUICK, run_demo
+from mvitac.errors import DemoError
 
 pytestmark = pytest.mark.slow  # the reduced demo end to end: minutes
 

@@ -4,18 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from mvitac.converters.engine import (
-    BadInputError,
-    already_complete,
-    select_part,
-    stage,
-    unit_reports,
-    write_dataset,
-)
-from mvitac.converters.errors import ConversionError, OptionError
+from mvitac.converters.engine import already_complete, select_part, stage, unit_reports, write_dataset
 from mvitac.converters.merge import merge_parts
 from mvitac.converters.options import ConvertOptions
 from mvitac.converters.reporter import Reporter
+from mvitac.errors import BadInputError, ConversionError, OptionError
 from mvitac.shards import new_manifest, read_manifest
 from mvitac.shards.validate import validate_dataset
 from shard_helpers import convert_video
@@ -170,17 +163,17 @@ def test_resume_restages_a_fragment_that_no_longer_hashes_right(tmp_path, capsys
 
 def test_resize_has_an_upper_bound():
     """--resize 100000 filled the machine's memory (the OOM killer ended the run)."""
-    from mvitac.converters.errors import OptionError
     from mvitac.converters.options import MAX_RESIZE, ConvertOptions
+    from mvitac.errors import OptionError
 
     assert ConvertOptions(resize=MAX_RESIZE).resize == MAX_RESIZE
-    with pytest.raises(OptionError, match="8 to 8,192"):
+    with pytest.raises(OptionError, match=r"--resize: 8193 is not in the range 8<=x<=8192"):
         ConvertOptions(resize=MAX_RESIZE + 1)
 
 
 def test_num_parts_below_one_says_so():
-    from mvitac.converters.errors import OptionError
     from mvitac.converters.options import ConvertOptions
+    from mvitac.errors import OptionError
 
-    with pytest.raises(OptionError, match="--num-parts must be at least 1"):
+    with pytest.raises(OptionError, match=r"--num-parts: 0 is not in the range x>=1"):
         ConvertOptions(num_parts=0)

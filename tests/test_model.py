@@ -5,10 +5,12 @@ import torch
 import torch.nn.functional as F
 import torchvision
 
+from mvitac.errors import EncoderLoadError, InitError
 from mvitac.model import backbones
 from mvitac.model import network as model_mod
-from mvitac.model.encoders import EncoderLoadError, load_encoders, save_encoders
-from mvitac.model.network import InitError, MViTac, TinyCNN, adapt_first_conv, build_backbone, build_mvitac
+from mvitac.model.backbones import TinyCNN, adapt_first_conv, build_backbone
+from mvitac.model.encoders import load_encoders, save_encoders
+from mvitac.model.network import MViTac, build_mvitac
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -137,3 +139,17 @@ def test_projections_are_normalised_per_row():
     head = model_mod.ProjectionHead(8, 4)
     x = torch.randn(3, 8)
     torch.testing.assert_close(head(x), F.normalize(head.net(x), dim=1))
+
+
+def test_a_checkpoint_given_as_encoders_names_the_file_to_pass(tmp_path):
+    """checkpoint.pt sits beside encoders.pt in every run folder: the easy mistake."""
+    from mvitac.train.checkpoint import save_checkpoint
+
+    model = build_mvitac("tiny", "random", tactile_channels=3, objective="mvitac")
+    optimizer = torch.optim.Adam(model.parameters())
+    path = save_checkpoint(tmp_path / "checkpoint.pt", config={}, step=1,
+                           model_state=model.state_dict(), optimizer_state=optimizer.state_dict())
+    with pytest.raises(EncoderLoadError) as info:
+        load_encoders(path)
+    assert str(info.value) == (f"{path}: a training checkpoint (checkpoint.pt), not encoders: pass "
+                               f"the encoders.pt beside it ({tmp_path / 'encoders.pt'})")

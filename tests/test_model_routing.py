@@ -6,7 +6,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mvitac.model.network import MViTac, TinyCNN
+from mvitac.model.backbones import TinyCNN
+from mvitac.model.network import MViTac
 
 # field of Embeddings -> (tower attribute, head, view)
 ROUTES = {

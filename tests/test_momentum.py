@@ -5,9 +5,10 @@ import math
 import pytest
 import torch
 
+from mvitac.model.backbones import TinyCNN
 from mvitac.model.loss import mvitac_loss
 from mvitac.model.momentum import update_momentum
-from mvitac.model.network import MViTac, TinyCNN
+from mvitac.model.network import MViTac
 from mvitac.train.schedules import momentum_at
 
 pytestmark = pytest.mark.usefixtures("single_thread")

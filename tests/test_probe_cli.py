@@ -8,8 +8,9 @@ import torch
 from click.testing import CliRunner
 
 from mvitac.cli.probe import main
-from mvitac.model.network import build_backbone
-from mvitac.probe import ProbeConfig, ProbeError, probe
+from mvitac.errors import ProbeError
+from mvitac.model.backbones import build_backbone
+from mvitac.probe import ProbeConfig, probe
 from mvitac.probe.backbones import assert_unchanged, snapshot
 from probe_helpers import calandra_split, save_random_encoders, tag_split
 
@@ -140,7 +141,7 @@ def test_grasp_probe_uses_during_and_six_channels(tmp_path):
 
 
 def test_probe_raises_probe_error_for_code_callers(data):
-    with pytest.raises(ProbeError, match="unknown task"):
+    with pytest.raises(ProbeError, match="--task: 'x' is not one of material, hard_soft"):
         probe(ProbeConfig(encoders="random", train=data["train"], test=data["test"], task="x"))
 
 

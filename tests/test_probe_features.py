@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from mvitac.model.augment import test_transform
-from mvitac.model.network import build_backbone
+from mvitac.model.backbones import build_backbone
 from mvitac.probe.backbones import resolve_encoders
 from mvitac.probe.features import extract_features, load_features, shard_fingerprints
 from mvitac.shards import iter_tar_samples, schema
@@ -141,7 +141,7 @@ def test_worker_processes_give_the_same_features_and_one_line_errors(tmp_path, t
     parallel = extract_features({"tactile": net}, tag, task, SIZE, workers=2, progress=False)
     assert serial.keys == parallel.keys
     assert np.array_equal(serial.features["tactile"], parallel.features["tactile"])
-    from mvitac.probe import ProbeError
+    from mvitac.errors import ProbeError
 
     with pytest.raises(ProbeError) as info:  # grasp on TAG shards, raised inside a worker
         extract_features({"tactile": build_backbone("tiny", 6)}, tag, get_task("grasp"), SIZE,
@@ -160,7 +160,7 @@ def test_a_corrupt_cache_entry_is_extracted_again(tmp_path, tag):
 
 
 def test_an_image_that_does_not_decode_is_named(tmp_path, tag):
-    from mvitac.probe import ProbeError
+    from mvitac.errors import ProbeError
     from mvitac.shards import Sample, TarWriter
 
     samples = list(iter_tar_samples(tag[0]))

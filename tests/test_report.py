@@ -6,7 +6,8 @@ import pytest
 from click.testing import CliRunner
 
 from mvitac.cli.main import report_command
-from mvitac.report.tables import PAPER, ReportError, build_report, collect_results, render_markdown
+from mvitac.errors import ReportError
+from mvitac.report.tables import PAPER, build_report, collect_results, render_markdown
 
 TEST_SHARDS = {"material": "m", "hard_soft": "m", "rough_smooth": "r", "grasp": "g"}
 
@@ -158,8 +159,14 @@ def test_command_prints_and_writes(tmp_path):
     res = CliRunner().invoke(report_command, [str(tmp_path / "runs"), "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert "Table I" in res.output
-    assert json.loads((out / "report.json").read_text())["tables"]["table1"]["rows"]
-    assert (out / "report.md").read_text().startswith("## Table I")
+    assert json.loads((out / "results.json").read_text())["tables"]["table1"]["rows"]
+    assert (out / "results.md").read_text().startswith("## Table I")
+    # a report written inside the runs' folder is not read back as a probe's results
+    again = CliRunner().invoke(report_command, [str(tmp_path / "runs"), "--out",
+                                                str(tmp_path / "runs" / "tables")])
+    assert again.exit_code == 0, again.output
+    third = CliRunner().invoke(report_command, [str(tmp_path / "runs")])
+    assert third.exit_code == 0 and third.output == res.output.split("\nwritten:")[0]
     missing = CliRunner().invoke(report_command, [str(tmp_path / "nothing")])
     assert missing.exit_code == 1 and "Traceback" not in missing.output
 

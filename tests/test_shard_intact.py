@@ -18,7 +18,8 @@ from converted_helpers import convert_tag, manifest_paths
 from mvitac.cli.main import main as mvitac_command
 from mvitac.cli.probe import main as probe_command
 from mvitac.cli.train import main as train_main
-from mvitac.data import ShardChangedError, load_split
+from mvitac.data import load_split
+from mvitac.errors import ShardChangedError
 from mvitac.shards import read_split, shard_pipeline
 
 SPLIT = ("by_video", "train")

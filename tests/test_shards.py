@@ -12,10 +12,10 @@ import tarfile
 import numpy as np
 import pytest
 
+from mvitac.errors import UnsafeFieldError
 from mvitac.shards import (
     FragmentStore,
     TarWriter,
-    UnsafeFieldError,
     add_split,
     decode_image,
     iter_tar_samples,

@@ -6,9 +6,9 @@ import cv2
 import pytest
 import torch
 
+from mvitac.cli.train import main
 from mvitac.model.encoders import load_encoders
 from mvitac.shards import TarWriter, make_sample, schema
-from mvitac.cli.train import main
 from mvitac.train.checkpoint import load_checkpoint
 from train_helpers import write_shards
 

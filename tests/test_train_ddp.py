@@ -12,8 +12,9 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from torch.nn.parallel import DistributedDataParallel
 
+from mvitac.model.backbones import TinyCNN
 from mvitac.model.momentum import update_momentum
-from mvitac.model.network import MViTac, TinyCNN
+from mvitac.model.network import MViTac
 from mvitac.runtime.distributed import DistInfo, resolve_sync_bn
 from mvitac.train.config import TrainConfig
 from mvitac.train.loop import train_step

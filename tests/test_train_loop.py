@@ -7,10 +7,12 @@ import math
 import pytest
 import torch
 
+from mvitac.errors import NonFiniteLossError
+from mvitac.model.backbones import TinyCNN
 from mvitac.model.loss import mvitac_loss
 from mvitac.model.momentum import update_momentum
-from mvitac.model.network import MViTac, TinyCNN, build_mvitac
-from mvitac.train import NonFiniteLossError, loop, train
+from mvitac.model.network import MViTac, build_mvitac
+from mvitac.train import loop, train
 from mvitac.train.checkpoint import load_checkpoint, model_state
 from mvitac.train.schedules import lr_at
 from train_helpers import tiny_config, write_shards

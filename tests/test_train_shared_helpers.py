@@ -6,12 +6,12 @@ import hashlib
 import pytest
 import torch
 
-from mvitac.runtime.distributed import DeviceError, resolve_device
+from mvitac.errors import DeviceError, one_line_message
+from mvitac.runtime.distributed import resolve_device
 from mvitac.runtime.seeding import derive_seed, seeded
 from mvitac.shards.reader import count_samples
 from mvitac.shards.urls import is_remote
 from mvitac.train.data import segment_seed
-from mvitac.worker_errors import one_line_message
 from train_helpers import write_shards
 
 

@@ -17,6 +17,7 @@ from typing import Iterator, Sequence
 
 import h5py
 
+from mvitac.errors import ConverterError
 from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
 
 from ..engine import (
@@ -28,7 +29,6 @@ from ..engine import (
     unit_reports,
     write_dataset,
 )
-from ..errors import ConverterError
 from ..images import encode_jpeg, resize_short_side
 from ..options import ConvertOptions
 from ..reporter import SILENT, Reporter

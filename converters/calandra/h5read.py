@@ -14,20 +14,14 @@ import h5py
 import hdf5plugin  # noqa: F401  registers blosc, blosc2, bzip2, lz4, zstd, ... with HDF5
 import numpy as np
 
+from mvitac.errors import UnsupportedCompression
 from mvitac.shards import schema
-
-from ..engine import ConversionError
 
 DATA_GROUP = "data"
 GRASP_RE = re.compile(r"^i(\d+)$")
 # shard field -> dataset name prefix in a grasp group (suffix: _before / _during / _after)
 CAMERAS = {schema.VISION: "kinectA_rgb", schema.TACTILE_LEFT: "gelsightA",
            schema.TACTILE_RIGHT: "gelsightB"}
-
-
-class UnsupportedCompression(ConversionError):
-    """A dataset compressed with an HDF5 filter that this installation cannot decode: every grasp
-    of the file would be lost, so the run stops instead of counting them as skips."""
 
 
 class BadGrasp(Exception):

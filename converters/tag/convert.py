@@ -13,11 +13,11 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from mvitac.errors import ConversionError, OptionError
 from mvitac.shards import SkipLog, make_sample, new_manifest, schema
 from mvitac.shards.published_splits import load_split
 
 from .. import engine
-from ..errors import ConversionError, OptionError
 from ..options import ConvertOptions
 from ..packing import usable_cores
 from ..reporter import SILENT, Reporter

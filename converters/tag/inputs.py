@@ -11,9 +11,9 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mvitac.errors import ConverterError, InputLayoutError
 from mvitac.shards import SkipLog
 
-from ..errors import ConverterError, InputLayoutError
 from .labels import (
     INCONCLUSIVE,
     OFFICIAL_FILES,

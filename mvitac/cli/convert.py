@@ -12,8 +12,8 @@ from ..converters.calandra.convert import merge_extras as calandra_merge_extras
 from ..converters.engine import print_summary
 from ..converters.merge import merge_parts
 from .convert_calandra import calandra_command
-from .convert_support import user_errors
 from .convert_tag import tag_command
+from .errors import one_line_errors
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -34,7 +34,7 @@ main.add_command(calandra_command)
 @click.argument("dataset_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--allow-empty-splits", is_flag=True,
               help="Write the merged manifest even when a split has no sample.")
-@user_errors
+@one_line_errors
 def merge_command(dataset_dir: Path, allow_empty_splits: bool) -> None:
     """Merge the part manifests of a job-array conversion (--num-parts N) into manifest.json.
 

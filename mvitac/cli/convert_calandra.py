@@ -11,7 +11,8 @@ from mvitac.shards.schema import CALANDRA_PHASES
 from ..converters.calandra.convert import convert_calandra
 from ..converters.calandra.splits import SPLIT_NAMES
 from ..converters.options import ConvertOptions
-from .convert_support import common_options, console
+from ..converters.reporter import Reporter
+from .convert_support import common_options
 
 
 def parse_phases(ctx, param, value: str) -> tuple[str, ...]:
@@ -36,10 +37,10 @@ def parse_phases(ctx, param, value: str) -> tuple[str, ...]:
               "own splits (train_during, test_during, ...).")
 @common_options
 def calandra_command(raw_dir: Path, out: Path, split: str, phases: tuple[str, ...],
-                     opts: ConvertOptions) -> None:
+                     opts: ConvertOptions, reporter: Reporter) -> None:
     """Convert Calandra "Feeling of Success" files (RAW_DIR/*.h5) into shards in OUT/calandra.
 
     One sample per grasp and phase: vision.jpg (kinectA_rgb), tactile_left.jpg (gelsightA),
     tactile_right.jpg (gelsightB) and a json with object, success, file, index and phase.
     Shards: OUT/calandra/<split>/<train|test>_<phase>-NNNNNN.tar."""
-    convert_calandra(raw_dir, out, split=split, phases=phases, opts=opts, reporter=console())
+    convert_calandra(raw_dir, out, split=split, phases=phases, opts=opts, reporter=reporter)

@@ -7,8 +7,9 @@ from pathlib import Path
 import click
 
 from ..converters.options import ConvertOptions
+from ..converters.reporter import Reporter
 from ..converters.tag.convert import SOURCES, SPLIT_SETS, convert_tag
-from .convert_support import common_options, console
+from .convert_support import common_options
 
 
 class SplitSetChoice(click.Choice):
@@ -34,7 +35,7 @@ class SplitSetChoice(click.Choice):
                    "or all.")
 @common_options
 def tag_command(raw_root: Path, out: Path, split_dir: Path, source: str, split_set: str,
-                opts: ConvertOptions) -> None:
+                opts: ConvertOptions, reporter: Reporter) -> None:
     """Convert the raw Touch-and-Go folder RAW_ROOT (touch_and_go/) into shards under OUT/tag/."""
     convert_tag(raw_root, out, split_dir, source=source, split_set=split_set, opts=opts,
-                reporter=console())
+                reporter=reporter)

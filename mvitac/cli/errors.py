@@ -1,5 +1,6 @@
-"""What every command does with an operating-system error: one click error line naming the
-path (``mvitac.errors.describe_os_error``), never a traceback."""
+"""The one place where an error meant for a user becomes one line: every command is wrapped in
+``one_line_errors``, which turns an ``MvitacError`` (also one raised in a DataLoader worker, whose
+message torch makes a traceback) or an operating-system error into a click error line."""
 
 from __future__ import annotations
 
@@ -7,21 +8,27 @@ import functools
 
 import click
 
-from ..errors import describe_os_error
+from ..errors import InputLayoutError, MvitacError, OptionError, describe_os_error, one_line_message
 
 
-def os_errors_in_one_line(fn):
-    """A command whose OS errors (a folder that is not writable, a disk that is full, a path
-    below a file) end in one click error line naming the path, not a traceback."""
+def one_line_errors(fn):
+    """``fn``'s user errors end in one line (exit status 1; 2 for a usage mistake), never a
+    traceback: an option out of range names its flag, a raw folder of the wrong layout is a
+    usage error, any other ``MvitacError`` its message, an OSError its path and cause."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except OptionError as exc:
+            raise click.BadParameter(one_line_message(exc)) from None
+        except InputLayoutError as exc:
+            raise click.UsageError(one_line_message(exc)) from None
+        except MvitacError as exc:
+            raise click.ClickException(one_line_message(exc)) from None
         except OSError as exc:
-            if exc.filename is None and "\n" in str(exc):  # from a DataLoader worker
-                message = [line for line in str(exc).splitlines() if line.strip()][-1]
-                raise click.ClickException(message.strip()) from None
+            if exc.filename is None:  # a message of mvitac's own, or one from a DataLoader worker
+                raise click.ClickException(one_line_message(exc)) from None
             raise click.ClickException(describe_os_error(exc)) from None
 
     return wrapper

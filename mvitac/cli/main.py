@@ -9,8 +9,9 @@ import click
 from ..errors import describe_os_error
 from ..shards import schema
 from ..shards.manifest import read_manifest
-from ..shards.resolve import UnknownSplitError, resolve_split, split_set_name
-from .errors import os_errors_in_one_line
+from ..shards.resolve import resolve_split, split_set_name
+from .errors import one_line_errors
+from .options import progress_option, quiet_alias
 from .synth import calandra_command, tag_command
 
 OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
@@ -50,8 +51,10 @@ synth.add_command(calandra_command)
 
 @main.command("validate")
 @click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--quiet", is_flag=True, help="No progress bar.")
-def validate_command(directory: Path, quiet: bool) -> None:
+@progress_option
+@quiet_alias
+@one_line_errors
+def validate_command(directory: Path, progress: bool) -> None:
     """Re-read every shard under DIRECTORY and check it against manifest.json.
 
     DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Checks
@@ -72,7 +75,7 @@ def validate_command(directory: Path, quiet: bool) -> None:
         raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
     bad = len(unfinished)
     for dataset_dir in datasets:
-        problems = validate_dataset(dataset_dir, progress=not quiet)
+        problems = validate_dataset(dataset_dir, progress=progress)
         if problems:
             bad += len(problems)
             click.echo(f"{dataset_dir}: {len(problems)} problems", err=True)
@@ -103,6 +106,7 @@ def _png_path(ctx, param, value: Path | None) -> Path | None:
 @click.option("--split-set", default=None,
               help="Split set for the sheet, e.g. by_video (or by-video) [default: the first].")
 @click.option("--split", default=None, help="Split for the sheet [default: the first].")
+@one_line_errors
 def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set: str | None,
                     split: str | None) -> None:
     """Print a summary of the shards in DIRECTORY (OUT/<dataset>) and write a contact sheet.
@@ -112,37 +116,29 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
     from ..shards.contact_sheet import contact_sheet
     from ..shards.summary import format_summary
 
-    try:
-        manifest = read_manifest(directory)
-    except (FileNotFoundError, ValueError) as e:
-        raise click.ClickException(str(e))
-    try:
-        click.echo(format_summary(directory, manifest))
-    except ValueError as e:
-        raise click.ClickException(str(e))
+    manifest = read_manifest(directory)
     sets = manifest["split_sets"]
     split_set = split_set or next(iter(sorted(sets)), None)
     if split_set is None:
         raise click.ClickException(f"{directory}: the manifest lists no split set")
-    try:
-        split_set = split_set_name(manifest, split_set, directory)
-        split = split or next(iter(sorted(sets[split_set]["splits"])), None)
-        chosen = resolve_split(directory, split_set, split, manifest)
-    except UnknownSplitError as e:
-        raise click.ClickException(str(e))
+    split_set = split_set_name(manifest, split_set, directory)
+    split = split or next(iter(sorted(sets[split_set]["splits"])), None)
+    chosen = resolve_split(directory, split_set, split, manifest)  # before anything is printed
     out = sheet or Path(f"contact_sheet_{manifest['dataset']}.png")
     try:
+        click.echo(format_summary(directory, manifest))
         contact_sheet(directory, manifest, split_set, split, samples, out)
-    except ValueError as e:
-        raise click.ClickException(str(e))
+    except ValueError as e:  # a shard that does not read
+        raise click.ClickException(str(e)) from None
     except OSError as e:
-        raise click.ClickException(f"cannot write the contact sheet: {describe_os_error(e)}")
+        raise click.ClickException(f"cannot write the contact sheet: {describe_os_error(e)}") from None
     shown = min(samples, chosen.count)
     click.echo(f"\ncontact sheet ({split_set}/{split}, {shown} samples): {out}")
 
 
 @main.command("index")
 @click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@one_line_errors
 def index_command(directory: Path) -> None:
     """Write the files readers use beside the shards of DIRECTORY, from its manifest.json.
 
@@ -158,11 +154,8 @@ def index_command(directory: Path) -> None:
     if not datasets:
         raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
     for dataset_dir in datasets:
-        try:
-            manifest = read_manifest(dataset_dir)
-            indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
-        except (FileNotFoundError, ValueError) as e:
-            raise click.ClickException(str(e))
+        manifest = read_manifest(dataset_dir)
+        indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
         card = write_card(dataset_dir, manifest)
         click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
 
@@ -170,21 +163,19 @@ def index_command(directory: Path) -> None:
 @main.command("report", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("runs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Write report.md and report.json here (the markdown is printed either way).")
+              help="Write results.md and results.json here, the names the demo gives its tables (the "
+                   "markdown is printed either way).")
 @click.option("--no-paper", is_flag=True, help="Leave out the paper's published numbers.")
-@os_errors_in_one_line
+@one_line_errors
 def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> None:
     """Merge probe results (RUN = a results.json or a folder searched for them) into the shape
     of the paper's Table I (material, hard/soft, rough/smooth) and Table II (grasp)."""
-    from ..report.tables import ReportError, build_report, collect_results, render_markdown, write_tables
+    from ..report.tables import build_report, collect_results, render_markdown, write_tables
 
-    try:
-        report = build_report(collect_results(list(runs)), paper=not no_paper)
-    except ReportError as exc:
-        raise click.ClickException(str(exc)) from None
+    report = build_report(collect_results(list(runs)), paper=not no_paper)
     click.echo(render_markdown(report), nl=False)
     if out is not None:
-        md, js = write_tables(report, out, name="report")
+        md, js = write_tables(report, out)
         click.echo(f"\nwritten: {md}, {js}")
 
 
@@ -195,18 +186,15 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
 @click.option("--ablation", is_flag=True,
               help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
                    "objectives (about three times the pre-training time).")
-@os_errors_in_one_line
+@one_line_errors
 def demo_command(out: Path, quick: bool, ablation: bool) -> None:
     """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
     replaced):
     synthetic raw data → shards → validation → MViTac pre-training → linear probes against
     random init → results.md with the paper's table layout, loss curves and contact sheets."""
-    from ..demo import FULL, QUICK, DemoError, run_demo
+    from ..demo import FULL, QUICK, run_demo
 
-    try:
-        run_demo(out, QUICK if quick else FULL, ablation)
-    except DemoError as e:
-        raise click.ClickException(str(e)) from None
+    run_demo(out, QUICK if quick else FULL, ablation)
 
 
 if __name__ == "__main__":

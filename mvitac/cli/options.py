@@ -5,6 +5,7 @@ order; ``build`` makes the dataclass from what click parsed."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import typing
 from dataclasses import MISSING
@@ -117,3 +118,24 @@ def build(cls, values: dict, **overrides):
             value = list(value)
         kwargs[f.name] = value
     return cls(**{**kwargs, **overrides})
+
+
+def progress_option(fn: Callable) -> Callable:
+    """``--progress/--no-progress`` as every command spells it, for commands whose progress is
+    not a config field (validate, the converters)."""
+    return click.option("--progress/--no-progress", default=True, show_default=True,
+                        help="Show progress bars (on stderr).")(fn)
+
+
+def quiet_alias(fn: Callable) -> Callable:
+    """The old ``--quiet`` of probe and validate, hidden: still turns progress bars off, and says
+    to use ``--no-progress``."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, quiet: bool = False, **kwargs):
+        if quiet:
+            click.echo("warning: --quiet is deprecated: use --no-progress", err=True)
+            kwargs["progress"] = False
+        return fn(*args, **kwargs)
+
+    return click.option("--quiet", is_flag=True, hidden=True)(wrapper)

@@ -5,28 +5,23 @@ from __future__ import annotations
 
 import click
 
-from ..probe.config import ProbeConfig, ProbeError
-from ..shards.intact import ShardChangedError
-from ..worker_errors import one_line_message
-from .errors import os_errors_in_one_line
-from .options import build, click_options
+from ..probe.config import ProbeConfig
+from .errors import one_line_errors
+from .options import build, click_options, quiet_alias
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click_options(ProbeConfig)
 @click.option("--no-cache", is_flag=True, help="Extract features without reading or writing the cache.")
-@os_errors_in_one_line
+@quiet_alias
+@one_line_errors
 def main(no_cache: bool, **options) -> None:
     """Probe frozen encoders on one task: features once (cached), a linear classifier per seed,
     top-1 / per-class / chance on the test set, written to OUT/results.json."""
     from ..probe.run import RESULTS, probe
 
     config = build(ProbeConfig, options, **({"cache_dir": ""} if no_cache else {}))
-    try:
-        results = probe(config)
-    except (ProbeError, FileNotFoundError, ShardChangedError) as exc:
-        # e.g. shards of an unfinished conversion, a shard cut short (maybe from a worker)
-        raise click.ClickException(one_line_message(exc)) from None
+    results = probe(config)
     acc = results["accuracy"]
     click.echo(f"{results['method']} | {config.modality} | {config.task}: top-1 "
                f"{100 * acc['mean']:.1f} ± {100 * acc['std']:.1f} % over {acc['n']} seed(s); "

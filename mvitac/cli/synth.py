@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from ..synthetic.calandra import COMPRESSIONS, generate_calandra
-from ..synthetic.tag import VideoWriteError, generate_tag
-from .errors import os_errors_in_one_line
+from ..synthetic.tag import generate_tag
+from .errors import one_line_errors
 
 
 def _parse_size(ctx, param, value: str) -> tuple[int, int]:
@@ -33,18 +33,14 @@ def _parse_size(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--extract-frames", is_flag=True,
               help="Also write video_frame/ and gelsight_frame/ JPEGs, as the authors' "
                    "extraction script would.")
-@os_errors_in_one_line
+@one_line_errors
 def tag_command(out: Path, videos: int, frames: int, size: tuple[int, int], seed: int,
                 extract_frames: bool) -> None:
     """Write a synthetic raw Touch-and-Go tree to OUT/touch_and_go and its official-format split
     files to OUT/tag_splits."""
     width, height = size
-    try:
-        raw, split_dir = generate_tag(out, videos=videos, frames=frames, width=width,
-                                      height=height, seed=seed, extract_frames=extract_frames,
-                                      progress=True)
-    except VideoWriteError as e:
-        raise click.ClickException(str(e)) from None
+    raw, split_dir = generate_tag(out, videos=videos, frames=frames, width=width, height=height,
+                                  seed=seed, extract_frames=extract_frames, progress=True)
     click.echo(f"raw Touch-and-Go: {raw}\nsplit files:      {split_dir}")
 
 
@@ -59,7 +55,7 @@ def tag_command(out: Path, videos: int, frames: int, size: tuple[int, int], seed
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option("--compression", type=click.Choice(COMPRESSIONS), default="zlib", show_default=True,
               help="HDF5 compression as deepdish writes it (blosc was deepdish's old default).")
-@os_errors_in_one_line
+@one_line_errors
 def calandra_command(out: Path, files: int, grasps_per_file: int, real_size: bool, seed: int,
                      compression: str) -> None:
     """Write synthetic raw Calandra grasping files into OUT."""

@@ -11,16 +11,11 @@ import click
 from click.core import ParameterSource
 
 from ..config_fields import cli_fields, flag_of
-from ..model.encoders import EncoderLoadError
-from ..model.network import InitError
-from ..runtime.distributed import DeviceError, LaunchError
-from ..shards.intact import ShardChangedError
+from ..errors import MvitacError, one_line_message
 from ..train.checkpoint import CHECKPOINT, load_checkpoint
-from ..train.config import SECTIONS, ConfigError, TrainConfig
-from ..train.data import DataError
-from ..train.loop import NonFiniteLossError, train
-from ..worker_errors import one_line_message
-from .errors import os_errors_in_one_line
+from ..train.config import SECTIONS, TrainConfig
+from ..train.loop import train
+from .errors import one_line_errors
 from .options import build, click_options
 
 # field name -> (its config section, its flag) for every command-line field
@@ -28,8 +23,6 @@ FIELDS = {f.name: (section, flag_of(f, spec)) for section, kind in SECTIONS.item
           for f, spec, _ in cli_fields(kind)}
 RESUMABLE = {f.name for kind in SECTIONS.values() for f, spec, _ in cli_fields(kind)
              if spec.resumable}
-USER_ERRORS = (ConfigError, InitError, EncoderLoadError, DataError, NonFiniteLossError,
-               DeviceError, LaunchError, FileNotFoundError, ShardChangedError)
 
 
 def _config_from_options(o: dict) -> TrainConfig:
@@ -71,7 +64,7 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
               help="Continue the run in this folder with its own settings.")
 @click_options(*SECTIONS.values())
 @click.pass_context
-@os_errors_in_one_line
+@one_line_errors
 def command(ctx: click.Context, **options) -> None:
     """Pre-train MViTac encoders on SHARDS (paths, folders, globs, brace patterns or URLs of TAG or
     Calandra shards)."""
@@ -87,8 +80,8 @@ def command(ctx: click.Context, **options) -> None:
         config = _config_from_options(options)
     try:
         result = train(config, resume=options["resume"] is not None)
-    except USER_ERRORS as exc:
-        raise click.ClickException(one_line_message(exc)) from None
+    except MvitacError:
+        raise
     except RuntimeError as exc:  # torch.OutOfMemoryError on CUDA is one too
         if "allocate" not in str(exc):
             raise

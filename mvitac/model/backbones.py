@@ -11,12 +11,10 @@ import torch
 import torchvision
 from torch import nn
 
+from ..errors import InitError
+
 FEATURE_DIM = 512  # ResNet-18's average-pooled features
 BACKBONES = ("resnet18", "tiny")
-
-
-class InitError(RuntimeError):
-    """Backbone weights that cannot be provided (e.g. ImageNet weights not in the torch cache)."""
 
 
 class TinyCNN(nn.Module):

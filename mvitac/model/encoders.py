@@ -17,16 +17,13 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from ..errors import EncoderLoadError, InitError
 from ..shards.tario import atomic_path
-from .backbones import InitError, build_backbone, imagenet_backbone
+from .backbones import build_backbone, imagenet_backbone
 
 ENCODERS_FORMAT = 1
 MODALITIES = ("vision", "tactile")
 REQUIRED_META = ("arch", "vision_channels", "tactile_channels")
-
-
-class EncoderLoadError(ValueError):
-    """An encoders file that does not hold exactly the expected backbones."""
 
 
 def save_encoders(path: Path, vision: nn.Module, tactile: nn.Module, meta: dict) -> Path:
@@ -71,6 +68,9 @@ def load_encoders(path: Path, map_location: str | torch.device = "cpu"
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # not a torch file, or one that needs unsafe unpickling
         raise EncoderLoadError(f"{path}: not a loadable encoders file ({exc.__class__.__name__})") from None
+    if isinstance(payload, dict) and {"online", "momentum", "optimizer"} <= set(payload):
+        raise EncoderLoadError(f"{path}: a training checkpoint (checkpoint.pt), not encoders: pass "
+                               f"the encoders.pt beside it ({path.parent / 'encoders.pt'})")
     if not isinstance(payload, dict) or payload.get("format") != ENCODERS_FORMAT:
         raise EncoderLoadError(f"{path}: not an mvitac encoders file (format "
                                f"{payload.get('format') if isinstance(payload, dict) else None!r}, "

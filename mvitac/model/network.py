@@ -15,18 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-# backbone names re-exported for existing imports (``from mvitac.model.network import build_backbone``)
-from .backbones import (  # noqa: F401
-    BACKBONES,
-    FEATURE_DIM,
-    InitError,
-    TinyCNN,
-    adapt_first_conv,
-    build_backbone,
-    imagenet_backbone,
-    imagenet_state_dict,
-    imagenet_weights_path,
-)
+from .backbones import FEATURE_DIM
 from .encoders import initial_backbone
 
 PROJECTION_DIM = 128

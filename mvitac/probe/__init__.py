@@ -5,8 +5,9 @@ paper's four downstream tasks.
 - ``main``: the ``mvitac-probe`` command (``mvitac.cli.probe``).
 """
 
+from ..errors import ProbeError
 from ..shards.tasks import TASKS, Task, get_task
-from .config import ProbeConfig, ProbeError
+from .config import ProbeConfig
 from .run import RESULTS, probe
 
 __all__ = ["probe", "ProbeConfig", "ProbeError", "RESULTS", "TASKS", "Task", "get_task"]

@@ -15,11 +15,13 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ..model.encoders import EncoderLoadError, load_encoders
-from ..model.network import InitError, imagenet_weights_path, initial_backbone
+from ..errors import EncoderLoadError, InitError, ProbeError
+from ..model.backbones import imagenet_weights_path
+from ..model.encoders import load_encoders
+from ..model.network import initial_backbone
 from ..runtime.seeding import seeded
 from ..shards.tario import sha256_file
-from .config import ProbeConfig, ProbeError
+from .config import ProbeConfig
 
 BASELINES = ("random", "imagenet")
 ENCODERS_FILE = "encoders.pt"  # what mvitac-train writes into its run folder

@@ -7,13 +7,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ..config_fields import option
+from ..errors import ProbeError
 from ..model.backbones import BACKBONES
+from ..runtime.distributed import DEVICE_HELP, device_spec
 from ..shards.tasks import MODALITIES, TASKS
-
-
-class ProbeError(ValueError):
-    """A user mistake or unusable input, reported as one line (the CLI turns it into a
-    ClickException)."""
 
 
 def default_cache_dir() -> Path:
@@ -79,11 +76,11 @@ class ProbeConfig:
         "resnet18", "Backbone of --encoders random/imagenet ('tiny' is for tests).",
         choices=BACKBONES)
     encoder_seed: int = option(0, "Seed of the weights of --encoders random.")
-    device: str = option("auto", "auto, cpu or cuda[:N].")
+    device: str = option("auto", DEVICE_HELP, parse=device_spec)
     workers: int = option(2, "DataLoader workers decoding images.", minimum=0)
     extract_batch_size: int = option(64, minimum=1)
-    progress: bool = option(True, "No progress bars.", flag="--quiet", flag_value=False,
-                            show_default=False)
+    progress: bool = option(True, "Show progress bars (on stderr).",
+                            flag="--progress/--no-progress")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -96,7 +93,7 @@ class ProbeConfig:
 
 def resolve_device(device: str):
     """``--device`` (auto, cpu, cuda or cuda:N) → a torch.device; a ProbeError when unusable."""
-    from ..runtime.distributed import DeviceError
+    from ..errors import DeviceError
     from ..runtime.distributed import resolve_device as resolve
 
     try:

@@ -28,6 +28,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from ..errors import ProbeError, reraise_one_line
 from ..model.augment import resize_size, test_transform
 from ..shards import schema
 from ..shards.intact import TarSamples, check_size
@@ -36,8 +37,6 @@ from ..shards.resolve import shards_of_urls
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.tasks import Task
 from ..shards.urls import is_remote
-from ..worker_errors import reraise_one_line
-from .config import ProbeError
 
 CACHE_FORMAT = 1
 STREAMS = ("tactile", "vision")

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..config_fields import check_fields
+from ..errors import ProbeError
 from ..report.tables import RESULTS_FORMAT
 from ..shards.reader import expand_urls
 from ..shards.resolve import dataset_of_urls
@@ -21,7 +23,7 @@ from ..shards.tario import write_bytes_atomic
 from ..shards.tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
 from .backbones import assert_unchanged, resolve_encoders, resolve_image_size, snapshot
-from .config import ProbeConfig, ProbeError, resolve_device
+from .config import ProbeConfig, resolve_device
 from .features import load_features, refuse_shared_samples, shard_fingerprints
 from .linear import LinearOptions, predict, train_linear
 from .validation import carve_validation
@@ -101,6 +103,7 @@ def _inputs(config: ProbeConfig):
 
 def probe(config: ProbeConfig) -> dict:
     """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
+    check_fields(config, ProbeError)  # bounds and choices from the options' metadata, as on the CLI
     task, train_urls, test_urls, device, prints = _inputs(config)
     if config.supervised:
         from .supervised import probe_supervised

@@ -21,16 +21,16 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from ..errors import ProbeError, reraise_one_line
 from ..model.augment import GRAYSCALE_P, test_transform, train_transform
 from ..runtime.seeding import derive_seed, seeded
 from ..shards import schema
 from ..shards.intact import TarSamples
 from ..shards.reader import tactile_image
 from ..shards.tasks import Task, task_labels
-from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders, resolve_image_size
-from .config import ProbeConfig, ProbeError
+from .config import ProbeConfig
 from .features import check_phase, decode_images, meta_of, refuse_shared_samples
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .validation import carve_validation

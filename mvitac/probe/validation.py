@@ -9,7 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .config import ProbeError
+from ..errors import ProbeError
 
 
 def carve_validation(episodes: Sequence[str], fraction: float, seed: int = 0) -> np.ndarray:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..errors import ReportError
 from ..shards.tario import write_bytes_atomic
 from . import ordering, provenance
 
@@ -60,16 +61,12 @@ PAPER_EQUIVALENT = {
 RESULTS_FORMAT = 1  # of a probe's results.json (written by mvitac.probe.run)
 
 
-class ReportError(ValueError):
-    """Results that cannot be put in one table (named in the message)."""
-
-
 def collect_results(paths: list[Path]) -> list[tuple[Path, dict]]:
     """results.json files given directly or found under the given folders (recursively)."""
     found = []
     for path in map(Path, paths):
-        if path.is_dir():
-            files = sorted(path.rglob("results.json"))
+        if path.is_dir():  # the tables of an earlier report (or the demo's) share the name
+            files = [f for f in sorted(path.rglob("results.json")) if not _is_tables(f)]
             if not files:
                 raise ReportError(f"no results.json under {path}")
             found += files
@@ -88,6 +85,15 @@ def collect_results(paths: list[Path]) -> list[tuple[Path, dict]]:
             raise ReportError(f"{file}: not a probe results.json mvitac can report ({problem})")
         out.append((file, result))
     return out
+
+
+def _is_tables(path: Path) -> bool:
+    """A results.json written by ``write_tables`` (a report), not by a probe."""
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(report, dict) and report.get("format") == REPORT_FORMAT and "tables" in report
 
 
 def _number(value: object) -> bool:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from ..errors import DeviceError, LaunchError
+
 
 @dataclass(frozen=True)
 class DistInfo:
@@ -33,14 +35,6 @@ _TORCHRUN = ("torchrun sets RANK, WORLD_SIZE, LOCAL_RANK and MASTER_ADDR for eac
              "starts; unset them to run a single process")
 
 
-class LaunchError(ValueError):
-    """The launcher's environment variables do not describe a process of a run."""
-
-
-class DeviceError(ValueError):
-    """A --device that names no usable device (one line for the user)."""
-
-
 def resolve_device(preference: str = "auto", local_rank: int = 0) -> torch.device:
     """The device for ``--device``: "auto" (this rank's GPU when CUDA is available, else the CPU),
     "cpu", "cuda" (this rank's GPU: ``local_rank``) or "cuda:N"."""
@@ -55,6 +49,17 @@ def resolve_device(preference: str = "auto", local_rank: int = 0) -> torch.devic
     if not torch.cuda.is_available():
         raise DeviceError(f"--device {preference} was asked for but CUDA is not available")
     return torch.device("cuda", int(index) if index else local_rank)
+
+
+DEVICE_HELP = "auto (CUDA when available), cpu, cuda (this rank's GPU) or cuda:N."
+
+
+def device_spec(value: str) -> str:
+    """A ``--device`` value as every command takes it: auto, cpu, cuda or cuda:N (ValueError)."""
+    kind, colon, index = str(value).partition(":")
+    if value in ("auto", "cpu", "cuda") or (kind == "cuda" and colon and index.isdigit()):
+        return value
+    raise ValueError(f"{value!r} is none of auto, cpu, cuda, cuda:N")
 
 
 def rank_and_world(rank: int | None = None, world_size: int | None = None) -> tuple[int, int]:

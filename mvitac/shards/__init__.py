@@ -3,21 +3,20 @@
 Converters, the trainer and the probe all import from here; the schema lives in ``schema``.
 """
 
+from ..errors import ShardChangedError, UnknownSplitError, UnsafeFieldError
 from . import schema
-from .intact import ShardChangedError
 from .manifest import SkipLog, add_split, new_manifest, read_manifest, write_card, write_manifest
 from .reader import (
-                     UnsafeFieldError,
-                     decode_field,
-                     decode_image,
-                     decode_sample,
-                     expand_urls,
-                     read_split,
-                     shard_pipeline,
-                     stack_tactile,
-                     tactile_image,
+    decode_field,
+    decode_image,
+    decode_sample,
+    expand_urls,
+    read_split,
+    shard_pipeline,
+    stack_tactile,
+    tactile_image,
 )
-from .resolve import Shard, Split, UnknownSplitError, resolve_split, resolve_splits, shard_paths
+from .resolve import Shard, Split, resolve_split, resolve_splits, shard_paths
 from .tario import Sample, TarWriter, iter_tar_samples, sha256_file
 from .writer import FragmentStore, ShardInfo, encode_meta, make_sample, pack_split, plan_shards
 

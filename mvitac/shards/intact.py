@@ -15,13 +15,10 @@ import os
 import tarfile
 from typing import Iterable, Iterator, Mapping, Sequence
 
+from ..errors import ShardChangedError
 from .resolve import Shard, shards_of_urls
 
 _VALIDATE = "run 'mvitac validate' on the dataset folder, then convert or copy it again"
-
-
-class ShardChangedError(ValueError):
-    """A shard that is not what its dataset's manifest says (size, sample count, repeated key)."""
 
 
 def check_size(shard: Shard) -> None:

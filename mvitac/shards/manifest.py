@@ -20,6 +20,7 @@ from collections import Counter
 from pathlib import Path
 
 from .. import __version__
+from ..errors import ManifestError
 from . import schema
 from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
 from .manifest_shape import shape_problem
@@ -145,16 +146,16 @@ def read_manifest(dataset_dir: Path) -> dict:
 
 
 def load_manifest_file(path: Path) -> dict:
-    """A manifest file (``manifest.json`` or a job-array part's), checked: ValueError naming
+    """A manifest file (``manifest.json`` or a job-array part's), checked: ManifestError naming
     the file for one that is not json, of another format version or of a wrong shape."""
     try:
         manifest = json.loads(Path(path).read_text())
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
-        raise ValueError(f"{path}: not a manifest: {e}") from None
+        raise ManifestError(f"{path}: not a manifest: {e}") from None
     if isinstance(manifest, dict) and manifest.get("format_version") != schema.FORMAT_VERSION:
-        raise ValueError(f"{path}: format_version {manifest.get('format_version')!r}, this mvitac "
-                         f"reads {schema.FORMAT_VERSION}")
+        raise ManifestError(f"{path}: format_version {manifest.get('format_version')!r}, this mvitac "
+                            f"reads {schema.FORMAT_VERSION}")
     problem = shape_problem(manifest)
     if problem:
-        raise ValueError(f"{path}: not a manifest mvitac can read: {problem}")
+        raise ManifestError(f"{path}: not a manifest mvitac can read: {problem}")
     return manifest

@@ -22,15 +22,12 @@ import numpy as np
 import simplejpeg
 from braceexpand import braceexpand
 
+from ..errors import UnsafeFieldError
 from . import schema
 from .urls import is_remote
 
 if TYPE_CHECKING:
     import webdataset as wds
-
-
-class UnsafeFieldError(ValueError):
-    """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
 
 
 JPEG_MAGIC = b"\xff\xd8"

@@ -14,16 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
 
+from ..errors import UnknownSplitError, UnsafeNameError
 from . import schema
 from .urls import is_remote
-
-
-class UnknownSplitError(ValueError):
-    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
-
-
-class UnsafeNameError(ValueError):
-    """A manifest names a split set, split or shard that is no plain name inside the folder."""
 
 
 def is_plain_name(name: object) -> bool:

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from ..errors import VideoWriteError
 from .tag_plan import DEFAULT_MATERIALS, VideoPlan, plan_videos
 from .tag_render import FRONTAL_POSE, IDEAL_SESSION, draw_pose, draw_session, tactile_frame, vision_frame
 
@@ -91,10 +92,6 @@ def render_video(plan: VideoPlan, width: int, height: int, seed: int, index: int
             tactile = tactile_frame(width, height, material, rough=rough, pressure=pressure,
                                     rng=rng, **look)
         yield vision, tactile
-
-
-class VideoWriteError(RuntimeError):
-    """OpenCV could not open an mp4v writer (a codec missing from its build, an unwritable folder)."""
 
 
 def write_video(folder: Path, plan: VideoPlan, width: int, height: int, seed: int,

@@ -4,8 +4,9 @@
 - ``mvitac.cli.train.main(argv)``: the command line, callable in-process.
 """
 
-from .config import ConfigError, DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
-from .loop import NonFiniteLossError, RunResult, train
+from ..errors import ConfigError, NonFiniteLossError
+from .config import DataConfig, ModelConfig, ObjectiveConfig, OptimConfig, RunConfig, TrainConfig
+from .loop import RunResult, train
 
 
 def __getattr__(name: str):

@@ -16,19 +16,16 @@ from dataclasses import dataclass, field
 
 from ..config_fields import option
 from ..model.augment import GRAYSCALE_P
+from ..model.backbones import BACKBONES
 from ..model.loss import TEMPERATURE
 from ..model.momentum import MOMENTUM
-from ..model.network import BACKBONES, OBJECTIVES
+from ..model.network import OBJECTIVES
+from ..runtime.distributed import DEVICE_HELP, device_spec
 
 AUGMENT_ON = ("auto", "workers", "device")
 SCHEDULES = ("cosine", "constant")
 MOMENTUM_SCHEDULES = ("constant", "cosine")
-DEVICES = ("auto", "cpu", "cuda")
 AMP = ("auto", "bf16", "off")
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot run (reported to the user in one line)."""
 
 
 def _check_init(value: str) -> str:
@@ -45,7 +42,8 @@ class DataConfig:
         factory=list, argument=True, resumable=True)
     image_size: int = option(224, "Crop size; the resize before it scales as 256/224.",
                              minimum=8, maximum=2048)
-    batch_size: int = option(256, "Samples per step and rank.", minimum=1)  # the paper: 256 on one GPU
+    batch_size: int = option(256, "Samples per step and rank (in-batch negatives: at least 2).",
+                             minimum=2)  # the paper: 256 on one GPU
     shuffle_buffer: int = option(1000, "Samples in the shuffle buffer.", minimum=0)
     workers: int = option(4, "DataLoader workers per rank.", resumable=True, minimum=0)
     grayscale_p: float | None = option(  # None: the paper's 0.2, off for 6-channel (grasp) data
@@ -109,7 +107,7 @@ class RunConfig:
     checkpoint_every: int = option(500, "Steps between checkpoints.", resumable=True, minimum=1)
     log_every: int = option(10, "Steps between metrics.jsonl records.", resumable=True, minimum=1)
     seed: int = option(0, minimum=0)
-    device: str = option("auto", choices=DEVICES, resumable=True)
+    device: str = option("auto", DEVICE_HELP, parse=device_spec, resumable=True)
     compile: bool = option(False, "torch.compile the model.", flag="--compile/--no-compile",
                            resumable=True)
     amp: str = option("auto", "auto: bf16 autocast on CUDA, off on CPU.", choices=AMP)

@@ -19,15 +19,11 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, default_collate, get_worker_info
 
+from ..errors import DataError, one_line_message
 from ..model.augment import BatchViews, random_view_transform, resize_transform
 from ..runtime.seeding import derive_seed
 from ..shards import reader, schema, shard_pipeline, tactile_image
-from ..worker_errors import one_line_message
 from .config import DataConfig, grayscale_probability, views_in_workers
-
-
-class DataError(ValueError):
-    """A sample or shard the trainer cannot use (named in the message)."""
 
 
 def segment_seed(seed: int, step: int) -> int:

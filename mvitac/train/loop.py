@@ -21,6 +21,8 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from .. import __version__
+from ..config_fields import check_fields
+from ..errors import ConfigError, DataError, NonFiniteLossError
 from ..model.encoders import save_encoders
 from ..model.loss import mvitac_loss, term_weights
 from ..model.momentum import update_momentum
@@ -37,23 +39,13 @@ from ..runtime.distributed import (
 from ..shards import expand_urls
 from ..shards.resolve import dataset_of_urls
 from . import checkpoint as ckpt
-from .config import ConfigError, TrainConfig
-from .data import (
-    BatchStream,
-    DataError,
-    check_not_test_shards,
-    count_samples,
-    detect_tactile_channels,
-)
+from .config import SECTIONS, TrainConfig
+from .data import BatchStream, check_not_test_shards, count_samples, detect_tactile_channels
 from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
 from .schedules import lr_at, momentum_at
 
 ENCODERS = "encoders.pt"
 CONFIG_JSON = "config.json"
-
-
-class NonFiniteLossError(RuntimeError):
-    """The loss became NaN or infinite; the run stopped before applying that step."""
 
 
 @dataclass
@@ -70,8 +62,6 @@ class RunResult:
 def total_steps(config: TrainConfig, dataset_samples: int | None, world_size: int) -> int:
     run = config.run
     if run.steps is not None:
-        if run.steps < 1:
-            raise ConfigError("--steps must be at least 1")
         return run.steps
     if run.epochs is None:
         raise ConfigError("give --steps or --epochs")
@@ -82,12 +72,8 @@ def total_steps(config: TrainConfig, dataset_samples: int | None, world_size: in
 
 
 def _check(config: TrainConfig) -> None:
-    if config.data.batch_size < 2:
-        raise ConfigError("--batch-size must be at least 2 (in-batch negatives)")
-    if config.run.checkpoint_every < 1 or config.run.log_every < 1:
-        raise ConfigError("--checkpoint-every and --log-every must be at least 1")
-    if config.objective.temperature <= 0:
-        raise ConfigError("--temperature must be positive")
+    for section in SECTIONS:  # bounds and choices from the options' metadata, as on the CLI
+        check_fields(getattr(config, section), ConfigError)
     if not config.data.shards:
         raise ConfigError("no shards given")
     if config.model.sync_bn is True and (config.run.device == "cpu"
@@ -99,8 +85,6 @@ def _check(config: TrainConfig) -> None:
 
 def _autocast(device: torch.device, amp: str):
     use_bf16 = amp == "bf16" or (amp == "auto" and device.type == "cuda")
-    if amp not in ("auto", "bf16", "off"):
-        raise ConfigError(f"unknown --amp {amp!r} (auto, bf16 or off)")
     if not use_bf16:
         return contextlib.nullcontext()
     return torch.autocast(device.type, dtype=torch.bfloat16)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
+from ..errors import ConfigError
 from ..model.momentum import MOMENTUM
-from .config import ConfigError
 
 
 def lr_at(step: int, total_steps: int, base_lr: float, schedule: str, warmup_steps: int) -> float:
