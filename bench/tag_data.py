@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 
 SPLIT_FILES = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
-REFERENCE = Path("/work/shared/reference/tag")
-# Measured on the real split files (see real_density): listed frames / frames up to each video's
-# last listed frame, and the mean length of a run of consecutive listed frames. Used when the
-# reference files are not on this machine.
+# The official split files, shipped with mvitac.
+REFERENCE = Path(__file__).resolve().parents[1] / "splits" / "tag" / "official"
+# Measured on the official split files (see real_density, a test keeps them current): listed
+# frames / frames up to each video's last listed frame, and the mean length of a run of
+# consecutive listed frames.
 REAL_DENSITY, REAL_RUN = 0.1025, 26
 REAL_LISTED, REAL_SPAN, REAL_RUNS, REAL_VIDEOS = 142_596, 1_390_840, 5_422, 126
 
@@ -36,17 +37,15 @@ def listed_frames(split_dir: Path) -> dict[str, set[int]]:
 
 
 def real_density(reference: Path = REFERENCE) -> tuple[float, float, str]:
-    """(density, mean run length, where from) of the real split files, or the recorded values."""
-    frames = listed_frames(reference) if reference.is_dir() else {}
-    if not frames:
-        return REAL_DENSITY, REAL_RUN, "recorded (reference split files not on this machine)"
+    """(density, mean run length, where from) of the official split files."""
+    frames = listed_frames(reference)
     listed = sum(len(f) for f in frames.values())
     span = sum(max(f) + 1 for f in frames.values())
     runs = sum(1 + sum(1 for a, b in zip(s, s[1:]) if b != a + 1)
                for s in (sorted(f) for f in frames.values()))
     return (listed / span, listed / runs,
-            f"measured on {reference}: {listed:,} listed frames of {len(frames)} videos over "
-            f"{span:,} frames up to each video's last listed frame, {runs:,} runs")
+            f"measured on the official split files: {listed:,} listed frames of {len(frames)} "
+            f"videos over {span:,} frames up to each video's last listed frame, {runs:,} runs")
 
 
 # --- split files at that density ---------------------------------------------------------------

@@ -16,7 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "tag"
+# The authors' official split files, shipped verbatim with mvitac.
+SHIPPED = Path(__file__).resolve().parents[1] / "splits" / "tag" / "official"
 SPLIT_OF_FILE = {"train.txt": "material_train", "test.txt": "material_test",
                  "train_rough.txt": "rough_train", "test_rough.txt": "rough_test"}
 SOFT = {7, 8, 9, 11, 13}  # the authors' rule, written out again on purpose

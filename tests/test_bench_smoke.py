@@ -89,13 +89,13 @@ def test_thinning_keeps_runs_at_the_asked_density(tmp_path):
     assert rough == {f for f in kept if f < 600}
 
 
-def test_real_density_of_the_reference_split_files():
-    if not tag_data.REFERENCE.is_dir():
-        pytest.skip("reference split files not on this machine")
+def test_real_density_of_the_official_split_files():
     density, run, source = tag_data.real_density()
-    assert abs(density - tag_data.REAL_DENSITY) < 0.001  # the recorded fallback is current
+    assert abs(density - tag_data.REAL_DENSITY) < 0.001  # the recorded figures are current
     assert round(run) == tag_data.REAL_RUN
-    assert "126 videos" in source
+    assert (f"{tag_data.REAL_LISTED:,} listed frames of {tag_data.REAL_VIDEOS} videos over "
+            f"{tag_data.REAL_SPAN:,} frames up to each video's last listed frame, "
+            f"{tag_data.REAL_RUNS:,} runs") in source
 
 
 def test_extrapolation_is_linear_in_grasps():

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import sys
+import tomllib
 from pathlib import Path
 
-import tomllib
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,3 +22,12 @@ def test_licence_and_citation_match_the_package():
     assert any(t.startswith("Touch and Go") for t in titles)
     assert any(t.startswith("The Feeling of Success") for t in titles)
     assert any(t.startswith("Multimodal Visual-Tactile Representation Learning") for t in titles)
+
+
+def test_the_python_floor_is_the_one_the_code_and_tests_need():
+    """tomllib (these tests) is 3.11+: requires-python and ruff's target say 3.11, and this run
+    is on a version the floor admits."""
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert pyproject["project"]["requires-python"] == ">=3.11"
+    assert pyproject["tool"]["ruff"]["target-version"] == "py311"
+    assert sys.version_info >= (3, 11)

@@ -33,10 +33,15 @@ def test_wheel_installs_only_the_mvitac_name_with_every_split_file(wheel):
     top_level = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top_level == {"mvitac"}
     split_files = [p.relative_to(ROOT / "splits") for p in (ROOT / "splits").rglob("*")
-                   if p.suffix in (".json", ".md") and "__pycache__" not in p.parts]
-    assert len(split_files) >= 6
+                   if (p.suffix in (".json", ".md", ".txt") or p.name in ("LICENSE", "SHA256SUMS"))
+                   and "__pycache__" not in p.parts]
+    assert len(split_files) >= 13
     for rel in split_files:
         assert f"mvitac/splits/{rel.as_posix()}" in names
+    official = ROOT / "splits" / "tag" / "official"  # the authors' lists, byte for byte
+    for name in ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt", "LICENSE", "SHA256SUMS"):
+        member = f"mvitac/splits/tag/official/{name}"
+        assert zipfile.ZipFile(wheel).read(member) == (official / name).read_bytes()
     for module in ("mvitac/shards/schema.py", "mvitac/cli.py", "mvitac/converters/engine.py",
                    "mvitac/converters/tag/seek_reader.py", "mvitac/converters/calandra/h5read.py"):
         assert module in names
@@ -78,6 +83,10 @@ def test_wheel_in_a_fresh_venv_converts_outside_the_repository(wheel, tmp_path):
     run("mvitac", "validate", "out/tag")
     # the published by_video split came from the installed package data
     assert (work / "out" / "tag" / "manifest.json").is_file()
+    # so do the official lists that a conversion without --splits reads
+    shipped = run("python", "-c", "from mvitac.converters.tag.labels import shipped_split_dir, "
+                  "shipped_sha256; print(shipped_split_dir()); print(sorted(shipped_sha256()))")
+    assert shipped.startswith(fresh_site) and "'train.txt'" in shipped, shipped
 
 
 def test_splits_readme_repeats_the_generated_readmes():

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from mvitac.synthetic.cli import tag_command
 from mvitac.synthetic.tag import CATEGORY_REFERENCE, generate_tag
-from tag_helpers import REFERENCE, SMALL, SOFT, decode_all, jpeg_rgb, read_list
+from tag_helpers import SMALL, SOFT, decode_all, jpeg_rgb, read_list
 
 LINE = re.compile(r"^\d{8}_\d{6}/\d{10}\.jpg,-?\d+$")
 LISTS = ("train.txt", "test.txt", "train_rough.txt", "test_rough.txt")
@@ -48,8 +48,6 @@ def test_category_file_has_the_shipped_typos(tree):
     text = (tree[0] / "category_reference.txt").read_text()
     for typo in ("Metal:4\n", "Tile': 6\n", "Leather':7\n", "Ruber: 10\n", "Wood: 3 \n"):
         assert typo in text
-    if (REFERENCE / "category_reference.txt").is_file():
-        assert text == (REFERENCE / "category_reference.txt").read_text()
 
 
 def test_line_formats(tree):

@@ -1,4 +1,4 @@
-"""Touch-and-Go label parsing and the by-video split rule; the real reference lists when present."""
+"""Touch-and-Go label parsing and the by-video split rule; the official lists (splits/tag/official)."""
 
 from __future__ import annotations
 
@@ -20,13 +20,11 @@ from mvitac.converters.tag.labels import (
     read_lines,
 )
 from mvitac.synthetic.tag import CATEGORY_REFERENCE
-from tag_helpers import REFERENCE, SOFT
+from tag_helpers import SHIPPED, SOFT
 
 SHIPPED_NAMES = ["concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
                  "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",
                  "rock", "gravel", "sand", "plants", "others"]
-needs_reference = pytest.mark.skipif(not (REFERENCE / "train.txt").is_file(),
-                                     reason="../shared/reference/tag is absent")
 
 
 def test_categories_with_shipped_typos():
@@ -110,32 +108,25 @@ def test_profile_counts_frames_once():
     assert p.classes == Counter({3: 2}) and len(p.frames) == 3
 
 
-# --- the real lists (../shared/reference/tag) -----------------------------------------------
+# --- the official lists, as shipped (splits/tag/official) ------------------------------------
 
 
-@needs_reference
-def test_reference_split_files():
+def test_shipped_official_split_files():
     expected = {"train.txt": 91_982, "test.txt": 29_879, "train_rough.txt": 35_119,
                 "test_rough.txt": 8_085}
     videos = set()
     for spec in OFFICIAL_FILES:
-        good, bad = read_lines(REFERENCE / spec.file)
+        good, bad = read_lines(SHIPPED / spec.file)
         assert bad == [] and len(good) == expected[spec.file]
         # an independent count: lines of the file, which has no trailing newline
-        assert (REFERENCE / spec.file).read_text().count("\n") + 1 == expected[spec.file]
+        assert (SHIPPED / spec.file).read_text().count("\n") + 1 == expected[spec.file]
         videos |= {line.video_id for line in good}
     assert len(videos) == 126
-    train = {ln.label for ln in read_lines(REFERENCE / "train.txt")[0]}
-    test = {ln.label for ln in read_lines(REFERENCE / "test.txt")[0]}
+    train = {ln.label for ln in read_lines(SHIPPED / "train.txt")[0]}
+    test = {ln.label for ln in read_lines(SHIPPED / "test.txt")[0]}
     assert 9 not in train and {9, 10} & test == set()  # as DESIGN.md says
 
 
-@needs_reference
-def test_reference_category_file():
-    assert parse_categories((REFERENCE / "category_reference.txt").read_text()) == SHIPPED_NAMES
-
-
-@needs_reference
 def test_published_by_video_split_is_reproducible_and_leakage_free():
     import importlib.util
     script = Path(__file__).resolve().parents[1] / "splits" / "tag" / "make_by_video.py"
@@ -144,13 +135,13 @@ def test_published_by_video_split_is_reproducible_and_leakage_free():
     spec.loader.exec_module(module)
     from mvitac.published_splits import load_split
     published = load_split("tag/by_video.json")
-    assert module.make(REFERENCE) == json.loads(json.dumps(published))  # same rule, same file
+    assert module.make(SHIPPED, SHIPPED_NAMES) == json.loads(json.dumps(published))  # same rule, same file
     side = published["videos"]
     assert len(side) == 126 and set(side.values()) == {"train", "test"}
     # independent check of the stratification, straight from the lists
     videos_of: dict[int, set[str]] = {}
     for name in ("train.txt", "test.txt"):
-        for line in (REFERENCE / name).read_text().split("\n"):
+        for line in (SHIPPED / name).read_text().split("\n"):
             ref, label = line.split(",")
             videos_of.setdefault(int(label), set()).add(ref.split("/")[0])
     for cls, videos in videos_of.items():

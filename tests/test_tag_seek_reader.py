@@ -19,7 +19,7 @@ from mvitac.converters.tag.packet_index import IndexUnavailable, build_index
 from mvitac.converters.tag.pictures import FROM_BGR, FROM_PLANES, PictureEncoder
 from mvitac.converters.tag.seek_reader import StreamReader, plan
 from mvitac.synthetic.tag import generate_tag
-from tag_helpers import REFERENCE, SPLIT_OF_FILE, faststart_truncated, jpeg_rgb, read_shards
+from tag_helpers import SHIPPED, SPLIT_OF_FILE, faststart_truncated, jpeg_rgb, read_shards
 from video_helpers import decode_sequential, read_number, write_video
 
 
@@ -163,12 +163,9 @@ CORRUPT_FRAME = 100
 
 
 def _video_ids(n: int) -> list[str]:
-    """Real ids from the official lists where they are on this machine."""
-    train = REFERENCE / "train.txt"
-    if train.is_file():
-        ids = sorted({line.split("/")[0] for line in train.read_text().split("\n") if line})
-        return ids[:n]
-    return [f"20220{k + 1}01_120000" for k in range(n)]
+    """Real ids from the official lists shipped with mvitac."""
+    train = (SHIPPED / "train.txt").read_text()
+    return sorted({line.split("/")[0] for line in train.split("\n") if line})[:n]
 
 
 def _corrupt_packet(path: Path, frame: int) -> None:

@@ -21,9 +21,11 @@ class SplitSetChoice(click.Choice):
 @click.command("tag", context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click.argument("raw_root", type=click.Path(path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--splits", "split_dir", required=True, type=click.Path(path_type=Path),
-              help="Folder with the official train.txt, test.txt, train_rough.txt, "
-                   "test_rough.txt (they come with the authors' code).")
+@click.option("--splits", "split_dir", type=click.Path(path_type=Path), default=None,
+              show_default="the official lists shipped with mvitac",
+              help="Folder with train.txt, test.txt, train_rough.txt, test_rough.txt in the "
+                   "official format; files that differ from the shipped ones are named in the "
+                   "output and the manifest.")
 @click.option("--source", type=click.Choice(SOURCES), default="auto", show_default=True,
               help="Read video.mp4/gelsight.mp4, or the extracted video_frame/ and "
                    "gelsight_frame/ JPEGs (passed through untouched); auto uses the folders "
@@ -33,7 +35,7 @@ class SplitSetChoice(click.Choice):
               help="official (the authors' lists), by_video (leakage-free; by-video works too), "
                    "or all.")
 @common_options
-def tag_command(raw_root: Path, out: Path, split_dir: Path, source: str, split_set: str,
+def tag_command(raw_root: Path, out: Path, split_dir: Path | None, source: str, split_set: str,
                 opts: ConvertOptions) -> None:
     """Convert the raw Touch-and-Go folder RAW_ROOT (touch_and_go/) into shards under OUT/tag/."""
     convert_tag(raw_root, out, split_dir, source=source, split_set=split_set, opts=opts,

@@ -182,10 +182,22 @@ def by_video_assignment(inputs: TagInputs, videos: list[str]) -> tuple[dict[str,
                         "rule": " ".join(RULE.split()), "videos_not_covered": []}
 
 
-def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "auto",
+def split_files_line(record: dict) -> str:
+    """The output line saying which split files a conversion reads (``record``: its source entry)."""
+    if record["split_files"] == "shipped":
+        return (f"split files: the official lists shipped with mvitac ({record['split_dir']}, "
+                "sha256 in its SHA256SUMS)")
+    if not record["differs_from_shipped"]:
+        return f"split files: {record['split_dir']} (the same as the shipped official lists)"
+    return (f"split files: {record['split_dir']}: {', '.join(record['differs_from_shipped'])} "
+            "differ from the official lists shipped with mvitac (recorded in manifest.json sources)")
+
+
+def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, source: str = "auto",
                 split_set: str = "all", opts: ConvertOptions = ConvertOptions(),
                 reporter: Reporter = SILENT) -> dict:
     """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/).
+    ``split_dir`` None reads the official split files shipped with mvitac (splits/tag/official).
     Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
     if source not in SOURCES:
         raise OptionError(f"--source must be one of {', '.join(SOURCES)}")
@@ -195,6 +207,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path, *, source: str = "au
     dataset_dir = schema.dataset_dir(out, DATASET)
     line_skips = engine.UnitLog(opts.strict)
     inputs = read_inputs(raw_root, split_dir, line_skips)
+    reporter.echo(split_files_line(next(s for s in inputs.sources if "split_files" in s)))
     all_videos = sorted(inputs.frames_by_video())
     videos = engine.select_part(all_videos, opts.num_parts, opts.part)
     options = {**opts.output_options(), "source": source, "split_set": split_set,

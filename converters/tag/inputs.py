@@ -21,6 +21,8 @@ from .labels import (
     find_split_files,
     parse_categories,
     read_lines,
+    shipped_split_dir,
+    split_files_record,
     valid_label,
 )
 
@@ -95,9 +97,10 @@ def check_layout(raw_root: Path, split_dir: Path) -> dict[str, Path]:
     return found
 
 
-def read_inputs(raw_root: Path, split_dir: Path, skips: SkipLog) -> TagInputs:
+def read_inputs(raw_root: Path, split_dir: Path | None, skips: SkipLog) -> TagInputs:
+    """``split_dir`` None: the official split files shipped with mvitac."""
     raw_root = Path(raw_root)
-    split_paths = check_layout(raw_root, split_dir)
+    split_paths = check_layout(raw_root, shipped_split_dir() if split_dir is None else split_dir)
     try:
         names = parse_categories((raw_root / CATEGORY_FILE).read_text(errors="replace"))
     except ValueError as e:
@@ -139,6 +142,8 @@ def read_inputs(raw_root: Path, split_dir: Path, skips: SkipLog) -> TagInputs:
         for line in kept:
             entry = frames.setdefault(line.frame_ref, Frame(line.video_id, line.frame))
             entry.sources.append({"file": line.file, "line": line.line})
+    sources.append(split_files_record(split_dir, {spec.file: files[split_paths[spec.split].name]["sha256"]
+                                                  for spec in OFFICIAL_FILES}))
     overlap = _drop_train_test_overlap(frames, official, lines, files, skips)
     _set_labels(frames, lines, official, files, skips)
     label_txt = _labels_from_label_txt(raw_root / LABELS_FILE, frames, len(names), skips)

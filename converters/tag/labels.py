@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 from mvitac.shards.schema import TAG_SOFT_MATERIALS
@@ -135,6 +136,32 @@ def find_split_files(split_dir: Path) -> tuple[dict[str, Path], list[str]]:
         else:
             missing.append(spec.file)
     return found, missing
+
+
+# The authors' split files, shipped verbatim in splits/tag/official/ (installed as mvitac.splits)
+# with their licence and a SHA256SUMS listing; used when no --splits folder is given.
+SHIPPED_SPLITS = "splits/tag/official"
+
+
+def shipped_split_dir() -> Path:
+    return Path(str(resources.files("mvitac.splits").joinpath("tag", "official")))
+
+
+def shipped_sha256() -> dict[str, str]:
+    """``{file name: sha256}`` of the shipped official files, from their SHA256SUMS."""
+    text = (shipped_split_dir() / "SHA256SUMS").read_text()
+    return {name.strip(): digest for digest, name in (line.split(None, 1) for line in text.splitlines())}
+
+
+def split_files_record(split_dir: Path | None, sha256: dict[str, str]) -> dict:
+    """Which split files a conversion reads, for its manifest's sources: the shipped copies
+    (``split_dir`` None) or a given folder, and which of its files differ from the shipped ones.
+    ``sha256`` is keyed by official file name (train.txt also for a pretrain.txt)."""
+    shipped = shipped_sha256()
+    differ = [spec.file for spec in OFFICIAL_FILES if sha256[spec.file] != shipped[spec.file]]
+    return {"split_files": "shipped" if split_dir is None else "given",
+            "split_dir": SHIPPED_SPLITS if split_dir is None else str(Path(split_dir).resolve()),
+            "differs_from_shipped": differ}
 
 
 def valid_label(task: str, label: int, num_materials: int) -> bool:

@@ -1,10 +1,11 @@
 """Derive the published Calandra split files from the per-object counts of the dataset.
 
-    python splits/calandra/make_splits.py [--counts ../shared/reference/calandra/object_counts.csv]
+    python splits/calandra/make_splits.py --counts object_counts.csv
 
 writes ``mvitac-40.json``, ``objects.json`` and ``README.md`` beside this script. The input csv has
-one row per object: ``object_name,grasps,success,failure,...``. Rerunning it on the same csv gives
-byte-identical files.
+one row per object of the dataset: ``object_name,grasps,success,failure,...`` (counted from the
+HDF5 files; ``objects.json`` records the same counts per object). Rerunning it on the same csv
+gives byte-identical files.
 
 - ``mvitac-40``: MViTac's object-wise split of 40 objects (32 train, 8 test), names exactly as
   spelled in the data (e.g. ``small_coffe_cup``); the paper reports 6,234 train / 912 test grasps.
@@ -25,7 +26,6 @@ import json
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-DEFAULT_COUNTS = HERE.parents[2] / "shared" / "reference" / "calandra" / "object_counts.csv"
 
 MVITAC_40 = {
     "train": ["cinnamon", "potato", "aspirin", "red_turtle", "happy_fall_stone", "monster_truck",
@@ -173,7 +173,7 @@ def write_json(path: Path, data: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--counts", type=Path, default=DEFAULT_COUNTS)
+    parser.add_argument("--counts", type=Path, required=True)
     parser.add_argument("--out", type=Path, default=HERE)
     args = parser.parse_args()
     counts = read_counts(args.counts)

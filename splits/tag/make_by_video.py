@@ -1,11 +1,12 @@
 """Make ``splits/tag/by_video.json`` (and ``splits/tag/README.md``) from the official TAG lists.
 
-    python splits/tag/make_by_video.py [REFERENCE_DIR]
+    python splits/tag/make_by_video.py CATEGORY_FILE [LISTS_DIR]
 
-REFERENCE_DIR holds the authors' ``train.txt``, ``test.txt``, ``train_rough.txt``,
-``test_rough.txt`` and ``category_reference.txt`` (default: ``../shared/reference/tag``). The rule
-lives in ``converters/tag/by_video.py``; the converter applies the same function to split files
-whose videos this file does not cover. Rerunning on the same lists rewrites identical files.
+CATEGORY_FILE is the dataset's ``touch_and_go/category_reference.txt`` (the material names);
+LISTS_DIR holds the authors' ``train.txt``, ``test.txt``, ``train_rough.txt``, ``test_rough.txt``
+(default: their copies shipped in ``splits/tag/official``). The rule lives in
+``converters/tag/by_video.py``; the converter applies the same function to split files whose
+videos this file does not cover. Rerunning on the same lists rewrites identical files.
 """
 
 from __future__ import annotations
@@ -26,20 +27,20 @@ from mvitac.converters.tag.by_video import (
 from mvitac.converters.tag.labels import OFFICIAL_FILES, parse_categories, read_lines
 
 HERE = Path(__file__).resolve().parent
-DEFAULT_REFERENCE = HERE.parents[2] / "shared" / "reference" / "tag"
+OFFICIAL = HERE / "official"
 
 
-def make(reference: Path) -> dict:
+def make(lists: Path, names: list[str]) -> dict:
+    """The split document from the official lists in ``lists`` and the material ``names``."""
     lines, made_from = {}, {}
     for spec in OFFICIAL_FILES:
-        path = reference / spec.file
+        path = lists / spec.file
         good, bad = read_lines(path)
         if bad:
             raise SystemExit(f"{bad[0].example()}: malformed line in the official list")
         lines[spec.task] = lines.get(spec.task, []) + good
         made_from[spec.file] = {"lines": len(good),
                                 "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
-    names = parse_categories((reference / "category_reference.txt").read_text())
     profiles = profile_videos(lines["material"], lines["rough"])
     side = assign_videos(profiles, test_fraction=TEST_FRACTION, seed=SEED)
     return split_document(profiles, side, names=names, made_from=made_from)
@@ -72,8 +73,9 @@ def readme(doc: dict) -> str:
         "|---:|---|---:|---:|---:|---:|",
         *rows,
         "",
-        "Regenerate: `python splits/tag/make_by_video.py /path/to/official/lists` (identical "
-        "output on the same lists). For videos not in this file (synthetic data, new captures) "
+        "Regenerate: `python splits/tag/make_by_video.py touch_and_go/category_reference.txt` "
+        "(the lists are the official ones shipped in `official/`; identical output on the same "
+        "lists). For videos not in this file (synthetic data, new captures) "
         "`mvitac-convert tag` applies the same rule to the split files it is given and records "
         "that in the manifest.",
         "",
@@ -81,8 +83,10 @@ def readme(doc: dict) -> str:
 
 
 def main(argv: list[str]) -> None:
-    reference = Path(argv[1]) if len(argv) > 1 else DEFAULT_REFERENCE
-    doc = make(reference)
+    if len(argv) not in (2, 3):
+        raise SystemExit(__doc__.split("\n\n")[1])
+    names = parse_categories(Path(argv[1]).read_text())
+    doc = make(Path(argv[2]) if len(argv) > 2 else OFFICIAL, names)
     (HERE / "by_video.json").write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     (HERE / "README.md").write_text(readme({**doc, "rule_text": RULE}))
     t = doc["totals"]
