@@ -26,8 +26,8 @@ test: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 
-# The benchmarks (9.2 min measured on 2 idle cores; the first run also writes the synthetic videos,
-# ~2.5 min): prints the tables and rewrites docs/performance.md.
+# The benchmarks: prints the tables and rewrites bench/RESULTS.md, the run report (its duration
+# is in it; the first run also writes the synthetic videos); docs/performance.md summarises it.
 bench: $(VENV)/.installed
 	$(PY) -m bench.run_all
 

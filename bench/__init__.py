@@ -1,6 +1,6 @@
 """Benchmarks of mvitac against baselines built the way the published pipelines work, plus the
 floor (the unavoidable work). ``python -m bench.run_all`` runs them all, prints one table and
-writes ``docs/performance.md``; each ``bench/<name>.py`` also runs on its own
+writes ``bench/RESULTS.md``; each ``bench/<name>.py`` also runs on its own
 (``python -m bench.loader --help``)."""
 
 from pathlib import Path

@@ -1,5 +1,5 @@
 """The report model: a benchmark's section, its targets with their verdicts, and the markdown
-tables that ``run_all`` prints and writes to ``docs/performance.md``."""
+tables that ``run_all`` prints and writes to ``bench/RESULTS.md``."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ from bench import child, convert_calandra, harness, report, run_all, tag_data, t
 @pytest.mark.slow  # every benchmark at smoke size
 def test_run_all_smoke_writes_every_section(tmp_path, monkeypatch):
     monkeypatch.setenv("MVITAC_BENCH_CACHE", "off")
-    out = tmp_path / "performance.md"
+    out = tmp_path / "RESULTS.md"
     code = run_all.main(["--smoke", "--workdir", str(tmp_path / "work"), "--out", str(out)])
     doc = out.read_text()
     assert code == 0, doc
