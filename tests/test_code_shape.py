@@ -1,5 +1,6 @@
 """The code's shape, checked: where click may be imported, the import layers (no cycle), and the
-size limits on functions and files. The limits are the project's reading budget (docs/design.md)."""
+size limits on functions and files. The limits are the project's reading budget
+(docs/design/code-layout.md)."""
 
 from __future__ import annotations
 

@@ -37,9 +37,10 @@ def test_converter_api_snippet_converts_and_reports(tmp_path, capsys):
     from mvitac.synthetic.tag import generate_tag
 
     raw, splits = generate_tag(tmp_path / "raw", videos=4, frames=60, width=32, height=24, seed=3)
-    blocks = re.findall(r"```python\n(.*?)```", (DOC.parent / "code-layout.md").read_text(), flags=re.S)
+    layout = DOC.parent / "design" / "code-layout.md"
+    blocks = re.findall(r"```python\n(.*?)```", layout.read_text(), flags=re.S)
     (code,) = [b for b in blocks if b.startswith("# converter-api")]
-    exec(compile(code, "docs/code-layout.md", "exec"),
+    exec(compile(code, "docs/design/code-layout.md", "exec"),
          {"RAW": raw, "OUT": tmp_path / "out", "SPLITS": splits})
     printed = capsys.readouterr().out
     manifest = json.loads((tmp_path / "out" / "tag" / "manifest.json").read_text())
@@ -48,5 +49,5 @@ def test_converter_api_snippet_converts_and_reports(tmp_path, capsys):
     assert "by_video/train" in printed  # the reporter's summary went to print
     assert manifest["options"]["resize"] == 64
     with pytest.raises(SystemExit, match="is not a folder"):
-        exec(compile(code, "docs/code-layout.md", "exec"),
+        exec(compile(code, "docs/design/code-layout.md", "exec"),
              {"RAW": tmp_path / "missing", "OUT": tmp_path / "out2", "SPLITS": splits})
