@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mvitac.published_splits import load_split
+from mvitac.shards.published_splits import load_split
 
 REPO = Path(__file__).resolve().parents[1]
 # MViTac's 40-object split as the design notes list it (spellings as in the data).

@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 import pytest
 
-from mvitac.cli_reference import _commands
+from mvitac.cli.reference import _commands
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "cluster.md"
 SEPARATORS = {";", "&&", "||", "|", "&"}

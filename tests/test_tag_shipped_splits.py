@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from mvitac.converters.tag.cli import tag_command
+from mvitac.cli.convert_tag import tag_command
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import SHIPPED, SPLIT_OF_FILE, read_list, rename_videos
 
