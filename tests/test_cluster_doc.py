@@ -1,6 +1,6 @@
 """docs/cluster.md: every script parses as bash, and every mvitac, mvitac-convert, mvitac-train and
 mvitac-probe invocation in it (``torchrun … -m mvitac.train`` included) names a real subcommand and
-only options that command has."""
+only options that command has; the shell blocks of the README and the other docs likewise."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import pytest
 
 from mvitac.cli.reference import _commands
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "cluster.md"
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "cluster.md"
 SEPARATORS = {";", "&&", "||", "|", "&"}
 
 
@@ -38,7 +39,7 @@ def commands(block: str) -> list[list[str]]:
             else:
                 words.append(word)
         found.append(words)
-    return [c for c in found if c]
+    return [c for c in found if c and c[0] != "for"]  # a loop header lists words, runs nothing
 
 
 def invocations(words: list[str]) -> list[tuple[str, list[str]]]:
@@ -71,8 +72,8 @@ def check(program: str, args: list[str]) -> list[str]:
     return [f"{path}: no option {flag}" for flag in used if flag not in known]
 
 
-def doc_invocations() -> list[tuple[str, list[str]]]:
-    return [inv for block in blocks(DOC.read_text()) for words in commands(block)
+def doc_invocations(doc: Path = DOC) -> list[tuple[str, list[str]]]:
+    return [inv for block in blocks(doc.read_text()) for words in commands(block)
             for inv in invocations(words)]
 
 
@@ -92,6 +93,15 @@ def test_every_mvitac_invocation_exists_with_its_options():
             ("mvitac", "validate"), ("mvitac-train",), ("mvitac-probe",)} <= programs
     assert sum(p == "mvitac-train" for p, _ in found) >= 3  # torchrun twice, the s3 example
     problems = [problem for program, args in found for problem in check(program, args)]
+    assert problems == []
+
+
+def test_the_readme_and_every_guide_use_only_real_commands_and_options():
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    found = {str(page.relative_to(ROOT)): doc_invocations(page) for page in pages}
+    assert sum(map(len, found.values())) >= 40
+    problems = [f"{name}: {problem}" for name, invs in found.items()
+                for program, args in invs for problem in check(program, args)]
     assert problems == []
 
 
