@@ -15,14 +15,15 @@ def run(*args):
 
 def test_validate_ok_and_tampered(tmp_path):
     build(tmp_path / "tag")
-    result = run("validate", "--quiet", tmp_path)  # OUT: every dataset inside
+    result = run("validate", "--no-progress", tmp_path)  # OUT: every dataset inside
     assert result.exit_code == 0, result.output
-    assert "valid" in result.output
+    assert "valid" in result.output and "validating" not in result.output
     shard = tmp_path / "tag" / "by_video" / "test-000001.tar"
     data = bytearray(shard.read_bytes())
     data[1500] ^= 1  # inside a member's data
     shard.write_bytes(bytes(data))
-    result = run("validate", "--quiet", tmp_path / "tag")
+    result = run("validate", "--quiet", tmp_path / "tag")  # the old spelling still works
+    assert result.output.startswith("warning: --quiet is deprecated: use --no-progress\n")
     assert result.exit_code == 1
     assert "test-000001.tar" in result.output and "sha256" in result.output
 

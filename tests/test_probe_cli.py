@@ -38,7 +38,7 @@ def test_cli_writes_results_with_the_protocol(data, tmp_path):
                      *data["train"][1:2], "--test", data["root"] / "tag" / "by_video" / "test-*.tar",
                      "--task", "hard_soft", "--modality", "tactile+vision", "--out", out,
                      "--seeds", "0,1", "--epochs", 10, "--lr", 1e-2, "--image-size", 32,
-                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--quiet")
+                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--no-progress")
     assert result.exit_code == 0, result.output
     r = json.loads((out / "results.json").read_text())
     assert (r["task"], r["modality"], r["method"], r["num_classes"]) == (
