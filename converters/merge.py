@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from mvitac.errors import ConversionError
 from mvitac.shards import Manifest, SkipLog, schema
 from mvitac.shards.manifest import load_manifest_file
 
 from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest, skip_log
-from .errors import ConversionError
 
 MergeExtras = Callable[[list[Manifest]], dict]
 

@@ -72,7 +72,7 @@ def test_crash_during_reconversion_never_exposes_mixed_shards(tmp_path, monkeypa
     state, detail = reader_view(out / "tag")
     assert state == "unfinished", detail
     assert "conversion in progress or interrupted" in detail and "rerun" in detail
-    result = CliRunner().invoke(mvitac_main, ["validate", "--quiet", str(out / "tag")])
+    result = CliRunner().invoke(mvitac_main, ["validate", "--no-progress", str(out / "tag")])
     assert result.exit_code == 1 and "conversion in progress or interrupted" in result.output
     assert "Traceback" not in result.output
 

@@ -14,7 +14,8 @@ from torch.utils.data import DataLoader
 from mvitac.cli.convert_calandra import calandra_command
 from mvitac.cli.main import main
 from mvitac.converters.merge import merge_parts
-from mvitac.data import UnknownSplitError, load_split
+from mvitac.data import load_split
+from mvitac.errors import UnknownSplitError
 from shard_helpers import (
     convert_calandra,
     convert_tag,

@@ -8,8 +8,9 @@ import torch
 from click.testing import CliRunner
 
 from mvitac.cli.probe import main
-from mvitac.model.network import build_backbone
-from mvitac.probe import ProbeConfig, ProbeError, probe
+from mvitac.errors import ProbeError
+from mvitac.model.backbones import build_backbone
+from mvitac.probe import ProbeConfig, probe
 from mvitac.probe.backbones import assert_unchanged, snapshot
 from probe_helpers import calandra_split, save_random_encoders, tag_split
 
@@ -37,7 +38,7 @@ def test_cli_writes_results_with_the_protocol(data, tmp_path):
                      *data["train"][1:2], "--test", data["root"] / "tag" / "by_video" / "test-*.tar",
                      "--task", "hard_soft", "--modality", "tactile+vision", "--out", out,
                      "--seeds", "0,1", "--epochs", 10, "--lr", 1e-2, "--image-size", 32,
-                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--quiet")
+                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--no-progress")
     assert result.exit_code == 0, result.output
     r = json.loads((out / "results.json").read_text())
     assert (r["task"], r["modality"], r["method"], r["num_classes"]) == (
@@ -140,7 +141,7 @@ def test_grasp_probe_uses_during_and_six_channels(tmp_path):
 
 
 def test_probe_raises_probe_error_for_code_callers(data):
-    with pytest.raises(ProbeError, match="unknown task"):
+    with pytest.raises(ProbeError, match="--task: 'x' is not one of material, hard_soft"):
         probe(ProbeConfig(encoders="random", train=data["train"], test=data["test"], task="x"))
 
 

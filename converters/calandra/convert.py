@@ -17,6 +17,7 @@ from typing import Iterator, Sequence
 
 import h5py
 
+from mvitac.errors import ConverterError
 from mvitac.shards import Manifest, Sample, SkipLog, make_sample, new_manifest, schema
 from mvitac.shards.manifest import load_manifest_file
 
@@ -29,7 +30,6 @@ from ..engine import (
     unit_reports,
     write_dataset,
 )
-from ..errors import ConverterError
 from ..images import encode_jpeg, resize_short_side
 from ..options import ConvertOptions
 from ..reporter import SILENT, Reporter

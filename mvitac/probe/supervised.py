@@ -20,7 +20,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from ..errors import ShardError
+from ..errors import ProbeError, ShardError, reraise_one_line
 from ..model.augment import GRAYSCALE_P, test_transform, train_transform
 from ..runtime.seeding import derive_seed, seeded
 from ..shards import ShardSet, schema
@@ -28,10 +28,9 @@ from ..shards.pipeline import SampleStream
 from ..shards.reader import decode_sample, raw_meta, tactile_image
 from ..shards.tarread import read_shard
 from ..shards.tasks import Task, task_labels
-from ..worker_errors import reraise_one_line
 from . import evaluate
 from .backbones import resolve_encoders, resolve_image_size
-from .config import ProbeConfig, ProbeError
+from .config import ProbeConfig
 from .features import check_phase, refuse_shared_samples
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
 from .validation import carve_validation

@@ -19,7 +19,7 @@ from typing import BinaryIO, Callable, Iterator, NamedTuple
 from ..errors import ShardChangedError, UnsafeFieldError, UnsafeShardError
 from . import schema
 from .reader import image_problem
-from .resolve import Shard, is_remote
+from .shard_set import Shard, is_remote
 from .tario import Sample
 
 BLOCK = 512

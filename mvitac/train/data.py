@@ -17,13 +17,12 @@ from typing import Iterator, Sequence
 import torch
 from torch.utils.data import DataLoader, default_collate, get_worker_info
 
-from ..errors import DataError
+from ..errors import DataError, one_line_message
 from ..model.augment import BatchViews, random_view_transform, resize_transform
 from ..runtime.seeding import derive_seed
 from ..shards import ShardSet, resolve_shards, schema, tactile_image
 from ..shards.pipeline import SampleStream, decoded
 from ..shards.tarread import read_shard
-from ..worker_errors import one_line_message
 from .config import DataConfig, grayscale_probability, views_in_workers
 
 __all__ = ["DataError", "BatchStream", "train_loader", "detect_tactile_channels", "check_ranks"]
