@@ -34,7 +34,7 @@ MOVED = {
     "mvitac.published_splits": "mvitac.shards.published_splits",
     "mvitac.tasks": "mvitac.shards.tasks",
     "mvitac.worker_errors": "mvitac.errors",
-    "mvitac.shards.urls": "mvitac.shards.shard_set",
+    "mvitac.shards.urls": "mvitac.shards.model",
     "mvitac.converters.errors": "mvitac.errors",
 }
 

@@ -129,19 +129,17 @@ class IndexedSplit(Dataset):
 
 
 def _fields(split: Split, modalities: Sequence[str]) -> tuple[str, ...]:
-    fields, wanted = split.fields, []
-    for modality in modalities:
-        if modality not in MODALITIES:
-            raise ValueError(f"unknown modality {modality!r} (choose from {', '.join(MODALITIES)})")
-        if modality == "vision":
-            wanted.append(schema.VISION)
-        elif schema.TACTILE in fields:
-            wanted.append(schema.TACTILE)
-        else:
-            wanted += [schema.TACTILE_LEFT, schema.TACTILE_RIGHT]
-    missing = sorted(set(wanted) - set(fields))
+    """The image fields the modalities read, checked against the split's."""
+    unknown = [m for m in modalities if m not in MODALITIES]
+    if unknown:
+        raise ValueError(f"unknown modality {unknown[0]!r} (choose from {', '.join(MODALITIES)})")
+    tactile = ([schema.TACTILE] if schema.TACTILE in split.fields
+               else [schema.TACTILE_LEFT, schema.TACTILE_RIGHT])
+    wanted = [schema.VISION] * ("vision" in modalities) + tactile * ("tactile" in modalities)
+    missing = sorted(set(wanted) - set(split.fields))
     if missing:
-        raise ValueError(f"{split.dataset_dir} has no {', '.join(missing)} (fields: {', '.join(fields)})")
+        raise ValueError(f"{split.dataset_dir} has no {', '.join(missing)} (fields: "
+                         f"{', '.join(split.fields)})")
     return tuple(wanted)
 
 

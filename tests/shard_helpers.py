@@ -36,7 +36,7 @@ from mvitac.shards import (
     write_card,
     write_manifest,
 )
-from mvitac.shards.manifest_model import Manifest
+from mvitac.shards.model import Manifest
 from mvitac.shards.tario import Sample
 
 # --- readers (plain tarfile and json) ----------------------------------------------------------

@@ -131,7 +131,7 @@ def test_the_trainer_refuses_ranks_that_would_get_no_sample(tmp_path):
 
 
 def test_the_probe_reads_a_single_shard_with_two_workers(tmp_path):
-    from mvitac.model.network import build_backbone
+    from mvitac.model.backbones import build_backbone
     from mvitac.probe.features import extract_features
     from mvitac.shards import resolve_shards
     from mvitac.shards.tasks import get_task

@@ -10,7 +10,7 @@ from mvitac.errors import DeviceError, one_line_message
 from mvitac.runtime.distributed import resolve_device
 from mvitac.runtime.seeding import derive_seed, seeded
 from mvitac.shards import resolve_shards
-from mvitac.shards.shard_set import is_remote
+from mvitac.shards.model import is_remote
 from mvitac.train.data import segment_seed
 from train_helpers import write_shards
 

@@ -30,9 +30,9 @@ from tqdm import tqdm
 from ..errors import ProbeError, ShardError, reraise_one_line
 from ..model.augment import resize_size, test_transform
 from ..shards import ShardSet, schema
+from ..shards.model import is_remote
 from ..shards.pipeline import SampleStream
 from ..shards.reader import decode_sample, raw_meta, tactile_image
-from ..shards.shard_set import is_remote
 from ..shards.tario import sha256_file, write_bytes_atomic
 from ..shards.tarread import check_size
 from ..shards.tasks import Task

@@ -9,7 +9,7 @@ on first use: converters never need it.
 from ..errors import ShardChangedError, UnknownSplitError, UnsafeFieldError, UnsafeShardError
 from . import schema
 from .manifest import SkipLog, add_split, new_manifest, read_manifest, write_card, write_manifest
-from .manifest_model import Manifest, ShardInfo
+from .model import Manifest, ShardInfo
 from .reader import decode_field, decode_image, decode_sample, stack_tactile, tactile_image
 from .resolve import Shard, ShardSet, Split, expand_urls, resolve_shards, resolve_split, resolve_splits
 from .tario import Sample, TarWriter, sha256_file

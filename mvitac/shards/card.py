@@ -15,7 +15,7 @@ from pathlib import Path
 
 from . import schema
 from .card_text import SOURCES, body_lines
-from .manifest_model import Manifest
+from .model import Manifest
 from .tario import write_bytes_atomic
 
 SIDES = ("train", "test")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from . import schema
-from .manifest_model import Manifest
+from .model import Manifest
 
 MVITAC_BIBTEX = """@inproceedings{dave2024mvitac,
   title     = {Multimodal Visual-Tactile Representation Learning through Self-Supervised Contrastive Pre-Training},

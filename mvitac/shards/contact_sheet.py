@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from . import schema
-from .manifest_model import Manifest
+from .model import Manifest
 from .reader import decode_sample
 from .resolve import Split, resolve_split
 from .tarread import read_shard

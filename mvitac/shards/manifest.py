@@ -1,6 +1,6 @@
 """``manifest.json``, what a dataset folder holds and how it was made (docs/shards.md): writers
 build its json (``new_manifest``, ``add_split``) and commit it last; readers get the typed,
-checked ``Manifest`` (``manifest_model``) from ``read_manifest``. The card is in ``card``."""
+checked ``Manifest`` (``model``) from ``read_manifest``. The card is in ``card``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from .. import __version__
 from ..errors import ManifestError
 from . import schema
 from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
-from .manifest_model import Manifest
+from .model import Manifest
 from .tario import write_bytes_atomic
 
 MAX_SKIP_EXAMPLES = 20
@@ -90,10 +90,6 @@ def add_split(manifest: dict, split_set: str, split: str, shards: list, episodes
     }
 
 
-def manifest_path(dataset_dir: Path) -> Path:
-    return Path(dataset_dir) / schema.MANIFEST
-
-
 def write_manifest(dataset_dir: Path, manifest: dict, name: str = schema.MANIFEST) -> Path:
     path = Path(dataset_dir) / name
     write_bytes_atomic(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
@@ -128,7 +124,7 @@ def conversion_unfinished(dataset_dir: Path) -> bool:
 def read_manifest(dataset_dir: Path) -> Manifest:
     """The dataset folder's manifest, checked; ``FileNotFoundError`` when it has none (saying so
     when a conversion is in progress or was interrupted there)."""
-    path = manifest_path(dataset_dir)
+    path = Path(dataset_dir) / schema.MANIFEST
     if not path.is_file():
         if conversion_unfinished(dataset_dir):
             raise FileNotFoundError(f"{dataset_dir}: conversion in progress or interrupted (no "

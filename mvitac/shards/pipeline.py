@@ -1,14 +1,10 @@
 """The one pipeline constructor: every stream of samples (``load_split``, ``read_split``, the
-trainer, the probe) is a ``SampleStream`` over a ``ShardSet``, read by ``tarread``'s checks.
+trainer, the probe) is a ``SampleStream`` over a ``ShardSet``, read through ``tarread``.
 
-Who reads what (``share``): shards are split among ranks, then a rank's share among its workers.
-With at least as many shards as readers, reader *r* takes shards *i* ≡ *r* (mod readers); with
-fewer, a shard's readers take its samples in turn, skipping the others' unread. So every sample is
-read once per epoch for any ranks × workers, and each reader's count follows from the manifest
-(``len()`` is exact; a rank's does not depend on its workers). An endless stream (the trainer)
-that starts at batch k skips, in each worker, the samples of its earlier batches (the DataLoader
-takes batches from its workers in turn).
-"""
+Who reads what (``share``): shards are split among ranks, then a rank's share among its workers:
+whole shards when there are enough, else a shard's samples in turn (the others' skipped unread).
+Every sample is read once per epoch for any ranks × workers, and each reader's count follows from
+the manifest, so ``len()`` is exact (a rank's does not depend on its workers)."""
 
 from __future__ import annotations
 
@@ -21,12 +17,11 @@ from typing import Callable, Iterable, Iterator, Sequence
 
 from torch.utils.data import IterableDataset, get_worker_info
 
-from ..errors import ShardChangedError
 from ..runtime.distributed import rank_and_world
 from ..runtime.seeding import derive_seed
 from .reader import decode_sample
 from .resolve import ShardSet, resolve_shards, resolve_split
-from .tarread import VALIDATE, check_images, check_size, open_shard, read_shard, scan_shard
+from .tarread import check_images, check_size, open_shard, read_shard, scan_shard
 
 Piece = tuple[int, int, int]  # (shard index, stride, offset): positions offset, offset + stride, ...
 
@@ -163,7 +158,8 @@ class SampleStream(IterableDataset):
                 p, stride, offset) and (kept is None or p in kept))
 
     def _endless(self, pieces: list[Piece], worker: int, workers: int) -> Iterator[dict]:
-        """Epoch after epoch, from this worker's first sample after ``start`` batches."""
+        """Epoch after epoch, from this worker's first sample after ``start`` batches (the
+        DataLoader takes batches from its workers in turn)."""
         skip = len(range(worker, self.start, workers)) * self.batch_size
         epoch, known = self.epoch, self.count(pieces)
         if known:
@@ -224,11 +220,8 @@ class SampleIndex:
             self._scanned[j] = scan_shard(shard)
         key, members = self._scanned[j][position - self.starts[j]]
         raw = {"__key__": key, "__url__": shard.url}
-        with open(shard.url, "rb") as f:
+        with open(shard.url, "rb") as f:  # its size was checked: every member the scan saw is there
             for field, member in members.items():
                 f.seek(member.offset)
                 raw[field] = f.read(member.size)
-                if len(raw[field]) < member.size:
-                    raise ShardChangedError(f"cannot read shard {shard.url}: it ends inside "
-                                            f"{key}.{field} (cut short; {VALIDATE})")
         return check_images(raw)

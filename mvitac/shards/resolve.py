@@ -15,8 +15,7 @@ from typing import Iterable, Iterator
 
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
-from .manifest_model import Manifest
-from .shard_set import Shard, ShardSet, Split, is_remote
+from .model import Manifest, Shard, ShardSet, Split, is_remote
 from .tarread import scan_shard
 
 
@@ -67,9 +66,10 @@ def _listed(url: str, manifests: dict[Path, Manifest | None]) -> Shard | None:
                     raise
                 manifests[dataset_dir] = None
         manifest = manifests[dataset_dir]
-        entry = manifest.shard(where.parent.name, where.name) if manifest else None
-        if entry is not None:
-            return Shard(url, entry.count, entry.bytes, entry.sha256, manifest.dataset, dataset_dir)
+        entry = manifest.split_sets.get(where.parent.name) if manifest else None
+        for s in (s for info in (entry.splits.values() if entry else ()) for s in info.shards):
+            if s.name == where.name:
+                return Shard(url, s.count, s.bytes, s.sha256, manifest.dataset, dataset_dir)
     return None
 
 

@@ -6,7 +6,7 @@ from collections import Counter
 from pathlib import Path
 
 from . import schema
-from .manifest_model import Manifest
+from .model import Manifest
 from .reader import raw_meta
 from .resolve import resolve_splits
 from .tarread import read_shard

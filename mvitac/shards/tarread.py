@@ -1,13 +1,7 @@
-"""The one tar reader: every reader of shards (the trainer, the probe, ``mvitac.data``,
-``read_split``, ``validate``, ``inspect``) reads them here, with every check on: the size and,
-read to the end, the sample count its manifest lists; plain regular members ``<key>.<field>``,
-no field or key twice, no field type outside ``schema.SAFE_EXTENSIONS`` (never pickle); a byte
-cap per member from its header, and an image's pixel count from its JPEG or PNG header, before
-anything reads or decodes it; compressed tars refused (docs/shards.md, "What readers take in").
-
-Headers are parsed here (ustar blocks), not by ``tarfile``, which reads an extended header of
-any length into memory first. Members a reader does not want are skipped unread (a seek).
-"""
+"""The one tar reader: every reader of shards (trainer, probe, ``mvitac.data``, ``validate``,
+``inspect``) reads them here, with every check of docs/shards.md "What readers take in" on.
+Headers are parsed here (ustar blocks), not by ``tarfile``, which reads an extended header of any
+length into memory first; members a reader does not want are skipped unread (a seek)."""
 
 from __future__ import annotations
 
@@ -18,8 +12,8 @@ from typing import BinaryIO, Callable, Iterator, NamedTuple
 
 from ..errors import ShardChangedError, UnsafeFieldError, UnsafeShardError
 from . import schema
+from .model import Shard, is_remote
 from .reader import image_problem
-from .shard_set import Shard, is_remote
 from .tario import Sample
 
 BLOCK = 512

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .manifest_model import Manifest
+from .model import Manifest
 from .resolve import Split, resolve_splits
 from .tario import write_bytes_atomic
 

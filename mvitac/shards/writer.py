@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from . import schema
-from .manifest_model import ShardInfo
+from .model import ShardInfo
 from .tario import HEADER, Sample, TarWriter, padded, sha256_file, tar_size, write_bytes_atomic
 
 STAGING = ".staging"

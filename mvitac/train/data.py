@@ -25,8 +25,6 @@ from ..shards.pipeline import SampleStream, decoded
 from ..shards.tarread import read_shard
 from .config import DataConfig, grayscale_probability, views_in_workers
 
-__all__ = ["DataError", "BatchStream", "train_loader", "detect_tactile_channels", "check_ranks"]
-
 
 def segment_seed(seed: int, step: int) -> int:
     """The data seed for the stream that starts at optimiser step ``step``."""
@@ -57,10 +55,7 @@ def check_not_test_shards(urls: Sequence[str]) -> None:
 def detect_tactile_channels(shards: ShardSet) -> int:
     """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked), from the first sample."""
     first = shards.shards[0]
-    try:
-        sample = next(iter(read_shard(first)), None)
-    except OSError as exc:
-        raise DataError(f"cannot read shard {first.url}: {exc.strerror or exc}") from None
+    sample = next(iter(read_shard(first)), None)  # an OSError names the file
     if sample is None:
         raise DataError(f"shard {first.url} holds no samples")
     if schema.VISION not in sample:
