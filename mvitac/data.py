@@ -4,15 +4,11 @@
     train = load_split("OUT/tag", "by_video", "train", task="material")
     loader = torch.utils.data.DataLoader(train, batch_size=32, num_workers=4)
 
-Each sample is ``{"key": str, "vision": tensor, "tactile": tensor, "label": int}`` (``label`` only
-with a task; ``tactile`` has 6 channels for Calandra: left then right finger), which
-``default_collate`` batches. Samples whose task label is null are dropped and counted
-(``dataset.dropped``). Counts come from the manifest; with a task, the labelled ones are found by
-reading the json members once (images are not read). By default the split streams (an
-``IterableDataset`` whose samples are divided between DDP ranks and DataLoader workers, each read
-once per epoch, for any number of either; ``len()`` is this rank's share); ``access="map"`` gives
-random access over the shards the manifest lists (use a ``DistributedSampler`` under DDP). Both
-read through the one checked pipeline, ``mvitac.shards.pipeline``.
+Each sample is ``{"key", "vision", "tactile", "label"}`` (``label`` with a task; Calandra's tactile
+tensor stacks both fingers, 6 channels), which ``default_collate`` batches; null labels are dropped
+and counted (``dataset.dropped``), found by reading the json members once. The split streams (each
+sample once per epoch for any DDP ranks × DataLoader workers; ``len()`` is this rank's share) or,
+with ``access="map"``, gives random access; both read through ``mvitac.shards.pipeline``.
 """
 
 from __future__ import annotations

@@ -31,8 +31,7 @@ class ShardError(MvitacError, ValueError):
 
 
 class ShardChangedError(ShardError):
-    """A shard that is not what its manifest says (size, count, a key twice), or a tar that does
-    not read."""
+    """A shard that is not what its manifest says (size, count, a key twice), or no tar."""
 
 
 class BadSampleError(ShardError):
@@ -44,8 +43,7 @@ class UnsafeFieldError(ShardError):
 
 
 class UnsafeShardError(ShardError):
-    """A shard holding what no reader takes in: a member over the byte cap, an image over the pixel
-    cap or of a format other than JPEG and PNG, a member that is no plain file, a compressed tar."""
+    """A shard holding what no reader takes in (docs/shards.md, "What readers take in")."""
 
 
 # -- conversion --------------------------------------------------------------------------------

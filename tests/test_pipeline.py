@@ -11,8 +11,8 @@ import pytest
 from torch.utils.data import DataLoader
 
 from mvitac.data import load_split
-from mvitac.shards import Shard, ShardSet, read_split, resolve_split, shard_pipeline
-from mvitac.shards.pipeline import SampleStream
+from mvitac.shards import Shard, ShardSet, read_split, resolve_split
+from mvitac.shards.pipeline import SampleStream, decoded
 from shard_helpers import convert_tag, manifest_paths, split_info, tar_samples
 
 LAYOUTS = {"demo": ("--shard-max-count", "1000"), "small": ("--shard-max-count", "7")}
@@ -94,8 +94,8 @@ class KeyOf:
 
 
 def training_batches(split, rank: int, world: int, workers: int, start: int, n: int) -> list:
-    stream = shard_pipeline(split, fields=["json"], map_fn=KeyOf(), rank=rank, world_size=world,
-                            endless=True, shuffle_buffer=5, seed=3, start=start, batch_size=2)
+    stream = SampleStream(split, prepare=decoded(["json"], KeyOf()), rank=rank, world=world,
+                          endless=True, shuffle=5, seed=3, start=start, batch_size=2)
     batches = iter(DataLoader(stream, batch_size=2, collate_fn=list, num_workers=workers))
     return [next(batches) for _ in range(n)]
 

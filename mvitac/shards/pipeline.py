@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import itertools
 import random
+import warnings
 from bisect import bisect_right
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
@@ -179,17 +180,18 @@ class SampleStream(IterableDataset):
 def shard_pipeline(shards: ShardSet | str | Iterable[str], *, fields: Sequence[str] | None = None,
                    map_fn: Callable | None = None, shuffle_buffer: int = 0, seed: int = 0,
                    endless: bool = False, split_by_node: bool = True, rank: int | None = None,
-                   world_size: int | None = None, start: int = 0,
-                   batch_size: int = 1) -> SampleStream:
+                   world_size: int | None = None, resampled: bool | None = None) -> SampleStream:
     """A ``SampleStream`` of decoded samples (``fields`` only; then ``map_fn``) over ``shards``
-    (a ShardSet, or paths, folders, globs, brace patterns and URLs, resolved here); split among
-    DDP ranks (given, else torch.distributed or RANK/WORLD_SIZE) unless ``split_by_node`` is
-    False, and among DataLoader workers."""
+    (a ShardSet, or paths, folders, globs, brace patterns and URLs, resolved here), split among
+    DDP ranks (given, else torch.distributed or RANK/WORLD_SIZE) unless ``split_by_node`` is False.
+    Batch it with a DataLoader. ``resampled`` is the old name of ``endless``."""
+    if resampled is not None:
+        warnings.warn("shard_pipeline(resampled=) is deprecated: use endless=", DeprecationWarning, 2)
+        endless = resampled
     shard_set = shards if isinstance(shards, ShardSet) else resolve_shards(shards)
     r, w = rank_and_world(rank, world_size) if split_by_node else (0, 1)
     return SampleStream(shard_set, prepare=decoded(fields, map_fn), rank=r, world=w,
-                        shuffle=shuffle_buffer, seed=seed, endless=endless, start=start,
-                        batch_size=batch_size)
+                        shuffle=shuffle_buffer, seed=seed, endless=endless)
 
 
 def read_split(dataset_dir: Path, split_set: str, split: str, fields: Sequence[str] | None = None):

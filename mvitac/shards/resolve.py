@@ -40,11 +40,9 @@ def resolve_splits(dataset_dir: Path, manifest: Manifest) -> Iterator[Split]:
 
 
 def resolve_shards(specs: str | os.PathLike | Iterable[str]) -> ShardSet:
-    """Shard paths, folders, globs, brace patterns or URLs → the ``ShardSet`` to read. A shard
-    its dataset's manifest lists carries the manifest's count, size and sha256; a local tar no
-    manifest lists, the count of its tar headers (read with every check); a URL, nothing. A
-    shard of a folder whose conversion is in progress or was interrupted is a FileNotFoundError:
-    its shards may be of two runs at once."""
+    """Shard paths, folders, globs, brace patterns or URLs → the ``ShardSet`` to read. A shard of
+    a folder whose conversion is in progress or was interrupted is a FileNotFoundError: its shards
+    may be of two runs at once."""
     manifests: dict[Path, Manifest | None] = {}
     shards = []
     for url in expand_urls(specs):

@@ -118,12 +118,6 @@ class FragmentStore:
                 handle = self._open[unit] = open(self.tar_path(unit), "rb")
             return handle.fileno()
 
-    def read(self, unit: str, key: str) -> Sample:
-        fd, fields = self._fd(unit), {}
-        for field, (offset, size) in self.index(unit)["offsets"][key].items():
-            fields[field] = os.pread(fd, size, offset)
-        return Sample(key, fields)
-
     def read_block(self, unit: str, key: str) -> tuple[bytes, dict[str, tuple[int, int]]]:
         """A sample's members as the fragment holds them, headers and padding included, in one
         read (its members are consecutive: ``TarWriter`` writes a sample at once), with each
