@@ -14,7 +14,16 @@ import numpy as np
 from tqdm import tqdm
 
 from .tag_plan import DEFAULT_MATERIALS, VideoPlan, plan_videos
-from .tag_render import FRONTAL_POSE, IDEAL_SESSION, draw_pose, draw_session, tactile_frame, vision_frame
+from .tag_render import (
+    FRONTAL_POSE,
+    IDEAL_SESSION,
+    NEUTRAL_PALETTE,
+    draw_palette,
+    draw_pose,
+    draw_session,
+    tactile_frame,
+    vision_frame,
+)
 
 # The category file exactly as shipped, typos included ("Wood: 3 ", "Metal:4", "Tile'", "Leather'",
 # "Ruber").
@@ -77,6 +86,9 @@ def render_video(plan: VideoPlan, width: int, height: int, seed: int, index: int
     session = draw_session(np.random.default_rng([seed, 4, index])) if nuisance else IDEAL_SESSION
     poses = {seg.start: draw_pose(np.random.default_rng([seed, 5, index, s])) if nuisance
              else FRONTAL_POSE for s, seg in enumerate(plan.segments)}
+    # the camera's colours per touch, from their own stream: independent of the material
+    palettes = {seg.start: draw_palette(np.random.default_rng([seed, 7, index, s])) if nuisance
+                else NEUTRAL_PALETTE for s, seg in enumerate(plan.segments)}
     for frame in range(max(plan.vision_frames, plan.tactile_frames)):
         seg = plan.segment_at(frame)
         look = dict(session=session, pose=poses[seg.start] if seg else FRONTAL_POSE)
@@ -85,7 +97,8 @@ def render_video(plan: VideoPlan, width: int, height: int, seed: int, index: int
         vision = tactile = None
         if frame < plan.vision_frames:
             t = (frame - seg.start) / FPS if seg else frame / FPS
-            vision = vision_frame(width, height, material, rough=rough, t=t, rng=rng, **look)
+            vision = vision_frame(width, height, material, rough=rough, t=t, rng=rng,
+                                  palette=palettes[seg.start] if seg else NEUTRAL_PALETTE, **look)
         if frame < plan.tactile_frames:
             pressure = seg.pressure(frame) if seg else 0.0
             tactile = tactile_frame(width, height, material, rough=rough, pressure=pressure,

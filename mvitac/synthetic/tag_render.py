@@ -1,10 +1,13 @@
 """Pixels of the synthetic Touch-and-Go frames: what a camera and a GelSight sensor would see.
 
 The generative rule (documented in ``docs/synthetic-tag.md``): a material is a grating with its own
-orientation, spatial frequency and two-colour palette. The camera sees the coloured grating over
-the whole scene; the GelSight sees no colour, only the grating's relief inside a contact blob, lit
-by three coloured lights from different sides (as a real GelSight). Softness widens and blurs the
-blob, roughness raises the relief and adds grain.
+orientation and spatial frequency. The camera sees the grating over the whole scene, painted in a
+two-colour palette drawn per touch independently of the material, at a contrast fixed by the palette
+alone (the pattern is standardised per frame), so that the image's colour statistics carry no label;
+what the camera shares with touch is structure: orientation, frequency and (rough) grain. The
+GelSight sees no colour, only the grating's relief inside a contact blob, lit by three coloured
+lights from different sides (as a real GelSight). Softness widens and blurs the blob, roughness
+raises the relief and adds grain.
 
 Nuisances like those of real captures, independent between the two sensors so that only the
 material links them: per video (``Session``) the room lighting (gain, colour cast, a light
@@ -35,12 +38,22 @@ MARKER_GRID = 8  # markers every 1/8 of the width
 
 @dataclass(frozen=True)
 class Texture:
-    """What a material looks like, in both modalities."""
+    """What a material looks like, in both modalities: its structure, never its colour."""
 
     angle: float  # grating orientation, radians
     cycles: float  # grating cycles across the frame width
-    colour_a: tuple[float, float, float]  # RGB, 0..255
-    colour_b: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Palette:
+    """The two colours the camera sees a touch's grating in, drawn per touch independently of
+    the material (RGB, 0..255): colour statistics tell nothing about the label."""
+
+    colour_a: tuple[float, float, float] = (150.0, 150.0, 150.0)
+    colour_b: tuple[float, float, float] = (70.0, 70.0, 70.0)
+
+
+NEUTRAL_PALETTE = Palette()  # the ideal set: every touch in the same grey palette
 
 
 @dataclass(frozen=True)
@@ -95,15 +108,20 @@ def draw_pose(rng: np.random.Generator) -> Pose:
                 depth=float(rng.uniform(0.5, 1.3)))
 
 
+def draw_palette(rng: np.random.Generator) -> Palette:
+    """A touch's two colours: any hue, saturation and brightness, whatever the material."""
+    hue_a, hue_b = rng.uniform(0, 1, 2)
+    colour_a = colorsys.hsv_to_rgb(hue_a, rng.uniform(0.2, 0.9), rng.uniform(0.45, 0.95))
+    colour_b = colorsys.hsv_to_rgb(hue_b, rng.uniform(0.2, 0.9), rng.uniform(0.1, 0.6))
+    return Palette(tuple(255 * c for c in colour_a), tuple(255 * c for c in colour_b))
+
+
 def material_texture(material: int, num_materials: int = 20) -> Texture:
-    """The texture of material ``material``: orientation spread over half a turn, four spatial
-    frequencies and a hue per class, so that any two classes differ in at least two of them."""
+    """The texture of material ``material``: orientation spread over half a turn and four
+    spatial frequencies, so that any two classes of a pool differ in at least one of them."""
     angle = math.pi * (material * 7 % num_materials) / num_materials
     cycles = (2.5, 3.5, 6.5, 5.0)[material % 4]
-    hue = material / num_materials
-    colour_a = tuple(255 * c for c in colorsys.hsv_to_rgb(hue, 0.75, 0.9))
-    colour_b = tuple(255 * c for c in colorsys.hsv_to_rgb((hue + 0.5) % 1, 0.35, 0.35))
-    return Texture(angle, cycles, colour_a, colour_b)
+    return Texture(angle, cycles)
 
 
 def is_soft(material: int) -> bool:
@@ -129,10 +147,14 @@ def _grating(width: int, height: int, texture: Texture, phase: float, angle: flo
     return 0.5 + 0.5 * np.sin(theta)
 
 
-def _paint(wave: np.ndarray, texture: Texture) -> np.ndarray:
-    a = np.array(texture.colour_a, dtype=np.float32)
-    b = np.array(texture.colour_b, dtype=np.float32)
-    return b + wave[..., None] * (a - b)
+def _paint(pattern: np.ndarray, palette: Palette) -> np.ndarray:
+    """The pattern standardised (zero mean, unit std over the frame) and painted between the
+    palette's colours: a pure grating spans exactly b..a, whatever its contrast or grain, so each
+    channel's mean and std are the palette's alone."""
+    a = np.array(palette.colour_a, dtype=np.float32)
+    b = np.array(palette.colour_b, dtype=np.float32)
+    standard = (pattern - pattern.mean()) / max(float(pattern.std()), 1e-6)
+    return (a + b) / 2 + standard[..., None] * ((a - b) / (2 * math.sqrt(2)))
 
 
 def render_size(width: int, height: int) -> tuple[int, int]:
@@ -167,22 +189,22 @@ def _lighting(image: np.ndarray, session: Session) -> np.ndarray:
 
 def vision_frame(width: int, height: int, material: int | None, *, rough: bool, t: float,
                  rng: np.random.Generator, session: Session = IDEAL_SESSION,
-                 pose: Pose = FRONTAL_POSE) -> np.ndarray:
+                 pose: Pose = FRONTAL_POSE, palette: Palette = NEUTRAL_PALETTE) -> np.ndarray:
     """RGB uint8 HxWx3 of the camera. ``material`` None = the camera is between surfaces (a neutral
-    grey scene); ``t`` is time in the segment, which drifts the grating (camera motion)."""
+    grey scene); ``t`` is time in the segment, which drifts the grating (camera motion); the
+    grating is painted in the touch's ``palette``."""
     size, (w, h) = (width, height), render_size(width, height)
     if material is None:
         base = np.full((h, w, 3), 96.0, dtype=np.float32)
-        image = base + 20 * _grating(w, h, Texture(0.3, 1.5, (1, 1, 1), (0, 0, 0)), t)[..., None]
+        image = base + 20 * _grating(w, h, Texture(0.3, 1.5), t)[..., None]
         return _finish(_lighting(image, session), size, rng, session.vision_noise)
     texture = material_texture(material)
     wave = _grating(w, h, texture, phase=0.8 * t + rng.uniform(-0.3, 0.3),
                     angle=pose.camera_angle, zoom=pose.camera_zoom)
-    contrast = 1.0 if rough else 0.7
-    image = _paint(0.5 + contrast * (wave - 0.5), texture)
-    if rough:
-        image += _grain(w, h, rng, 18.0)[..., None]
-    image *= rng.uniform(0.9, 1.1)  # exposure flicker
+    pattern = wave - 0.5
+    if rough:  # coarse grain on the grating; the standardisation in _paint keeps the contrast
+        pattern = pattern + _grain(w, h, rng, 0.18)
+    image = _paint(pattern, palette) * rng.uniform(0.9, 1.1)  # exposure flicker
     return _finish(_lighting(image, session), size, rng, session.vision_noise)
 
 
