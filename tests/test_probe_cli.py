@@ -36,7 +36,8 @@ def test_cli_writes_results_with_the_protocol(data, tmp_path):
     result = run_cli("--encoders", data["enc"], "--train", data["train"][0], "--train",
                      *data["train"][1:2], "--test", data["root"] / "tag" / "by_video" / "test-*.tar",
                      "--task", "hard_soft", "--modality", "tactile+vision", "--out", out,
-                     "--seeds", "0,1", "--epochs", 10, "--lr", 1e-2, "--image-size", 32,
+                     "--seeds", "0,1", "--protocol", "paper", "--epochs", 10, "--lr", 1e-2,
+                     "--image-size", 32,
                      "--workers", 0, "--cache-dir", tmp_path / "cache", "--quiet")
     assert result.exit_code == 0, result.output
     r = json.loads((out / "results.json").read_text())
@@ -116,17 +117,25 @@ def test_cached_and_uncached_runs_give_the_same_accuracy(data, tmp_path):
     assert cold["accuracy"]["mean"] > 0.6 > 0.25 == cold["chance"]["rate"]  # well above chance
 
 
-def test_validation_selection_does_not_look_at_the_test_set(data):
+@pytest.mark.parametrize("protocol", ["paper", "fair"])
+def test_validation_selection_does_not_look_at_the_test_set(data, protocol):
     kwargs = dict(encoders=str(data["enc"]), train=data["train"], task="material",
-                  val_fraction=0.25, seeds=[0, 1], cache_dir="", **FAST)
+                  val_fraction=0.25, seeds=[0, 1], cache_dir="", protocol=protocol, **FAST)
     a = probe(ProbeConfig(test=data["test"], **kwargs))
     b = probe(ProbeConfig(test=data["test_other"], **kwargs))
-    assert a["epoch_selection"].startswith("best validation")
+    assert a["protocol"] == protocol
+    assert a["epoch_selection"].startswith("best validation" if protocol == "paper" else "fair")
     assert [s["selected_epoch"] for s in a["per_seed"]] == [s["selected_epoch"] for s in b["per_seed"]]
     assert [s["history"] for s in a["per_seed"]] == [s["history"] for s in b["per_seed"]]
+    if protocol == "fair":  # the same (L2, epochs) chosen from the same validation accuracies
+        assert [s["selection"] for s in a["per_seed"]] == [s["selection"] for s in b["per_seed"]]
     val = set(a["validation"]["episode_ids"])
-    assert val and a["train"]["episodes"] == 8 - len(val)
-    assert a["train"]["count"] + a["validation"]["count"] == 24
+    if protocol == "paper":  # fit on the rest of train, the selected epoch's weights kept
+        assert val and a["train"]["episodes"] == 8 - len(val)
+        assert a["train"]["count"] + a["validation"]["count"] == 24
+    else:  # chosen on validation, then refit on all of train
+        assert val and a["train"]["episodes"] == 8 and a["train"]["count"] == 24
+        assert 0 < a["validation"]["count"] < 24
 
 
 def test_grasp_probe_uses_during_and_six_channels(tmp_path):

@@ -32,7 +32,10 @@ def main(no_cache: bool, **options) -> None:
                f"{100 * acc['mean']:.1f} ± {100 * acc['std']:.1f} % over {acc['n']} seed(s); "
                f"chance {100 * results['chance']['rate']:.1f} %; {results['test']['count']} test "
                f"samples ({sum(results['test']['excluded'].values())} excluded)")
-    click.echo(f"epoch selection: {results['epoch_selection']}")
+    click.echo(f"protocol: {results['protocol']}; epoch selection: {results['epoch_selection']}")
+    if results.get("constant_classifier_seeds"):
+        click.echo(f"warning: the classifier ends predicting one class for every sample in "
+                   f"{results['constant_classifier_seeds']} of {acc['n']} seed(s)")
     click.echo(f"results: {config.out}/{RESULTS}")
 
 

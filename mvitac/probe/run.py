@@ -1,9 +1,9 @@
 """``probe(config) -> results``: one task, one modality, one encoder pair, several seeds.
 
 Order of work: resolve and freeze the encoders → features of train and test (cached) → labels
-(null labels excluded and counted) → optional validation split by episode → one linear classifier
-per seed → test accuracy of the selected (final or best-validation) epoch, evaluated once →
-check that the encoders did not change → results.json.
+(null labels excluded and counted) → validation split by episode (the fair protocol's default) →
+one linear classifier per seed under the protocol (``classify``) → test accuracy, evaluated once
+→ check that the encoders did not change → results.json.
 """
 
 from __future__ import annotations
@@ -21,10 +21,9 @@ from ..shards.tario import write_bytes_atomic
 from ..tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
 from .backbones import assert_unchanged, resolve_encoders, resolve_image_size, snapshot
+from .classify import classify
 from .config import ProbeConfig, ProbeError, resolve_device
 from .features import load_features, refuse_shared_samples, shard_fingerprints
-from .linear import LinearOptions, predict, train_linear
-from .validation import carve_validation
 
 RESULTS = "results.json"
 OBJECTIVE_METHODS = {"mvitac": "MViTac", "inter": "inter-modal only (SSVTP-style)",
@@ -101,6 +100,7 @@ def _inputs(config: ProbeConfig):
 
 def probe(config: ProbeConfig) -> dict:
     """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
+    config = config.resolved()
     task, train_urls, test_urls, device, prints = _inputs(config)
     if config.supervised:
         from .supervised import probe_supervised
@@ -123,36 +123,27 @@ def probe(config: ProbeConfig) -> dict:
     (x_train, y_train, ep_train, keys_train), (x_test, y_test, ep_test, keys_test) = (
         sets["train"], sets["test"])
     refuse_shared_samples(keys_train, keys_test)
-    validation = None
-    if config.val_fraction:
-        val_mask = carve_validation(ep_train, config.val_fraction)
-        validation = (x_train[val_mask], y_train[val_mask])
-        val_episodes = sorted(set(np.asarray(ep_train, object)[val_mask].tolist()))
-        x_train, y_train = x_train[~val_mask], y_train[~val_mask]
-        summaries["train"].update(count=len(y_train), class_counts=evaluate.class_counts(
-            y_train, task.num_classes), episodes=len(set(ep_train) - set(val_episodes)))
-        summaries["validation"] = {"fraction": config.val_fraction, "count": int(val_mask.sum()),
-                                   "episode_ids": val_episodes}
-    options = LinearOptions(config.epochs, config.lr, config.batch_size, config.dropout)
-    per_seed = []
-    for seed in config.seeds:
-        trained = train_linear(x_train, y_train, task.num_classes, options, seed, validation, device)
-        predicted = predict(trained.model, x_test, device)  # the test set, once, after training
-        per_seed.append(evaluate.seed_result(seed, predicted, y_test, task.num_classes,
-                                             trained.selected_epoch, trained.history))
+    classified = classify(config, task, (x_train, y_train, ep_train), (x_test, y_test), device)
+    fit_part = classified.pop("fit", None)
+    if fit_part is not None:  # the paper protocol with validation fits on the rest of train
+        summaries["train"].update(fit_part)
+    if "validation" in classified:
+        summaries["validation"] = classified.pop("validation")
     for modality, state in before.items():
         assert_unchanged(encoders.backbone(modality), state, modality)
     results = {
         "encoders": {"spec": config.encoders, **encoders.source},
         "image_size": image_size,
         "feature_dim": int(x_train.shape[1]),
-        "epoch_selection": trained.rule,
+        "protocol": classified["protocol"],
+        "epoch_selection": classified["epoch_selection"],
+        "constant_classifier_seeds": classified["constant_classifier_seeds"],
         "encoders_unchanged": True,
         **summaries,
         "episodes_shared_by_train_and_test": len(set(ep_train) & set(ep_test)),
         "samples_shared_by_train_and_test": len(set(keys_train) & set(keys_test)),
         "chance": evaluate.chance_rate(y_test, task.num_classes),
-        "per_seed": per_seed,
+        "per_seed": classified["per_seed"],
     }
     return finish(config, results, task, encoders.source.get("meta"))
 
@@ -161,6 +152,8 @@ def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> 
     """Common fields, the seed summary, and results.json."""
     task = task or get_task(config.task)
     per_seed = results["per_seed"]
+    if config.supervised:
+        results = {"protocol": "supervised (end to end)", **results}
     ordered = {
         "format": RESULTS_FORMAT, "tool_version": __version__,
         "task": task.name, "dataset": task.dataset, "label": task.label,
