@@ -8,9 +8,12 @@ from pathlib import PurePosixPath
 
 from .shards.schema import SHARD_RE
 
-# The fields that must agree for two results to share a table row, in display order.
+# The fields of a result's provenance, in display order.
 FIELDS = ("objective", "init", "backbone", "steps", "image_size", "pretrain_splits",
-          "split_set", "pretrain_seed")
+          "split_set", "protocol", "pretrain_seed")
+# The fields that must agree for two results to share a table row: all but the seed (a row holds
+# one result per pre-training seed, and its cells are the mean over them).
+ROW_FIELDS = tuple(f for f in FIELDS if f != "pretrain_seed")
 
 
 def shard_split(url: str) -> tuple[str, str, str] | None:
@@ -59,11 +62,14 @@ def of_result(result: dict) -> dict:
             "backbone": encoders.get("arch") or meta.get("arch"), "steps": steps,
             "image_size": image.get("used"), "encoders_image_size": image.get("encoders_trained_at"),
             "pretrain_splits": meta.get("pretrain_splits"),
-            "split_set": "+".join(probe_splits), "pretrain_seed": seed}
+            "split_set": "+".join(probe_splits),
+            # results.json written before the fair protocol existed used the paper's
+            "protocol": result.get("protocol", "paper"), "pretrain_seed": seed}
 
 
 def key(provenance: dict) -> tuple:
-    return tuple(str(provenance.get(f)) for f in FIELDS)
+    """What tells rows apart (ROW_FIELDS): results with equal keys are seeds of one row."""
+    return tuple(str(provenance.get(f)) for f in ROW_FIELDS)
 
 
 def compact(provenance: dict) -> str:
@@ -80,7 +86,13 @@ def compact(provenance: dict) -> str:
     if p.get("pretrain_splits"):
         parts.append("pre-trained on " + ", ".join(p["pretrain_splits"]))
     parts.append(f"probe: {p['split_set']}")
-    if p["pretrain_seed"] is not None:
-        parts.append(f"{'weights' if p['objective'] == 'none' else 'pre-training'} seed "
-                     f"{p['pretrain_seed']}")
+    if p.get("protocol") and p["protocol"] != "paper":
+        parts.append(f"{p['protocol']} probe")
+    seed = p["pretrain_seed"]
+    if seed is not None:
+        kind = "weights" if p["objective"] == "none" else "pre-training"
+        if isinstance(seed, list):
+            parts.append(f"{kind} seeds {', '.join(map(str, seed))}")
+        else:
+            parts.append(f"{kind} seed {seed}")
     return " · ".join(parts)

@@ -14,8 +14,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from . import provenance
+from . import provenance, report_claims
 from . import report_ordering as ordering
+from .report_seeds import format_seed_cell, seed_cell
 from .shards.tario import write_bytes_atomic
 
 REPORT_FORMAT = 1
@@ -128,27 +129,38 @@ def _spread(r: dict) -> str:
 
 
 def _cells_and_chance(runs, tasks):
-    """Our cells keyed (method, modality, provenance key, task), the chance rate per task."""
-    cells, chance, test_sets, provenances = {}, {}, {}, {}
+    """Our cells keyed (method, modality, provenance key, task), the chance rate per task. A cell
+    holds one result per pre-training seed (report_seeds.seed_cell)."""
+    entries, chance, test_sets, provenances = {}, {}, {}, {}
     for path, r in runs:
         prov = provenance.of_result(r)
         pkey = provenance.key(prov)
         slot = (r["method"], r["modality"], pkey, r["task"])
-        if slot in cells:
+        seed = prov["pretrain_seed"]
+        twin = next((e for e in entries.get(slot, []) if e["seed"] == seed), None)
+        if twin is not None:
             raise ReportError(f"two results for {r['method']} / {r['modality']} / {r['task']} "
-                              f"with the same provenance: {cells[slot]['source']} and {path} "
+                              f"with the same provenance: {twin['source']} and {path} "
                               "(give them distinct --method names)")
         first = test_sets.setdefault(r["task"], (path, _test_set(r)))
         if first[1] != _test_set(r):
             raise ReportError(f"{r['task']}: {first[0]} and {path} were tested on different test "
                               "shards; a table compares methods on one test set")
         acc = r["accuracy"]
-        cells[slot] = {"mean": 100 * acc["mean"], "std": 100 * acc["std"], "n": acc["n"],
-                       "spread": _spread(r), "source": str(path)}
-        provenances[pkey] = prov
+        entries.setdefault(slot, []).append(
+            {"seed": seed, "mean": 100 * acc["mean"], "std": 100 * acc["std"], "n": acc["n"],
+             "spread": _spread(r), "source": str(path),
+             "constant": r.get("constant_classifier_seeds", 0)})
+        seeds = provenances.setdefault(pkey, (prov, set()))[1]
+        seeds.add(seed)
         chance[r["task"]] = {"mean": 100 * r["chance"]["rate"], "std": 0.0, "n": 1,
                              "test_count": r["test"]["count"]}
-    return cells, chance, provenances
+    cells = {slot: seed_cell(found) for slot, found in entries.items()}
+    merged = {}
+    for pkey, (prov, seeds) in provenances.items():
+        ordered = sorted(seeds, key=lambda s: (s is None, str(s)))
+        merged[pkey] = {**prov, "pretrain_seed": ordered[0] if len(ordered) == 1 else ordered}
+    return cells, chance, merged
 
 
 def _row_labels(keys) -> dict:
@@ -157,9 +169,9 @@ def _row_labels(keys) -> dict:
     labels = {}
     for method, modality, pkey in keys:
         siblings = [k for m, mod, k in keys if (m, mod) == (method, modality)]
-        differing = [f for i, f in enumerate(provenance.FIELDS)
+        differing = [f for i, f in enumerate(provenance.ROW_FIELDS)
                      if len({k[i] for k in siblings}) > 1]
-        suffix = ", ".join(f"{f} {pkey[provenance.FIELDS.index(f)]}" for f in differing)
+        suffix = ", ".join(f"{f} {pkey[provenance.ROW_FIELDS.index(f)]}" for f in differing)
         labels[(method, modality, pkey)] = f"{method} ({suffix})" if suffix else method
     return labels
 
@@ -198,7 +210,8 @@ def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) ->
     for row in rows:
         if row["kind"] == "ours":
             row["paper_ordering"] = ordering.note(row, rows, tasks, name)
-    return {"title": spec["title"], "tasks": tasks, "columns": spec["tasks"], "rows": rows}
+    return {"title": spec["title"], "tasks": tasks, "columns": spec["tasks"], "rows": rows,
+            "claims": report_claims.claims(rows, tasks)}
 
 
 def build_report(runs: list[tuple[Path, dict]], paper: bool = True) -> dict:
@@ -217,6 +230,8 @@ def build_report(runs: list[tuple[Path, dict]], paper: bool = True) -> dict:
 def format_cell(cell: dict | None) -> str:
     if cell is None:
         return "–"
+    if cell.get("ci95"):
+        return format_seed_cell(cell)
     if cell["n"] > 1:
         return f"{cell['mean']:.1f} ± {cell['std']:.1f} (n={cell['n']})"
     return f"{cell['mean']:.1f}"
@@ -249,12 +264,14 @@ def render_markdown(report: dict) -> str:
         if notes:
             lines += ["", "Ordering against the paper:", ""]
             lines += [f"- {m} ({mod}): {n}" for m, mod, n in notes]
+        lines += report_claims.markdown(table)
         lines += [""]
-    lines += ["Our cells: mean ± standard deviation over linear-probe (classifier) seeds, n = seeds, "
-              "on ONE pre-training run per row (its seed is in the provenance); one seed shows "
-              "the value alone. The spread over pre-training seeds is not in it "
-              "(docs/reproduce.md). The test set is evaluated once, at the epoch chosen without "
-              "it.",
+    lines += ["Our cells: a row with several pre-training seeds (for random init: weight seeds) "
+              "shows the mean over them, [its 95 % t interval] and the number of seeds; a row "
+              "with one shows that run's mean ± standard deviation over linear-probe (classifier) "
+              "seeds, n = classifier seeds (the spread over pre-training seeds is not in it). ‡: "
+              "a probe ended on a constant classifier (one class for every sample). The test set "
+              "is evaluated once, with the settings chosen without it.",
               ]
     if report["paper_column"]:
         lines += ["", "Columns marked \"paper\" are the numbers published in the MViTac paper "

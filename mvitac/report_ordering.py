@@ -3,12 +3,14 @@
 The paper's Table I ranks MViTac above SSVTP (the inter-modal-only InfoNCE objective) in every
 cell, and tactile+vision above tactile for MViTac in every cell. It publishes no intra-only and no
 random-init row, but argues that the combination beats each term alone; a row with no published
-counterpart is checked against that argument and said so.
+counterpart is checked against that argument and said so. Each check is the paired claim of
+``mvitac.report_claims`` cell by cell: "reproduced" (or "holds") only where it holds in every cell.
 """
 
 from __future__ import annotations
 
-from . import provenance
+from .report_claims import comparable, tally
+from .report_seeds import HOLDS, paired
 
 ABLATIONS = {
     "inter-modal only (SSVTP-style)": "the paper: MViTac above SSVTP (inter-modal InfoNCE) in all "
@@ -22,27 +24,17 @@ ABLATIONS = {
 PUBLISHED = {"inter-modal only (SSVTP-style)"}  # rows with a published counterpart
 
 
-def _comparable(row: dict, other: dict) -> bool:
-    """Same modality and provenance except the objective, init and steps (the method)."""
-    skip = {"objective", "init", "steps", "pretrain_seed", "pretrain_splits"}
-    fields = [f for f in provenance.FIELDS if f not in skip]
-    return row["modality"] == other["modality"] and all(
-        row["provenance"].get(f) == other["provenance"].get(f) for f in fields)
-
-
-def _above(upper: dict, lower: dict, tasks) -> tuple[int, int]:
-    """(cells where ``upper`` > ``lower``, cells both rows have)."""
-    pairs = [(upper["cells"][t], lower["cells"][t]) for t in tasks
-             if upper["cells"].get(t) and lower["cells"].get(t)]
-    return sum(u["mean"] > low["mean"] for u, low in pairs), len(pairs)
-
-
-def _verdict(wins: int, total: int, published: bool = True) -> str:
-    """"reproduced" against a published ordering, "holds" against the paper's argument only."""
-    if total == 0:
+def _verdict(row: dict, other: dict, tasks, published: bool = True) -> str:
+    """How the paired claim "``row`` above ``other``" fares in every cell both rows have:
+    "reproduced" (against a published ordering) / "holds" (the paper's argument only) when it
+    holds in every cell, else the tally of holds / not shown / reversed."""
+    found = [c for c in (paired(row["cells"].get(t), other["cells"].get(t)) for t in tasks) if c]
+    if not found:
         return "no cell to compare"
-    yes, no = ("reproduced", "NOT reproduced") if published else ("holds", "does NOT hold")
-    return (yes if wins == total else no) + f" ({wins} of {total} cells)"
+    text = tally(found)
+    if all(c["verdict"] == HOLDS for c in found):
+        return ("reproduced" if published else "holds") + f": {text}"
+    return ("NOT reproduced" if published else "not shown to hold") + f": {text}"
 
 
 def note(row: dict, rows: list[dict], tasks, table: str = "table1") -> str | None:
@@ -57,17 +49,15 @@ def note(row: dict, rows: list[dict], tasks, table: str = "table1") -> str | Non
                  and r["modality"] == "tactile" and r["provenance"] == row["provenance"]]
         if not touch or not touch[0]["paper"] or not row["paper"]:
             return None  # the paper publishes both modalities for MViTac in Table I only
-        wins, total = _above(row, touch[0], tasks)
         return ("the paper: tactile+vision above tactile for MViTac in every cell; ours: "
-                + _verdict(wins, total))
+                + _verdict(row, touch[0], tasks))
     if method not in ABLATIONS:
         return None
-    mvitac = [r for r in ours if r["objective_method"] == "MViTac" and _comparable(row, r)]
+    mvitac = [r for r in ours if r["objective_method"] == "MViTac" and comparable(row, r)]
     if not mvitac:
         return ABLATIONS[method] + "; no comparable MViTac row here"
-    wins, total = _above(mvitac[0], row, tasks)
     published = method in PUBLISHED and table == "table1"
     claim = ABLATIONS[method]
     if method in PUBLISHED and not published:
         claim = "the paper has no SSVTP grasp number (its Table I ranks MViTac above SSVTP)"
-    return f"{claim}; ours, MViTac above this row: {_verdict(wins, total, published)}"
+    return f"{claim}; ours, MViTac above this row: {_verdict(mvitac[0], row, tasks, published)}"

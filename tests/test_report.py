@@ -91,7 +91,7 @@ def test_markdown_has_the_tables_and_a_labelled_paper_column(tmp_path):
     assert "[1] no pre-training · random init · resnet18 · 64 px · probe: official · weights seed 0" in md
     assert ("[2] mvitac · random init · resnet18 · 150 steps · 64 px · pre-trained on "
             "official/material_train · probe: official · pre-training seed 0") in md
-    assert "over linear-probe (classifier) seeds" in md and "ONE pre-training run" in md
+    assert "over linear-probe (classifier) seeds" in md and "several pre-training seeds" in md
     assert "| chance (majority class of the test set) | - | 18.6 | 66.1 | 56.3 | 18.6 | 66.1 | 56.3 |" in md
     assert "TAG (CMC) (paper only)" in md
     plain = render_markdown(build_report(collect_results([tmp_path]), paper=False))
@@ -125,21 +125,31 @@ def test_rows_carry_provenance_and_never_merge_across_it(tmp_path):
 
 
 def test_each_ablation_row_says_whether_it_reproduces_the_papers_ordering(tmp_path):
+    """Paired over three pre-training seeds: inter-modal only is below MViTac by 10-30 points in
+    every seed of every cell; intra-only is below in one cell, above in one and mixed in one."""
     runs = []
-    for task, inter, intra in (("material", 0.5, 0.6), ("hard_soft", 0.7, 0.95),
-                               ("rough_smooth", 0.6, 0.7)):
-        runs += [result(task, "tactile", "MViTac", [0.8]),
-                 result(task, "tactile", "inter-modal only (SSVTP-style)", [inter],
-                        encoders=pretrained("inter")),
-                 result(task, "tactile", "intra-modal only", [intra], encoders=pretrained("intra"))]
+    for task, inter, intra in (("material", -0.3, -0.2), ("hard_soft", -0.1, 0.15),
+                               ("rough_smooth", -0.2, None)):
+        for seed, jitter in enumerate((0.0, 0.02, -0.01)):
+            runs += [result(task, "tactile", "MViTac", [0.6 + jitter], encoders=pretrained(seed=seed)),
+                     result(task, "tactile", "inter-modal only (SSVTP-style)",
+                            [0.6 + inter + jitter / 2], encoders=pretrained("inter", seed=seed))]
+            mixed = (-0.05, 0.05, 0.0)[seed] if intra is None else intra
+            runs.append(result(task, "tactile", "intra-modal only", [0.6 + mixed + jitter / 2],
+                               encoders=pretrained("intra", seed=seed)))
     table = build_report(collect_results([write_runs(tmp_path, runs)]))["tables"]["table1"]
     notes = {r["method"]: r["paper_ordering"] for r in table["rows"] if r["kind"] == "ours"}
-    assert notes["inter-modal only (SSVTP-style)"].endswith("reproduced (3 of 3 cells)")
+    assert notes["inter-modal only (SSVTP-style)"].endswith(
+        "reproduced: holds in 3, not shown in 0, reversed in 0 of 3 cells (paired over 3 seeds)")
     assert "SSVTP" in notes["inter-modal only (SSVTP-style)"]
-    assert notes["intra-modal only"].endswith("does NOT hold (2 of 3 cells)")
+    assert notes["intra-modal only"].endswith(
+        "not shown to hold: holds in 1, not shown in 1, reversed in 1 of 3 cells (paired over 3 seeds)")
     assert "publishes no intra-only row" in notes["intra-modal only"]
     md = render_markdown(build_report(collect_results([tmp_path])))
     assert "- intra-modal only (tactile): the paper publishes no intra-only row" in md
+    # by hand: differences -15, -14, -15.5 points; mean -14.83, std 0.764, t(2) = 4.303
+    assert ("MViTac above intra-modal only · tactile · Hard/Soft: -14.8 points [-16.7, -12.9], "
+            "0/3 seeds above: reversed") in md
 
 
 def test_conflicts_are_errors(tmp_path):
