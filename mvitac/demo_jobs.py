@@ -1,0 +1,126 @@
+"""The demo's heavy work as independent jobs (one pre-training run; every probe of one encoder
+pair), run side by side in worker processes of one intra-op thread each.
+
+Thread use is fixed, not tuned to the machine: every job runs with one torch/OpenMP/OpenCV thread,
+so its floating-point reductions, and therefore its numbers, are the same whatever the machine
+and however many jobs run beside it (a thread count changes reduction order). Parallelism comes
+from running as many jobs at once as the process may use cores (``os.sched_getaffinity``);
+single-threaded jobs never spin against each other the way OpenMP threads do on a busy machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def single_thread() -> None:
+    """One thread for torch, OpenMP and OpenCV in this process (a worker's initialiser)."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+    import cv2
+    import torch
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def other_load(cores: int) -> float:
+    """Runnable processes besides ours, from the 1-minute load average (0 where unknown)."""
+    try:
+        return min(max(os.getloadavg()[0], 0.0), 4.0 * cores)
+    except (AttributeError, OSError):
+        return 0.0
+
+
+@dataclass
+class Job:
+    name: str
+    fn: Callable
+    args: tuple
+    cpu_s: float  # planned CPU seconds (for the estimate)
+    after: str | None = None  # a job whose result this one's args need (appended to args)
+    log: Path | None = None
+
+
+def _run_logged(fn, args, log: str | None):
+    """A job in a worker: its prints go to its log file; returns (result, CPU seconds)."""
+    start = time.process_time()
+    if log is None:
+        return fn(*args), time.process_time() - start
+    Path(log).parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "w") as stream, contextlib.redirect_stdout(stream), \
+            contextlib.redirect_stderr(stream):
+        result = fn(*args)
+    return result, time.process_time() - start
+
+
+@dataclass
+class Pool:
+    """Runs ``Job``s in ``workers`` single-threaded processes, honouring ``after``."""
+
+    workers: int
+    done: dict = field(default_factory=dict)  # name -> result
+    cpu: float = 0.0
+
+    def run(self, jobs: list[Job], report: Callable[[Job, object, float, float], None]) -> dict:
+        pending = {j.name: j for j in jobs}
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(self.workers, mp_context=context,
+                                 initializer=single_thread) as executor:
+            running = {}
+
+            def submit_ready():
+                for name, job in list(pending.items()):
+                    if job.after is None or job.after in self.done:
+                        args = job.args + ((self.done[job.after],) if job.after else ())
+                        future = executor.submit(_run_logged, job.fn, args,
+                                                 str(job.log) if job.log else None)
+                        running[future] = (job, time.monotonic())
+                        del pending[name]
+
+            submit_ready()
+            while running:
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for future in finished:
+                    job, started = running.pop(future)
+                    result, cpu = future.result()  # a job's error stops the demo here
+                    self.done[job.name] = result
+                    self.cpu += cpu
+                    report(job, result, time.monotonic() - started, cpu)
+                submit_ready()
+        return self.done
+
+
+# CPU seconds on one core, measured on the demo's 2-core machine (x86-64, torch 2.x, one thread).
+STEP_BASE_S, STEP_PER_SAMPLE_S = 0.15, 0.011  # a pre-training step at 32 px: base + per sample
+EXTRACT_PER_IMAGE_S = 0.0016  # one image through a ResNet-18 at 32 px, decoded and transformed
+PROBE_S = {"fair": 1.5, "paper": 0.4}  # one classifier (grid + refit, or 60 epochs)
+FIXED_S = 45.0  # synthesis, conversion, validation, audit, contact sheets, report (one core)
+
+
+def step_cpu_s(batch_size: int, image_size: int) -> float:
+    return STEP_BASE_S + STEP_PER_SAMPLE_S * batch_size * (image_size / 32) ** 2
+
+
+def estimate_wall_s(fixed_cpu: float, parallel_cpu: float, workers: int, cores: int,
+                    load: float) -> float:
+    """Wall time: the serial stages on one core, the jobs on our fair share of the cores
+    (``workers`` single-threaded processes among ``load`` other runnable ones)."""
+    share = min(workers, cores * workers / (workers + load)) if cores else 1.0
+    return fixed_cpu + parallel_cpu / max(share, 0.25)
