@@ -15,7 +15,7 @@ import multiprocessing
 import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -59,68 +59,80 @@ class Job:
 
 
 def _run_logged(fn, args, log: str | None):
-    """A job in a worker: its prints go to its log file; returns (result, CPU seconds)."""
-    start = time.process_time()
+    """A job in a worker: its prints go to its log file; returns (result, wall seconds, CPU
+    seconds) of the job itself (not its wait in the queue)."""
+    start, cpu = time.monotonic(), time.process_time()
     if log is None:
-        return fn(*args), time.process_time() - start
-    Path(log).parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "w") as stream, contextlib.redirect_stdout(stream), \
-            contextlib.redirect_stderr(stream):
         result = fn(*args)
-    return result, time.process_time() - start
+    else:
+        Path(log).parent.mkdir(parents=True, exist_ok=True)
+        with open(log, "w") as stream, contextlib.redirect_stdout(stream), \
+                contextlib.redirect_stderr(stream):
+            result = fn(*args)
+    return result, time.monotonic() - start, time.process_time() - cpu
 
 
-@dataclass
 class Pool:
-    """Runs ``Job``s in ``workers`` single-threaded processes, honouring ``after``."""
+    """Runs ``Job``s in ``workers`` single-threaded worker processes (started once, kept for every
+    stage), honouring ``after``; a context manager."""
 
-    workers: int
-    done: dict = field(default_factory=dict)  # name -> result
-    cpu: float = 0.0
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.cpu = 0.0  # CPU seconds the jobs used
+        self._executor = None
+
+    def __enter__(self) -> "Pool":
+        context = multiprocessing.get_context("spawn")
+        self._executor = ProcessPoolExecutor(self.workers, mp_context=context,
+                                             initializer=single_thread)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._executor.shutdown(wait=True, cancel_futures=True)
 
     def run(self, jobs: list[Job], report: Callable[[Job, object, float, float], None]) -> dict:
-        pending = {j.name: j for j in jobs}
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(self.workers, mp_context=context,
-                                 initializer=single_thread) as executor:
-            running = {}
+        """Every job's result by name; a job's error stops the run and is raised here."""
+        pending, done, running = {j.name: j for j in jobs}, {}, {}
 
-            def submit_ready():
-                for name, job in list(pending.items()):
-                    if job.after is None or job.after in self.done:
-                        args = job.args + ((self.done[job.after],) if job.after else ())
-                        future = executor.submit(_run_logged, job.fn, args,
-                                                 str(job.log) if job.log else None)
-                        running[future] = (job, time.monotonic())
-                        del pending[name]
+        def submit_ready():
+            for name, job in list(pending.items()):
+                if job.after is None or job.after in done:
+                    args = job.args + ((done[job.after],) if job.after else ())
+                    future = self._executor.submit(_run_logged, job.fn, args,
+                                                   str(job.log) if job.log else None)
+                    running[future] = job
+                    del pending[name]
 
+        submit_ready()
+        while running:
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for future in finished:
+                job = running.pop(future)
+                result, wall, cpu = future.result()
+                done[job.name] = result
+                self.cpu += cpu
+                report(job, result, wall, cpu)
             submit_ready()
-            while running:
-                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
-                for future in finished:
-                    job, started = running.pop(future)
-                    result, cpu = future.result()  # a job's error stops the demo here
-                    self.done[job.name] = result
-                    self.cpu += cpu
-                    report(job, result, time.monotonic() - started, cpu)
-                submit_ready()
-        return self.done
+        return done
 
 
 # CPU seconds on one core, measured on the demo's 2-core machine (x86-64, torch 2.x, one thread).
 STEP_BASE_S, STEP_PER_SAMPLE_S = 0.15, 0.011  # a pre-training step at 32 px: base + per sample
 EXTRACT_PER_IMAGE_S = 0.0016  # one image through a ResNet-18 at 32 px, decoded and transformed
 PROBE_S = {"fair": 1.5, "paper": 0.4}  # one classifier (grid + refit, or 60 epochs)
-FIXED_S = 45.0  # synthesis, conversion, validation, audit, contact sheets, report (one core)
 
 
 def step_cpu_s(batch_size: int, image_size: int) -> float:
     return STEP_BASE_S + STEP_PER_SAMPLE_S * batch_size * (image_size / 32) ** 2
 
 
-def estimate_wall_s(fixed_cpu: float, parallel_cpu: float, workers: int, cores: int,
+def share(processes: int, cores: int, load: float) -> float:
+    """Cores that ``processes`` single-threaded processes get among ``load`` other runnable
+    ones (the kernel shares the cores out evenly)."""
+    return max(min(processes, cores * processes / (processes + load)), 0.1)
+
+
+def estimate_wall_s(serial_cpu: float, parallel_cpu: float, workers: int, cores: int,
                     load: float) -> float:
-    """Wall time: the serial stages on one core, the jobs on our fair share of the cores
-    (``workers`` single-threaded processes among ``load`` other runnable ones)."""
-    share = min(workers, cores * workers / (workers + load)) if cores else 1.0
-    return fixed_cpu + parallel_cpu / max(share, 0.25)
+    """Wall time: the serial stages on one process's share, the jobs on the workers' share."""
+    return serial_cpu / share(1, cores, load) + parallel_cpu / share(workers, cores, load)

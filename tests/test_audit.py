@@ -119,6 +119,8 @@ def test_split_files_alone_by_hand(tmp_path):
     assert (d["in_videos_with_training_frames"], d["min"], d["max"], d["within_0"]) == (2, 0, 19, 1)
     assert audit["rough"]["shared_group_count"] == 0
     assert audit["rough"]["frame_distance"]["in_videos_with_training_frames"] == 0
+    pretraining = audit["rough_test_in_pretraining"]  # D is not in train.txt either
+    assert pretraining["shared_groups"] == [] and pretraining["frames_listed_in_both"] == 0
 
 
 def test_dhash_and_nearest_against_brute_force():

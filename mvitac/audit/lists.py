@@ -2,7 +2,8 @@
 in both train and test, frames listed on both sides, and the distance in frames from each test
 line to the nearest training line of its video. The files are the authors' ``train.txt`` /
 ``test.txt`` (material, hard/soft) and ``train_rough.txt`` / ``test_rough.txt`` (rough/smooth):
-lines ``<video_id>/<10-digit frame>.jpg,<label>``."""
+lines ``<video_id>/<10-digit frame>.jpg,<label>``. ``train.txt`` is also the pre-training list, so
+``test_rough.txt`` is checked against it too."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from pathlib import Path
 
 from . import frames
 
-LIST_PAIRS = (("material", "train.txt", "test.txt"), ("rough", "train_rough.txt", "test_rough.txt"))
+LIST_PAIRS = (("material", "train.txt", "test.txt"), ("rough", "train_rough.txt", "test_rough.txt"),
+              # train.txt is also the pre-training list (pretrain.txt): does it hold rough test frames?
+              ("rough_test_in_pretraining", "train.txt", "test_rough.txt"))
 LINE = re.compile(r"^\s*([^/,\s]+)/(\d+)\.jpg\s*,\s*(-?\d+)\s*$")
 
 
