@@ -13,9 +13,9 @@ from click.testing import CliRunner
 
 from mvitac.audit import audit_paths, phash
 from mvitac.audit.lists import audit_tag_lists
-from mvitac.cli import main
-from mvitac.converters.calandra.cli import calandra_command
-from mvitac.converters.tag.cli import tag_command
+from mvitac.cli.convert_calandra import calandra_command
+from mvitac.cli.convert_tag import tag_command
+from mvitac.cli.main import main
 from mvitac.synthetic.calandra import generate_calandra
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import read_list

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 import mvitac.shards.writer as writer
-from mvitac.cli import main as mvitac_main
+from mvitac.cli.main import main as mvitac_main
 from mvitac.converters.options import ConvertOptions
 from mvitac.shards import read_manifest
 from mvitac.shards.reader import read_split
@@ -73,7 +73,7 @@ def test_crash_during_reconversion_never_exposes_mixed_shards(tmp_path, monkeypa
     state, detail = reader_view(out / "tag")
     assert state == "unfinished", detail
     assert "conversion in progress or interrupted" in detail and "rerun" in detail
-    result = CliRunner().invoke(mvitac_main, ["validate", "--quiet", str(out / "tag")])
+    result = CliRunner().invoke(mvitac_main, ["validate", "--no-progress", str(out / "tag")])
     assert result.exit_code == 1 and "conversion in progress or interrupted" in result.output
     assert "Traceback" not in result.output
 

@@ -6,7 +6,7 @@ import shutil
 
 from click.testing import CliRunner
 
-from mvitac.cli import main
+from mvitac.cli.main import main
 from mvitac.shards.reader import read_split
 from mvitac.shards.validate import validate_dataset
 from shard_helpers import build
@@ -31,7 +31,7 @@ def test_renamed_copy_reads_itself_not_its_sibling(tmp_path):
         assert validate_dataset(folder, progress=False) == []
         for split in ("train", "test"):
             assert keys_and_pixels(folder, split) == expected[split]
-        result = CliRunner().invoke(main, ["validate", "--quiet", str(folder)])
+        result = CliRunner().invoke(main, ["validate", "--no-progress", str(folder)])
         assert result.exit_code == 0 and "valid" in result.output, result.output
         # the samples counted must be the folder's own: 12 train + 6 test
         result = CliRunner().invoke(main, ["inspect", str(folder), "--sheet", str(tmp_path / "s.png")])

@@ -11,9 +11,10 @@ import math
 import pytest
 from click.testing import CliRunner
 
-from mvitac.cli import main
-from mvitac.demo import MODALITIES, PROBES, QUICK, DemoError, run_demo
-from mvitac.report_seeds import t975
+from mvitac.cli.main import main
+from mvitac.demo import MODALITIES, PROBES, QUICK, run_demo
+from mvitac.errors import DemoError
+from mvitac.report.seeds import t975
 
 pytestmark = pytest.mark.slow  # the reduced demo end to end: minutes
 

@@ -7,9 +7,9 @@ import os
 
 import pytest
 
-from mvitac import demo_jobs
 from mvitac.demo import FULL, QUICK, pretrain_one, probe_encoder
-from mvitac.demo_plan import plan_jobs, tag_lines
+from mvitac.demo import jobs as demo_jobs
+from mvitac.demo.plan import plan_jobs, tag_lines
 
 
 def thread_settings(tag):

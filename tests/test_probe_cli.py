@@ -7,10 +7,11 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from mvitac.model import build_backbone
-from mvitac.probe import ProbeConfig, ProbeError, probe
+from mvitac.cli.probe import main
+from mvitac.errors import ProbeError
+from mvitac.model.backbones import build_backbone
+from mvitac.probe import ProbeConfig, probe
 from mvitac.probe.backbones import assert_unchanged, snapshot
-from mvitac.probe.cli import main
 from probe_helpers import calandra_split, save_random_encoders, tag_split
 
 FAST = dict(image_size=32, workers=0, progress=False, epochs=15, lr=1e-2)
@@ -37,8 +38,8 @@ def test_cli_writes_results_with_the_protocol(data, tmp_path):
                      *data["train"][1:2], "--test", data["root"] / "tag" / "by_video" / "test-*.tar",
                      "--task", "hard_soft", "--modality", "tactile+vision", "--out", out,
                      "--seeds", "0,1", "--protocol", "paper", "--epochs", 10, "--lr", 1e-2,
-                     "--image-size", 32,
-                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--quiet")
+                     "--image-size", 32, "--workers", 0, "--cache-dir", tmp_path / "cache",
+                     "--no-progress")
     assert result.exit_code == 0, result.output
     r = json.loads((out / "results.json").read_text())
     assert (r["task"], r["modality"], r["method"], r["num_classes"]) == (
@@ -149,7 +150,7 @@ def test_grasp_probe_uses_during_and_six_channels(tmp_path):
 
 
 def test_probe_raises_probe_error_for_code_callers(data):
-    with pytest.raises(ProbeError, match="unknown task"):
+    with pytest.raises(ProbeError, match="--task: 'x' is not one of material, hard_soft"):
         probe(ProbeConfig(encoders="random", train=data["train"], test=data["test"], task="x"))
 
 
@@ -180,7 +181,7 @@ def test_a_run_folder_stands_for_its_encoders_file(data, tmp_path):
 
 
 def test_probes_the_encoders_the_trainer_exports(data, tmp_path):
-    from mvitac.train import main as train_main
+    from mvitac.cli.train import main as train_main
 
     train_main([*data["train"][:2], "--out", str(tmp_path / "run"), "--steps", "2",
                 "--batch-size", "4", "--image-size", "32", "--workers", "0", "--backbone", "tiny",

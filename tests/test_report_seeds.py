@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from mvitac.report import build_report, collect_results, render_markdown
-from mvitac.report_seeds import mean_ci, paired, seed_cell, t975, verdict
+from mvitac.report.seeds import mean_ci, paired, seed_cell, t975, verdict
+from mvitac.report.tables import build_report, collect_results, render_markdown
 from test_report import pretrained, result, write_runs
 
 

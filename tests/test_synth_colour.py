@@ -14,7 +14,7 @@ import pytest
 from click.testing import CliRunner
 from PIL import Image
 
-from mvitac.converters.tag.cli import tag_command
+from mvitac.cli.convert_tag import tag_command
 from mvitac.synthetic.tag import generate_tag
 
 # Enough touches that a real shortcut shows: 16 videos x 3 touches, a quarter of them in test.

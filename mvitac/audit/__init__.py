@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import AuditError
 from ..shards.validate import find_datasets
 from . import phash
 from .dataset import DEFAULT_THRESHOLD, audit_dataset
@@ -19,10 +20,6 @@ from .lists import audit_tag_lists, has_lists
 from .text import format_audit
 
 AUDIT_FORMAT = 1
-
-
-class AuditError(ValueError):
-    """A path that holds neither a converted dataset nor TAG split files."""
 
 
 def audit_paths(paths, threshold: int = DEFAULT_THRESHOLD) -> dict:

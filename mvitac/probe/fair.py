@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..seeding import seeded
+from ..runtime.seeding import seeded
 from .config import DEFAULT_EPOCHS, DEFAULT_LR, L2_GRID
 from .linear import PAPER_ADAM, predict
 
