@@ -80,16 +80,22 @@ def test_claims_follow_from_the_per_seed_values(demo):
     out, tables = demo
     text = (out / "results.md").read_text()
     table = tables["tables"]["table1"]
-    rows = {r["method"]: r for r in table["rows"] if r["kind"] == "ours"}
+    rows = [r for r in table["rows"] if r["kind"] == "ours"]
     claims = table["claims"]
     assert {c["claim"] for c in claims} >= {"MViTac above random init",
                                             "MViTac tactile+vision above tactile"}
     for claim in claims:
-        upper = next(r for r in rows.values() if r["method"] == claim["upper"]
-                     and (claim["modality"] == r["modality"] or "vs" in claim["modality"]))
+        if "vs" in claim["modality"]:  # tactile+vision row above the tactile row of MViTac
+            modalities = ("tactile+vision", "tactile")
+        else:
+            modalities = (claim["modality"], claim["modality"])
+        upper, lower = (next(r for r in rows if r["method"] == name and r["modality"] == m)
+                        for name, m in zip((claim["upper"], claim["lower"]), modalities))
+        by_hand = [a - b for a, b in zip(upper["cells"][claim["task"]]["seeds"],
+                                         lower["cells"][claim["task"]]["seeds"])]
         diffs = claim["diffs"]
-        assert len(diffs) == len(QUICK.seeds) and claim["wins"] == sum(d > 0 for d in diffs)
-        assert upper["cells"][claim["task"]]["seeds"] is not None
+        assert diffs == pytest.approx(by_hand) and len(diffs) == len(QUICK.seeds)
+        assert claim["wins"] == sum(d > 0 for d in diffs)
         low, high = claim["ci95"]
         expected = "holds" if low > 0 else "reversed" if high < 0 else "not shown"
         assert claim["verdict"] == expected

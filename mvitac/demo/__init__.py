@@ -272,6 +272,7 @@ def _tables(out: Path, done: dict, plan: Plan, found: dict, size: DemoSize, begi
                       "workers": plan.workers, "estimated_s": plan.estimate_s,
                       "wall_s": time.monotonic() - begin, "job_cpu_s": cpu,
                       "leakage": _leakage_summary(found)}
+    tables = json.loads(json.dumps(tables))  # as results.json holds it (lists, not tuples)
     write_tables(tables, out)
     with (out / "results.md").open("a") as md:
         md.write("\nNotes on the synthetic data:\n\n" + "".join(f"- {n}\n" for n in NOTES))
