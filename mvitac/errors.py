@@ -76,6 +76,10 @@ class VideoWriteError(MvitacError, RuntimeError):
     """OpenCV could not open an mp4v writer (a codec missing from its build, an unwritable folder)."""
 
 
+class AuditError(MvitacError, ValueError):
+    """A path ``mvitac audit`` cannot audit: neither a converted dataset nor TAG split files."""
+
+
 # -- training, probing, reporting ----------------------------------------------------------------
 class ConfigError(MvitacError, ValueError):
     """A configuration that cannot run, or a value out of its option's range."""

@@ -10,6 +10,7 @@ from ..errors import describe_os_error
 from ..shards import schema
 from ..shards.manifest import read_manifest
 from ..shards.resolve import resolve_split
+from .audit import audit_command
 from .errors import one_line_errors
 from .options import progress_option, quiet_alias
 from .synth import calandra_command, tag_command
@@ -47,6 +48,7 @@ def synth() -> None:
 
 synth.add_command(tag_command)
 synth.add_command(calandra_command)
+main.add_command(audit_command)
 
 
 @main.command("validate")
@@ -179,7 +181,8 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
 @main.command("demo", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
 @click.option("--quick", is_flag=True,
-              help="The reduced version the tests run (40 pre-training steps; a few minutes).")
+              help="The reduced version the tests run (20 pre-training steps, 2 seeds; a few "
+                   "minutes). It checks the plumbing, not the science.")
 @click.option("--ablation", is_flag=True,
               help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
                    "objectives (about three times the pre-training time).")
@@ -187,8 +190,12 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
 def demo_command(out: Path, quick: bool, ablation: bool) -> None:
     """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
     replaced):
-    synthetic raw data → shards → validation → MViTac pre-training → linear probes against
-    random init → results.md with the paper's table layout, loss curves and contact sheets."""
+    synthetic raw data → shards → validation and leakage audit → MViTac pre-training (3 seeds)
+    → linear probes (fair and paper protocols) against random init (3 weight seeds) →
+    results.md with the paper's table layout, each cell a mean over seeds with its 95 %
+    interval and each claim a paired comparison with its verdict; loss curves, contact sheets,
+    audit.json. The jobs run single-threaded side by side on the usable cores, so the numbers do
+    not depend on the machine; the plan and an estimate of the time print first."""
     from ..demo import FULL, QUICK, run_demo
 
     run_demo(out, QUICK if quick else FULL, ablation)
