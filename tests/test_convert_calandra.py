@@ -32,6 +32,7 @@ from mvitac.converters.options import ConvertOptions
 from mvitac.shards import read_split, tactile_image
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.calandra import generate_calandra
+from shard_helpers import manifest_json
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +78,7 @@ def test_counts_per_split_and_excluded_objects(raw, converted):
     got = shard_samples(out / "calandra" / "mvitac-40")
     want = expected_keys(raw, "mvitac-40")
     assert {s: set(k) for s, k in got.items()} == want
-    manifest = json.loads((out / "calandra" / "manifest.json").read_text())
+    manifest = manifest_json(out / "calandra")
     splits = manifest["split_sets"]["mvitac-40"]["splits"]
     assert {s: i["count"] for s, i in splits.items()} == {s: len(k) for s, k in want.items()}
     forty = {o for names in split_file("mvitac-40")["splits"].values() for o in names}
@@ -141,7 +142,7 @@ def test_validate_passes_and_no_object_is_in_train_and_test(converted):
     objects = {side: {json.loads(f["json"])["object"] for s, ks in got.items() if s.startswith(side)
                       for f in ks.values()} for side in ("train", "test")}
     assert objects["train"] and objects["test"] and not objects["train"] & objects["test"]
-    manifest = json.loads((out / "calandra" / "manifest.json").read_text())
+    manifest = manifest_json(out / "calandra")
     assert ["train_during", "test_during"] in manifest["split_sets"]["mvitac-40"]["disjoint"]
 
 
@@ -152,7 +153,7 @@ def test_objects_split_and_phase_filter(raw, tmp_path):
     assert {s: set(k) for s, k in got.items()} == expected_keys(raw, "objects", ("during",))
     assert sorted({p.name.rsplit("-", 1)[0] for p in folder.glob("*.tar")}) == ["test_during",
                                                                                  "train_during"]
-    manifest = json.loads((tmp_path / "calandra" / "manifest.json").read_text())
+    manifest = manifest_json(tmp_path / "calandra")
     assert manifest["excluded"]["grasps"] == 0  # every synthetic object is one of the 105
 
 
@@ -193,7 +194,7 @@ def test_parts_merge_to_the_whole(raw, converted, tmp_path):
     from mvitac.converters.calandra.convert import merge_extras
 
     merged = merge_parts(tmp_path / "calandra", {"calandra": merge_extras})
-    whole = json.loads((out / "calandra" / "manifest.json").read_text())
+    whole = manifest_json(out / "calandra")
     for split, info in whole["split_sets"]["mvitac-40"]["splits"].items():
         assert merged.split("mvitac-40", split).count == info["count"]
     # the parts' exclusions and completeness add up to the whole run's, not part 0's
@@ -274,7 +275,7 @@ def test_bad_input_is_a_counted_skip_or_a_strict_failure(raw_copy, tmp_path, cas
     with h5py.File(target, "r+") as f:
         edit(f)
     run(raw_copy, tmp_path / "out", "--split", "objects")
-    manifest = json.loads((tmp_path / "out" / "calandra" / "manifest.json").read_text())
+    manifest = manifest_json(tmp_path / "out" / "calandra")
     assert manifest["skipped"]["counts"] == {reason: n}
     assert manifest["skipped"]["examples"][reason][0].startswith("calandra_corl2017_001.h5:/data/")
     total = sum(i["count"] for i in manifest["split_sets"]["objects"]["splits"].values())
@@ -289,7 +290,7 @@ def test_truncated_and_corrupt_files_do_not_stop_the_others(raw_copy, tmp_path):
     truncated.write_bytes(truncated.read_bytes()[: truncated.stat().st_size // 2])
     corrupt_first_chunk(raw_copy / "calandra_corl2017_002.h5", "data/i2/gelsightA_during")
     result = run(raw_copy, tmp_path, "--split", "objects")
-    manifest = json.loads((tmp_path / "calandra" / "manifest.json").read_text())
+    manifest = manifest_json(tmp_path / "calandra")
     assert manifest["skipped"]["counts"] == {"unreadable HDF5 file (truncated or corrupt)": 1,
                                              "unreadable grasp data": 1}
     files = {json.loads(f["json"])["file"] for s in shard_samples(tmp_path / "calandra" / "objects")

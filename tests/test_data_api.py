@@ -282,7 +282,7 @@ def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where,
 
     copy = tmp_path / "data" / "tag"
     shutil.copytree(folders["tag"], copy)
-    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest = manifest_json(copy)
     sets = manifest["split_sets"]
     if where == "shard":
         sets["by_video"]["splits"]["train"]["shards"][0]["name"] = name
@@ -402,7 +402,7 @@ def test_a_json_member_that_is_a_link_is_named_by_inspect_and_the_api(folders, t
 
     copy = tmp_path / "tag"
     shutil.copytree(folders["tag"], copy)
-    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest = manifest_json(copy)
     entry = manifest["split_sets"]["by_video"]["splits"]["train"]["shards"][0]
     path = copy / "by_video" / entry["name"]
     with tarfile.open(path) as tar:
@@ -454,7 +454,7 @@ def test_a_malformed_manifest_is_one_line_in_every_reader(folders, tmp_path, cas
     copy = tmp_path / "tag"
     shutil.copytree(folders["tag"], copy)
     change, expected = MALFORMED_MANIFESTS[case]
-    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest = manifest_json(copy)
     (copy / "manifest.json").write_text(json.dumps(change(manifest)))
     for command in (["validate", str(copy)], ["inspect", str(copy), "--sheet", str(tmp_path / "s.png")]):
         result = CliRunner().invoke(main, command)
