@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from dataclasses import MISSING, dataclass
 from typing import Any, Callable, Iterator, Sequence
@@ -85,12 +86,14 @@ def _bound_problem(value: float, spec: Cli) -> str | None:
     return f"{value!r} is not in the range {limits}"
 
 
-def check_fields(config, error: type[Exception]) -> None:
+def check_fields(config, error: type[Exception], key_prefix: str | None = None) -> None:
     """Check every command-line field of ``config`` against its metadata (choices, bounds,
     finiteness), the same rules click applies on the command line, so that code calling the
-    library directly meets them too. Raises ``error`` naming the flag."""
+    library directly meets them too. Raises ``error`` naming the flag, or with ``key_prefix``
+    the field as a config file spells it (``key_prefix`` + its name: ``cfg.yaml: data.``)."""
     for f, spec, _ in cli_fields(type(config)):
         value = getattr(config, f.name)
+        name = flag_of(f, spec) if key_prefix is None else f"{key_prefix}{f.name}"
         values = value if isinstance(value, (list, tuple)) else [value]
         for one in values:
             if one is None or isinstance(one, bool):
@@ -99,7 +102,7 @@ def check_fields(config, error: type[Exception]) -> None:
                 try:
                     spec.parse(one)
                 except ValueError as exc:
-                    raise error(f"{flag_of(f, spec)}: {exc}") from None
+                    raise error(f"{name}: {exc}") from None
             if spec.choices and one not in spec.choices:
                 problem = f"{one!r} is not one of {', '.join(map(str, spec.choices))}"
             elif isinstance(one, (int, float)):
@@ -107,4 +110,40 @@ def check_fields(config, error: type[Exception]) -> None:
             else:
                 problem = None
             if problem:
-                raise error(f"{flag_of(f, spec)}: {problem}")
+                raise error(f"{name}: {problem}")
+
+
+def _type_name(hint) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+
+
+def _matches(value: Any, hint) -> bool:
+    """Whether ``value`` (parsed from json or YAML) has the type ``hint`` names: an int is a
+    float, a bool is no number, a list stands for a tuple."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_matches(value, a) for a in args)
+    if hint is type(None):
+        return value is None
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            return False
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return len(value) == len(args) and all(map(_matches, value, args))
+        return all(_matches(v, args[0]) for v in value) if args else True
+    return isinstance(value, hint) if isinstance(hint, type) else True
+
+
+def check_types(config, error: type[Exception], where: str = "") -> None:
+    """Every field of ``config`` holds a value of its annotated type (``batch_size: "64"`` in a
+    config file is refused, not carried into the run); raises ``error`` naming the field as
+    ``where`` + its name. ``check_fields`` then checks bounds and choices."""
+    hints = typing.get_type_hints(type(config))
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if not _matches(value, hints[f.name]):
+            raise error(f"{where}{f.name}: {value!r} is not of type {_type_name(hints[f.name])}")

@@ -185,5 +185,5 @@ def test_config_round_trips_through_a_checkpoint_dict():
     config.optim.betas = (0.8, 0.99)
     again = loop.TrainConfig.from_dict(config.to_dict())
     assert again == config
-    with pytest.raises(ValueError, match="unknown optim options"):
+    with pytest.raises(ValueError, match="unknown config keys optim.nesterov"):
         loop.TrainConfig.from_dict({**config.to_dict(), "optim": {"lr": 1, "nesterov": True}})

@@ -10,10 +10,11 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from ..config_fields import cli_fields, flag_of
-from ..errors import MvitacError, one_line_message
+from ..config_fields import check_fields, cli_fields, flag_of
+from ..errors import ConfigError, MvitacError, one_line_message
 from ..train.checkpoint import CHECKPOINT, load_checkpoint
 from ..train.config import SECTIONS, TrainConfig
+from ..train.config_file import config_text, read_config_file
 from ..train.loop import train
 from .errors import one_line_errors
 from .options import build, click_options
@@ -25,14 +26,38 @@ RESUMABLE = {f.name for kind in SECTIONS.values() for f, spec, _ in cli_fields(k
              if spec.resumable}
 
 
-def _config_from_options(o: dict) -> TrainConfig:
-    return TrainConfig(**{section: build(kind, o) for section, kind in SECTIONS.items()})
+def _given(ctx: click.Context) -> set[str]:
+    """The config fields set on the command line (not by default)."""
+    return {name for name in FIELDS if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
+
+
+def _override(config: TrainConfig, o: dict, given: set[str]) -> None:
+    """The command line's values over ``config``'s; --steps and --epochs replace each other."""
+    for name in given:
+        value = o[name]
+        setattr(getattr(config, FIELDS[name][0]), name, list(value) if name == "shards" else value)
+    if "steps" in given:
+        config.run.epochs = None
+    if "epochs" in given:
+        config.run.steps = None
+
+
+def _config_from_options(ctx: click.Context, o: dict) -> TrainConfig:
+    """Defaults, then the ``--config`` file, then the options given on the command line."""
+    if o["config_file"] is None:
+        return TrainConfig(**{section: build(kind, o) for section, kind in SECTIONS.items()})
+    config = read_config_file(o["config_file"])
+    _override(config, o, _given(ctx))
+    return config
 
 
 def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
     path = run_dir / CHECKPOINT
     if not path.is_file():
         raise click.UsageError(f"--resume {run_dir}: no {CHECKPOINT} there")
+    if o["config_file"] is not None:
+        raise click.UsageError("--config cannot be given with --resume (the run's own settings "
+                               "are used)")
     try:
         payload = load_checkpoint(path)
     except ValueError as exc:
@@ -41,27 +66,43 @@ def _resumed_config(ctx: click.Context, run_dir: Path, o: dict) -> TrainConfig:
         config = TrainConfig.from_dict(payload["config"])
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
         raise click.ClickException(f"{path}: cannot read the run's config ({exc!r})") from None
-    given = {name for name in FIELDS
-             if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
+    given = _given(ctx)
     fixed = sorted(given - RESUMABLE)
     if fixed:
         raise click.UsageError(f"{', '.join(FIELDS[n][1] for n in fixed)} cannot change when "
                                f"resuming (the run's own settings are used); only "
                                f"{', '.join(FIELDS[n][1] for n in sorted(RESUMABLE))} may")
-    for name in given:
-        value = o[name]
-        setattr(getattr(config, FIELDS[name][0]), name, list(value) if name == "shards" else value)
-    if "steps" in given:
-        config.run.epochs = None
-    if "epochs" in given:
-        config.run.steps = None
+    _override(config, o, given)
     config.run.out = str(run_dir)
     return config
+
+
+def _check_complete(config: TrainConfig) -> None:
+    from_file = " (or set it in the --config file)"
+    if not config.data.shards:
+        raise click.UsageError("give the SHARDS to train on" + from_file)
+    if not config.run.out:
+        raise click.UsageError("give --out RUN_DIR" + from_file)
+    if config.run.steps is None and config.run.epochs is None:
+        raise click.UsageError("give --steps or --epochs" + from_file)
+
+
+def _print_config(config: TrainConfig) -> None:
+    for section in SECTIONS:  # what --config would refuse is not printed as if it were fine
+        check_fields(getattr(config, section), ConfigError)
+    click.echo(config_text(config), nl=False)
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click.option("--resume", type=click.Path(file_okay=False, exists=True, path_type=Path),
               help="Continue the run in this folder with its own settings.")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, exists=True,
+                                                          path_type=Path),
+              help="Read the configuration from this YAML or JSON file (what --print-config "
+                   "prints; a run folder's config.json too); options given here override it.")
+@click.option("--print-config", is_flag=True,
+              help="Print the whole configuration (defaults, --config file, options) as YAML "
+                   "for --config, and exit without training.")
 @click_options(*SECTIONS.values())
 @click.pass_context
 @one_line_errors
@@ -71,13 +112,13 @@ def command(ctx: click.Context, **options) -> None:
     if options["resume"] is not None:
         config = _resumed_config(ctx, options["resume"], options)
     else:
-        if not options["shards"]:
-            raise click.UsageError("give the SHARDS to train on")
-        if options["out"] is None:
-            raise click.UsageError("give --out RUN_DIR")
-        if options["steps"] is None and options["epochs"] is None:
-            raise click.UsageError("give --steps or --epochs")
-        config = _config_from_options(options)
+        config = _config_from_options(ctx, options)
+        if options["out"] is None and not config.run.out:
+            config.run.out = ""
+    if options["print_config"]:
+        _print_config(config)
+        return
+    _check_complete(config)
     try:
         result = train(config, resume=options["resume"] is not None)
     except MvitacError:

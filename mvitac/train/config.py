@@ -15,6 +15,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from ..config_fields import option
+from ..errors import ConfigError
 from ..model.augment import GRAYSCALE_P
 from ..model.backbones import BACKBONES
 from ..model.loss import TEMPERATURE
@@ -98,14 +99,18 @@ class OptimConfig:
 
 @dataclass
 class RunConfig:
-    out: str = option("", "Run folder: checkpoint.pt, encoders.pt, metrics.jsonl, loss_curve.png.",
+    out: str = option("", "Run folder: checkpoint.pt, encoders.pt, metrics.jsonl/.csv, train.log, "
+                          "TensorBoard events, loss_curve.png.",
                       cli_default=None, folder=True)
     steps: int | None = option(  # total optimiser steps; or derive them from epochs
         None, "Total optimiser steps (or give --epochs).", resumable=True, minimum=1)
     epochs: float | None = option(None, "Passes over the shards' samples (local shards only).",
                                   resumable=True, minimum=0, min_open=True)
     checkpoint_every: int = option(500, "Steps between checkpoints.", resumable=True, minimum=1)
-    log_every: int = option(10, "Steps between metrics.jsonl records.", resumable=True, minimum=1)
+    log_every: int = option(10, "Steps between records (metrics.jsonl and .csv, TensorBoard, the "
+                                "log lines).", resumable=True, minimum=1)
+    tensorboard: bool = option(True, "Write TensorBoard event files into the run folder.",
+                               flag="--tensorboard/--no-tensorboard", resumable=True)
     seed: int = option(0, minimum=0)
     device: str = option("auto", DEVICE_HELP, parse=device_spec, resumable=True)
     compile: bool = option(False, "torch.compile the model.", flag="--compile/--no-compile",
@@ -128,16 +133,14 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
-        unknown = set(data) - set(SECTIONS)
+        """The config that ``to_dict`` gave (a checkpoint's, a config file's); a key that names
+        no section or field is a ConfigError naming every such key."""
+        unknown = unknown_keys(data)
         if unknown:
-            raise ValueError(f"unknown config sections {sorted(unknown)}")
+            raise ConfigError(f"unknown config keys {', '.join(unknown)}")
         built = {}
         for name, kind in SECTIONS.items():
             values = dict(data.get(name, {}))
-            names = {f.name for f in dataclasses.fields(kind)}
-            bad = set(values) - names
-            if bad:
-                raise ValueError(f"unknown {name} options {sorted(bad)}")
             if "betas" in values:
                 values["betas"] = tuple(values["betas"])
             built[name] = kind(**values)
@@ -146,6 +149,20 @@ class TrainConfig:
 
 SECTIONS = {"data": DataConfig, "model": ModelConfig, "objective": ObjectiveConfig,
             "optim": OptimConfig, "run": RunConfig}
+
+
+def unknown_keys(data: dict) -> list[str]:
+    """The keys of a config mapping that name no section, or no field of their section
+    (``optim.nesterov``), in the order they appear."""
+    out = []
+    for section, values in data.items():
+        kind = SECTIONS.get(section)
+        if kind is None:
+            out.append(str(section))
+        elif isinstance(values, dict):
+            fields = {f.name for f in dataclasses.fields(kind)}
+            out += [f"{section}.{key}" for key in values if key not in fields]
+    return out
 
 
 def grayscale_probability(config: DataConfig, tactile_channels: int) -> float:

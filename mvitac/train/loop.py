@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from .. import __version__
 from ..config_fields import check_fields
-from ..errors import ConfigError, DataError, NonFiniteLossError
+from ..errors import ConfigError, DataError, NonFiniteLossError, one_line_message
 from ..model.encoders import save_encoders
 from ..model.loss import mvitac_loss, term_weights
 from ..model.momentum import update_momentum
@@ -41,7 +41,8 @@ from ..shards.resolve import dataset_of_urls
 from . import checkpoint as ckpt
 from .config import SECTIONS, TrainConfig
 from .data import BatchStream, check_not_test_shards, count_samples, detect_tactile_channels
-from .metrics import LOSS_CURVE, METRICS, LossWindow, MetricsLog, plot_loss_curve
+from .logs import RunLog, progress_bar_shown
+from .metrics import LOSS_CURVE, METRICS, LossWindow, plot_loss_curve
 from .schedules import lr_at, momentum_at
 
 ENCODERS = "encoders.pt"
@@ -159,7 +160,7 @@ class Run:
     model: MViTac
     engine: torch.nn.Module  # the model as the step runs it (DDP, compiled)
     optimizer: torch.optim.Optimizer
-    log: MetricsLog | None  # rank 0 only
+    log: RunLog | None  # rank 0 only
     last_saved: int | None  # the step of the checkpoint on disk
 
     @property
@@ -237,7 +238,9 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
     if dist_info.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / CONFIG_JSON).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-        log = MetricsLog(run_dir / METRICS, resume_step=start if resume else None)
+        log = RunLog(run_dir, steps=steps, resume_step=start if resume else None,
+                     tensorboard=config.run.tensorboard)
+        log.line(_start_line(config, urls, dataset_samples, steps, start, dist_info))
     return Run(config, dist_info, run_dir, urls, tactile_channels, dataset_samples, steps, start,
                model, engine, optimizer, log, last_saved=start if resume else None)
 
@@ -268,6 +271,25 @@ def _step(run: Run, batch, step: int) -> dict[str, float]:
 
 def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     run = setup(config, dist_info, resume)
+    try:
+        final_loss = _steps(run)
+        result = _finish(run, final_loss)
+    except BaseException as exc:  # the run's own log says how it ended, also when it failed
+        if run.log is not None:
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else one_line_message(exc)
+            run.log.line(f"stopped: {reason}")
+            run.log.close()
+        raise
+    if run.log is not None:
+        loss = "n/a" if final_loss is None else f"{final_loss:.4f}"
+        run.log.line(f"finished: {run.steps} steps, final loss {loss}; wrote {result.encoders}")
+        run.log.close()
+    return result
+
+
+def _steps(run: Run) -> float | None:
+    """The step loop from ``run.start`` to ``run.steps``; returns the last record's loss."""
+    config, dist_info = run.config, run.dist
     optim, run_config = config.optim, config.run
     stream = BatchStream(run.urls, config.data, seed=run_config.seed, rank=dist_info.rank,
                          device=dist_info.device, tactile_channels=run.tactile_channels,
@@ -275,7 +297,8 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
     global_batch = config.data.batch_size * dist_info.world_size
     window, final_loss = LossWindow(), None
     bar = tqdm(total=run.steps, initial=run.start, desc="mvitac-train", unit="step",
-               disable=not (dist_info.is_main and run_config.progress), dynamic_ncols=True)
+               disable=not progress_bar_shown(run_config.progress, dist_info.is_main),
+               dynamic_ncols=True)
     with bar:
         for step, batch in stream(run.start, run.steps):
             lr = lr_at(step, run.steps, optim.lr, optim.schedule, optim.warmup_steps)
@@ -292,13 +315,23 @@ def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
                                        dataset_samples=run.dataset_samples)
                 final_loss = record["loss"]
                 if run.log is not None:
-                    run.log.write(record)
+                    run.log.record(record)
                 bar.set_postfix(loss=f"{record['loss']:.4f}",
                                 samples_s=f"{record['samples_per_s']:.1f}")
             if done % run_config.checkpoint_every == 0 and done < run.steps:
                 run.save(done)
     run.save(run.steps)
-    return _finish(run, final_loss)
+    return final_loss
+
+
+def _start_line(config: TrainConfig, urls: list[str], samples: int | None, steps: int, start: int,
+                dist_info: DistInfo) -> str:
+    """The first line a run logs: what it trains on, how long, where."""
+    began = f"resumed at step {start}" if start else "started"
+    data = f"{len(urls)} shards" + (f", {samples:,} samples" if samples else "")
+    return (f"{began}: mvitac {__version__}, {data} ({dataset_of(urls) or '?'}), {steps} steps, "
+            f"batch {config.data.batch_size} x {dist_info.world_size} ranks, objective "
+            f"{config.objective.objective}, device {dist_info.device}")
 
 
 def _finish(run: Run, final_loss: float | None) -> RunResult:

@@ -1,7 +1,10 @@
-"""``metrics.jsonl`` (one json object per logged step) and the loss-curve PNG drawn from it."""
+"""``metrics.jsonl`` (one json object per logged step), ``metrics.csv`` (the same numbers, one row
+per record) and the loss-curve PNG drawn from them."""
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import time
@@ -16,22 +19,53 @@ TERM_LABELS = {"loss": "total", "loss_vv": "vv (vision-vision)", "loss_tt": "tt 
 
 
 class MetricsLog:
-    """Appends records to ``metrics.jsonl``. On resume, records after the resumed step (written
-    after the checkpoint by the interrupted run) are dropped, so the file matches the run."""
+    """Appends records to ``metrics.jsonl`` and the same numbers to ``metrics.csv`` beside it
+    (one column per key, ``CSV_COLUMNS`` order). On resume, records after the resumed step
+    (written after the checkpoint by the interrupted run) are dropped from both, so the files
+    match the run."""
 
     def __init__(self, path: Path, resume_step: int | None = None):
         self.path = Path(path)
+        self.csv_path = self.path.with_suffix(".csv")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        if resume_step is None:
-            write_bytes_atomic(self.path, b"")
-        elif self.path.exists():
+        kept: list[str] = []
+        if resume_step is not None and self.path.exists():
             kept = [line for line in self.path.read_text().splitlines()
                     if line.strip() and json.loads(line)["step"] <= resume_step]
-            write_bytes_atomic(self.path, "".join(line + "\n" for line in kept).encode())
+        write_bytes_atomic(self.path, "".join(line + "\n" for line in kept).encode())
+        self.records = [json.loads(line) for line in kept]
+        self.columns = csv_columns(self.records)
+        self._write_csv()
 
     def write(self, record: dict) -> None:
         with open(self.path, "a") as f:
             f.write(json.dumps(record, sort_keys=True) + "\n")
+        self.records.append(record)
+        if set(record) <= set(self.columns):
+            with open(self.csv_path, "a", newline="") as f:
+                csv.DictWriter(f, self.columns).writerow(record)
+        else:  # a column the header lacks (the first record, or epoch appearing on resume)
+            self.columns = csv_columns(self.records)
+            self._write_csv()
+
+    def _write_csv(self) -> None:
+        text = io.StringIO(newline="")
+        if self.columns:
+            writer = csv.DictWriter(text, self.columns, lineterminator="\r\n")
+            writer.writeheader()
+            writer.writerows(self.records)
+        write_bytes_atomic(self.csv_path, text.getvalue().encode())
+
+
+CSV_COLUMNS = ("step", "loss", "loss_vv", "loss_tt", "loss_vt", "loss_tv", "lr", "momentum",
+               "samples_per_s", "samples_seen", "epoch")
+
+
+def csv_columns(records: list[dict]) -> list[str]:
+    """The columns of ``metrics.csv``: the keys the records hold, in ``CSV_COLUMNS`` order (any
+    other key after them, sorted)."""
+    keys = {k for r in records for k in r}
+    return [c for c in CSV_COLUMNS if c in keys] + sorted(keys - set(CSV_COLUMNS))
 
 
 class LossWindow:
