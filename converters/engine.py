@@ -22,6 +22,7 @@ from typing import Callable, Iterable, Sequence
 
 from mvitac.errors import BadInputError, ConversionError
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
+from mvitac.shards.croissant import write_croissant
 from mvitac.shards.manifest import (
     RETRACTED_PREFIX,
     RETRACTED_SUFFIX,
@@ -279,6 +280,7 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
     if opts.num_parts == 1:  # the card and indexes first: manifest.json is the commit record
         write_card(dataset_dir, manifest)
+        write_croissant(dataset_dir, manifest)
         write_wids_indexes(dataset_dir, manifest)
     commit_manifest(dataset_dir, manifest, manifest_name(opts))
     if not opts.keep_staging:

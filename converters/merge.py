@@ -7,6 +7,7 @@ from typing import Callable
 
 from mvitac.errors import ConversionError
 from mvitac.shards import SkipLog, schema
+from mvitac.shards.croissant import write_croissant
 from mvitac.shards.manifest import load_manifest_file, write_card
 from mvitac.shards.wids_index import write_wids_indexes
 
@@ -48,6 +49,7 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
                      for n, e in merged["split_sets"].items()}, merged["skipped"],
                     allow_empty_splits)
     write_card(dataset_dir, merged)
+    write_croissant(dataset_dir, merged)
     write_wids_indexes(dataset_dir, merged)
     commit_manifest(dataset_dir, merged, schema.MANIFEST)
     return merged

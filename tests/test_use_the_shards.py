@@ -21,7 +21,7 @@ import pytest
 from converted_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "use-the-shards.md"
-WITHOUT_MVITAC = ("use-webdataset", "use-hf", "use-wids")
+WITHOUT_MVITAC = ("use-webdataset", "use-hf", "use-wids", "use-croissant")
 
 
 def snippets() -> dict[str, tuple[str, str]]:
@@ -61,7 +61,7 @@ def run_python(name, out, tmp_path, monkeypatch) -> list[str]:
 
 def test_the_page_has_every_way(out):
     assert set(snippets()) == {"use-pytorch", "use-pytorch-map", "use-webdataset", "use-hf",
-                               "use-wids", "use-tar"}
+                               "use-wids", "use-croissant", "use-tar"}
 
 
 def test_pytorch(out, tmp_path, monkeypatch):
@@ -110,3 +110,15 @@ def test_tar(out, tmp_path):
     key = next(iter(tar_samples([first])))
     assert lines[:3] == [f"{key}.json", f"{key}.tactile.jpg", f"{key}.vision.jpg"]
     assert lines[3] == str(len(tar_samples([first])))
+
+
+def test_croissant(out, tmp_path):
+    # in a process of its own: mlcroissant reads CROISSANT_CACHE when it is imported
+    lang, code = snippets()["use-croissant"]
+    assert lang == "python" and not re.search(r"^\s*(import|from) mvitac", code, flags=re.M)
+    program = f"from pathlib import Path\nOUT = Path({str(out)!r})\n{code}"
+    result = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                            env={**os.environ, "CROISSANT_CACHE": str(tmp_path / "croissant")})
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines() == [f"croissant {count(out, 'tag', 'by_video', 'test')} True "
+                                          "(32, 24)"]

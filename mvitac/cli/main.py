@@ -143,10 +143,13 @@ def index_command(directory: Path) -> None:
     """Write the files readers use beside the shards of DIRECTORY, from its manifest.json.
 
     DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Writes a wids
-    shard index <split-set>/<split>.wids.json per split (map-style random access) and README.md,
-    the Hugging Face dataset card (configs, features, licence, citations). Conversion writes both;
-    this is for folders converted by an older mvitac. No shard is read."""
+    shard index <split-set>/<split>.wids.json per split (map-style random access), README.md,
+    the Hugging Face dataset card (configs, features, licence, citations), and croissant.json,
+    its Croissant 1.1 metadata (shards with sha256, splits as record sets, licence, citation).
+    Conversion writes them all; this is for folders converted by an older mvitac. No shard is
+    read."""
     from ..shards.card import write_card
+    from ..shards.croissant import write_croissant
     from ..shards.validate import find_datasets
     from ..shards.wids_index import write_wids_indexes
 
@@ -157,7 +160,8 @@ def index_command(directory: Path) -> None:
         manifest = read_manifest(dataset_dir)
         indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
         card = write_card(dataset_dir, manifest)
-        click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
+        croissant = write_croissant(dataset_dir, manifest)
+        click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}, {croissant.name}")
 
 
 @main.command("report", context_settings={"help_option_names": ["-h", "--help"]})

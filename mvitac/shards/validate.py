@@ -9,6 +9,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from . import schema
+from .croissant import CROISSANT, build_croissant
 from .manifest import conversion_unfinished, read_manifest
 from .reader import decode_image, sample_meta
 from .resolve import Shard, resolve_split, resolve_splits
@@ -79,7 +80,20 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
                 and any(folder.glob("*.tar")):
             problems.append(Problem(str(folder), "shards of a split set the manifest does not "
                                                  "list (left by an earlier run?)"))
-    return problems
+    return problems + _check_croissant(dataset_dir, manifest)
+
+
+def _check_croissant(dataset_dir: Path, manifest: dict) -> list[Problem]:
+    """A croissant.json that no longer describes the manifest (none is fine: an older folder)."""
+    path = Path(dataset_dir) / CROISSANT
+    if not path.is_file():
+        return []
+    try:
+        stale = json.loads(path.read_text()) != build_croissant(manifest)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        stale = True
+    return [Problem(str(path), "croissant.json differs from the manifest (run 'mvitac index')")] \
+        if stale else []
 
 
 def _check_wids_index(split) -> list[Problem]:
