@@ -34,6 +34,22 @@ class UnsafeNameError(MvitacError, ValueError):
     """A manifest names a split set, split or shard that is no plain name inside the folder."""
 
 
+class RemoteError(MvitacError, OSError):
+    """A dataset folder or shard at a URL that cannot be reached or read (after the retries)."""
+
+
+class RemoteNotFoundError(RemoteError, FileNotFoundError):
+    """A URL the server answers for with "no such object" (404, NoSuchKey)."""
+
+
+class MissingExtraError(MvitacError, ImportError):
+    """A URL scheme whose fsspec backend is an optional extra that is not installed."""
+
+
+class LicenceError(MvitacError, ValueError):
+    """Publishing data whose licence limits redistribution, without saying it is allowed."""
+
+
 # -- conversion --------------------------------------------------------------------------------
 class ConverterError(MvitacError):
     """A conversion that cannot go on; the message says why and names the input."""

@@ -15,7 +15,7 @@ import os
 import tarfile
 from typing import Iterable, Iterator, Mapping, Sequence
 
-from ..errors import ShardChangedError
+from ..errors import MvitacError, ShardChangedError
 from .resolve import Shard, shards_of_urls
 
 _VALIDATE = "run 'mvitac validate' on the dataset folder, then convert or copy it again"
@@ -79,7 +79,9 @@ class StreamSamples:
             try:
                 yield from _counted(group_by_keys(tar_file_expander([shard])), url,
                                     self.listed.get(url))
-            except ShardChangedError:
+            except MvitacError as exc:  # from the stream (a remote shard's checks) or ours
+                if len(exc.args) > 1:  # webdataset appended the stream and url: keep the message
+                    raise type(exc)(exc.args[0]) from None
                 raise
             except (ValueError, tarfile.TarError) as exc:  # a member twice, a cut member, ...
                 # webdataset appends the stream and url to the args: keep the message

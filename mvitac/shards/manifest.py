@@ -148,8 +148,13 @@ def read_manifest(dataset_dir: Path) -> dict:
 def load_manifest_file(path: Path) -> dict:
     """A manifest file (``manifest.json`` or a job-array part's), checked: ManifestError naming
     the file for one that is not json, of another format version or of a wrong shape."""
+    return parse_manifest(Path(path).read_bytes(), path)
+
+
+def parse_manifest(data: bytes | str, path: object) -> dict:
+    """A manifest's text (from a file or a URL, named ``path`` in errors), checked."""
     try:
-        manifest = json.loads(Path(path).read_text())
+        manifest = json.loads(data)
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
         raise ManifestError(f"{path}: not a manifest: {e}") from None
     if isinstance(manifest, dict) and manifest.get("format_version") != schema.FORMAT_VERSION:

@@ -1,0 +1,159 @@
+"""Dataset folders at URLs, against real servers on 127.0.0.1: a converted folder served over
+HTTP and uploaded as-is to a local S3-compatible server (moto), read through the manifest with
+every shard's size, sha256 and count checked as it streams; changed, cut, missing, slow and
+dropped shards, a missing manifest and a missing backend are one-line errors naming the URL.
+
+The samples are grouped and counted by ``StreamSamples`` (the checked tar stage every reader
+uses) over ``RemoteShardStream``s."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+
+import pytest
+
+from converted_helpers import convert_tag, manifest_paths, tar_samples
+from mvitac.errors import ManifestError, MissingExtraError, RemoteError, ShardChangedError
+from mvitac.shards.intact import StreamSamples
+from mvitac.shards.remote import filesystem, is_dataset_url
+from mvitac.shards.remote_dataset import RemoteShard, resolve_remote_split
+from remote_servers import http_server, s3_server, upload_folder
+
+
+@pytest.fixture(scope="module")
+def converted(tmp_path_factory):
+    return convert_tag(tmp_path_factory.mktemp("remote"))
+
+
+@pytest.fixture
+def folder(converted, tmp_path):
+    """A copy of the converted TAG folder the test may damage, under ``tmp_path/served``."""
+    copy = tmp_path / "served" / "tag"
+    shutil.copytree(converted, copy)
+    return copy
+
+
+@pytest.fixture(autouse=True)
+def quick_retries(monkeypatch):
+    monkeypatch.setenv("MVITAC_RETRY_PAUSE", "0")
+    monkeypatch.setenv("MVITAC_RETRIES", "2")
+    monkeypatch.setenv("MVITAC_READ_TIMEOUT", "5")
+
+
+def read_keys(shards: list[RemoteShard], chunk: int | None = None) -> list[str]:
+    def opened():
+        for shard in shards:
+            stream = shard.open() if chunk is None else type(shard.open())(
+                shard.url, size=shard.bytes, sha256=shard.sha256, chunk=chunk)
+            yield {"url": shard.url, "stream": stream}
+    return [s["__key__"] for s in StreamSamples({s.url: s for s in shards})(opened())]
+
+
+def damage(path, how: str) -> None:
+    data = bytearray(path.read_bytes())
+    if how == "changed":
+        data[600] ^= 1  # inside the first member: still a tar of the same size
+    else:
+        del data[len(data) // 2:]  # cut short
+    path.write_bytes(bytes(data))
+
+
+def test_a_served_folder_reads_like_the_local_one(folder):
+    with http_server(folder.parent) as (base, faults):
+        split = resolve_remote_split(f"{base}/tag/", "by-video", "train")
+        first = manifest_paths(folder, "by_video", "train")[0]
+        assert split.urls[0] == f"{base}/tag/by_video/{first.name}"  # no mangled "http:/"
+        expected = tar_samples(manifest_paths(folder, "by_video", "train"))
+        assert split.count == len(expected)
+        keys = read_keys(list(split.shards), chunk=4096)  # many range requests per shard
+        assert sorted(keys) == sorted(expected) and len(keys) == len(set(keys))
+        assert any(r[2].startswith("bytes=4096-") for r in faults.requests)
+
+
+@pytest.mark.parametrize("how, message", [
+    ("changed", "has sha256"), ("cut", "bytes, its manifest says")])
+def test_a_changed_or_cut_served_shard_is_one_error_naming_the_url(folder, how, message):
+    shard = manifest_paths(folder, "by_video", "train")[0]
+    damage(shard, how)
+    with http_server(folder.parent) as (base, faults):
+        split = resolve_remote_split(f"{base}/tag", "by_video", "train")
+        with pytest.raises(ShardChangedError, match=message) as caught:
+            read_keys(list(split.shards))
+        assert str(caught.value).startswith(f"shard {base}/tag/by_video/{shard.name} ")
+        if how == "cut":  # refused when opened: before any request for its bytes
+            assert not [r for r in faults.requests if r[0] == "GET" and r[1].endswith(shard.name)]
+
+
+def test_missing_shard_and_missing_manifest(folder):
+    shard = manifest_paths(folder, "by_video", "train")[1]
+    with http_server(folder.parent) as (base, faults):
+        faults.gone.add(f"tag/by_video/{shard.name}")
+        split = resolve_remote_split(f"{base}/tag", "by_video", "train")
+        with pytest.raises(RemoteError, match="no such file") as caught:
+            read_keys(list(split.shards))
+        assert f"{base}/tag/by_video/{shard.name}" in str(caught.value)
+        with pytest.raises(ManifestError, match=f"no manifest.json at {base}/nowhere"):
+            resolve_remote_split(f"{base}/nowhere", "by_video", "train")
+
+
+def test_a_slow_server_times_out_after_the_retries(folder, monkeypatch):
+    monkeypatch.setenv("MVITAC_READ_TIMEOUT", "0.3")
+    shard = manifest_paths(folder, "by_video", "train")[0]
+    with http_server(folder.parent) as (base, faults):
+        faults.slow[f"tag/by_video/{shard.name}"] = 1.5
+        split = resolve_remote_split(f"{base}/tag", "by_video", "train")
+        with pytest.raises(RemoteError, match="reading failed 3 times .*Timeout") as caught:
+            read_keys(list(split.shards[:1]))
+        assert str(caught.value).startswith(f"{base}/tag/by_video/{shard.name}: ")
+        assert "MVITAC_READ_TIMEOUT" in str(caught.value)
+
+
+def test_a_dropped_connection_is_retried_and_one_that_keeps_dropping_is_an_error(folder):
+    shard = manifest_paths(folder, "by_video", "train")[0]
+    rel = f"tag/by_video/{shard.name}"
+    with http_server(folder.parent) as (base, faults):
+        split = resolve_remote_split(f"{base}/tag", "by_video", "train")
+        faults.drops[rel] = 1
+        assert sorted(read_keys(list(split.shards[:1]))) == sorted(tar_samples([shard]))
+        assert [r[1] for r in faults.requests if r[0] == "GET"].count(rel) == 2
+        faults.drops[rel] = 100
+        with pytest.raises(RemoteError, match="reading failed 3 times"):
+            read_keys(list(split.shards[:1]))
+
+
+def test_a_server_that_is_not_there(folder):
+    with http_server(folder.parent) as (base, _):
+        pass  # closed again: nothing listens on that port any more
+    with pytest.raises(RemoteError, match="failed 3 times"):
+        resolve_remote_split(f"{base}/tag", "by_video", "train")
+
+
+def test_a_folder_uploaded_as_is_to_s3_reads_and_its_damage_is_caught(folder, monkeypatch):
+    with s3_server(monkeypatch) as s3:
+        upload_folder(s3, folder, "bucket", "data/tag")
+        split = resolve_remote_split("s3://bucket/data/tag", "by_video", "train")
+        expected = tar_samples(manifest_paths(folder, "by_video", "train"))
+        assert sorted(read_keys(list(split.shards))) == sorted(expected)
+        first, second = manifest_paths(folder, "by_video", "train")[:2]
+        for path, how, message in ((first, "changed", "has sha256"),
+                                   (second, "cut", "bytes, its manifest says")):
+            damage(path, how)
+            s3.upload_file(str(path), "bucket", f"data/tag/by_video/{path.name}")
+            with pytest.raises(ShardChangedError, match=message) as caught:
+                read_keys([s for s in split.shards if s.url.endswith(path.name)])
+            assert f"s3://bucket/data/tag/by_video/{path.name}" in str(caught.value)
+        s3.delete_object(Bucket="bucket", Key=f"data/tag/by_video/{first.name}")
+        with pytest.raises(RemoteError, match="no such file"):
+            read_keys([s for s in split.shards if s.url.endswith(first.name)])
+
+
+def test_urls_and_backends(monkeypatch):
+    assert is_dataset_url("https://host/tag") and is_dataset_url("s3://b/tag")
+    assert is_dataset_url("hf://datasets/me/tactile/tag") and is_dataset_url("gs://b/tag")
+    assert not is_dataset_url("pipe:curl -s https://host/x.tar") and not is_dataset_url("/data/tag")
+    with pytest.raises(RemoteError, match="hf://datasets/<user>/<repo>/<path>"):
+        filesystem("hf://me/tactile")
+    monkeypatch.setitem(sys.modules, "gcsfs", None)  # as where the [gcs] extra is not installed
+    with pytest.raises(MissingExtraError, match=r"needs gcsfs.*pip install 'mvitac\[gcs\]'"):
+        filesystem("gs://bucket/tag")
