@@ -11,8 +11,8 @@ from ..errors import ManifestError, RemoteNotFoundError, UnknownSplitError
 from . import schema
 from .manifest import parse_manifest
 from .remote import join_url, read_remote_bytes
-from .resolve import plain_name, split_set_name
 from .remote_stream import RemoteShardStream
+from .resolve import plain_name, split_set_name
 
 
 @dataclass(frozen=True)

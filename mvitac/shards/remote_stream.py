@@ -6,9 +6,9 @@
   range request with the timeouts and retries of ``remote``; a chunk of the wrong length (the
   object changed while it was read, or a server that ignores range requests) is an error.
 - When its last chunk arrives, before the bytes in it are handed on: the sha256 of the whole
-  object against the manifest's. The last chunk holds at least the last ``TAIL`` bytes, so a tar
-  reader reaches it when it reads the end-of-archive block (for chunks of at least ``TAIL``); ``finish()`` reads whatever is left
-  and checks, for a reader that stops at the last member.
+  object against the manifest's. The last chunk holds at least the last ``TAIL`` bytes (or a
+  whole chunk, if smaller), so a tar reader reaches it when it reads the end-of-archive block;
+  ``finish()`` reads whatever is left and checks, for a reader that stops at the last member.
 
 A same-size change is therefore caught at the end of that shard: the samples before it were
 handed on, then the run stops with one line naming the URL; never fewer samples and no silent
