@@ -8,6 +8,7 @@ import os
 import re
 import threading
 import time
+import urllib.request
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -125,6 +126,8 @@ def s3_server(monkeypatch, bucket: str = "bucket"):
     for name in ("AWS_PROFILE", "AWS_ENDPOINT_URL_S3", "AWS_CONFIG_FILE"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("AWS_SHARED_CREDENTIALS_FILE", os.devnull)
+    # moto keeps its state per process, not per server: start from an empty one
+    urllib.request.urlopen(urllib.request.Request(f"{endpoint}/moto-api/reset", method="POST"))
     client = boto3.client("s3", endpoint_url=endpoint)
     client.create_bucket(Bucket=bucket)
     try:
@@ -138,3 +141,17 @@ def upload_folder(client, folder: Path, bucket: str, prefix: str) -> None:
     for path in sorted(Path(folder).rglob("*")):
         if path.is_file():
             client.upload_file(str(path), bucket, f"{prefix}/{path.relative_to(folder).as_posix()}")
+
+
+def read_keys(shards, chunk: int | None = None) -> list[str]:
+    """The sample keys of remote shards (``RemoteShard``s), each read through a checked
+    ``RemoteShardStream`` and grouped and counted by the checked tar stage (``StreamSamples``)."""
+    from mvitac.shards.intact import StreamSamples
+    from mvitac.shards.remote_stream import CHUNK, RemoteShardStream
+
+    def opened():
+        for shard in shards:
+            stream = RemoteShardStream(shard.url, size=shard.bytes, sha256=shard.sha256,
+                                       chunk=chunk or CHUNK)
+            yield {"url": shard.url, "stream": stream}
+    return [s["__key__"] for s in StreamSamples({s.url: s for s in shards})(opened())]

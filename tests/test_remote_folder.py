@@ -15,10 +15,9 @@ import pytest
 
 from converted_helpers import convert_tag, manifest_paths, tar_samples
 from mvitac.errors import ManifestError, MissingExtraError, RemoteError, ShardChangedError
-from mvitac.shards.intact import StreamSamples
 from mvitac.shards.remote import filesystem, is_dataset_url
-from mvitac.shards.remote_dataset import RemoteShard, resolve_remote_split
-from remote_servers import http_server, s3_server, upload_folder
+from mvitac.shards.remote_dataset import resolve_remote_split
+from remote_servers import http_server, read_keys, s3_server, upload_folder
 
 
 @pytest.fixture(scope="module")
@@ -39,15 +38,6 @@ def quick_retries(monkeypatch):
     monkeypatch.setenv("MVITAC_RETRY_PAUSE", "0")
     monkeypatch.setenv("MVITAC_RETRIES", "2")
     monkeypatch.setenv("MVITAC_READ_TIMEOUT", "5")
-
-
-def read_keys(shards: list[RemoteShard], chunk: int | None = None) -> list[str]:
-    def opened():
-        for shard in shards:
-            stream = shard.open() if chunk is None else type(shard.open())(
-                shard.url, size=shard.bytes, sha256=shard.sha256, chunk=chunk)
-            yield {"url": shard.url, "stream": stream}
-    return [s["__key__"] for s in StreamSamples({s.url: s for s in shards})(opened())]
 
 
 def damage(path, how: str) -> None:

@@ -12,6 +12,7 @@ from ..shards.manifest import read_manifest
 from ..shards.resolve import resolve_split, split_set_name
 from .errors import one_line_errors
 from .options import progress_option, quiet_alias
+from .publish import publish_command
 from .synth import calandra_command, tag_command
 
 OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
@@ -47,6 +48,7 @@ def synth() -> None:
 
 synth.add_command(tag_command)
 synth.add_command(calandra_command)
+main.add_command(publish_command)
 
 
 @main.command("validate")
