@@ -304,7 +304,8 @@ def test_manifest_names_outside_the_folder_are_refused(folders, tmp_path, where,
 
 def _rewrite_first_train_shard(copy, change) -> None:
     """Rewrite tag/by_video/train's first shard through ``change(members) -> members`` (a list
-    of (name, bytes)) and give the manifest its new sha256 and size, so only the change is wrong."""
+    of (name, bytes)) and give the manifest (and croissant.json) its new sha256 and size, so only
+    the change is wrong."""
     import hashlib
     import io
     import tarfile
@@ -324,6 +325,9 @@ def _rewrite_first_train_shard(copy, change) -> None:
     entry["sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
     entry["bytes"] = len(buffer.getvalue())
     (copy / "manifest.json").write_text(json.dumps(manifest))
+    from mvitac.shards.croissant import write_croissant
+
+    write_croissant(copy, manifest)  # derived from the manifest: it names the new sha256 too
 
 
 def _with_json(members, update):
@@ -446,6 +450,9 @@ def test_a_json_member_that_is_a_link_is_named_by_inspect_and_the_api(folders, t
     entry["sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
     entry["bytes"] = len(buffer.getvalue())
     (copy / "manifest.json").write_text(json.dumps(manifest))
+    from mvitac.shards.croissant import write_croissant
+
+    write_croissant(copy, manifest)  # derived from the manifest: it names the new sha256 too
     inspected = CliRunner().invoke(main, ["inspect", str(copy), "--sheet", str(tmp_path / "s.png")])
     assert inspected.exit_code == 1 and "is not a regular file" in inspected.output, inspected.output
     with pytest.raises(ValueError, match="is not a regular file"):
