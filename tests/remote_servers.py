@@ -61,17 +61,19 @@ def _handler(root: Path, faults: Faults):
             if path is None:
                 return self._not_found()
             time.sleep(faults.slow.get(rel, 0))
-            data = path.read_bytes()
+            size = path.stat().st_size
             match = re.fullmatch(r"bytes=(\d+)-(\d*)", wanted)
-            start, end = 0, len(data)
+            start, end = 0, size
             if match:
                 start = int(match[1])
-                end = min(int(match[2]) + 1, len(data)) if match[2] else len(data)
+                end = min(int(match[2]) + 1, size) if match[2] else size
                 self.send_response(206)
-                self.send_header("Content-Range", f"bytes {start}-{end - 1}/{len(data)}")
+                self.send_header("Content-Range", f"bytes {start}-{end - 1}/{size}")
             else:
                 self.send_response(200)
-            body = data[start:end]
+            with open(path, "rb") as f:
+                f.seek(start)
+                body = f.read(end - start)
             self.send_header("Content-Length", str(len(body)))
             self.end_headers()
             if faults.drops.get(rel, 0) > 0:
