@@ -21,6 +21,7 @@ from typing import Callable, Iterable, Sequence
 
 from mvitac.errors import BadInputError, ConversionError
 from mvitac.shards import FragmentStore, Manifest, Sample, SkipLog, add_split, schema
+from mvitac.shards.croissant import write_croissant
 from mvitac.shards.manifest import (
     RETRACTED_PREFIX,
     RETRACTED_SUFFIX,
@@ -301,10 +302,11 @@ def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
 
 def commit_manifest(dataset_dir: Path, manifest: dict, name: str, with_readers: bool) -> Manifest:
     """Write the manifest last (atomically): the dataset exists from this instant. Before it,
-    ``with_readers``, the files derived from it (the card, the wids indexes)."""
+    ``with_readers``, the files derived from it (the card, croissant.json, the wids indexes)."""
     typed = Manifest.from_json(manifest, Path(dataset_dir) / name)  # what readers will get
     if with_readers:
         write_card(dataset_dir, typed)
+        write_croissant(dataset_dir, typed)
         write_wids_indexes(dataset_dir, typed)
     write_manifest(dataset_dir, manifest, name)
     retracted_path(dataset_dir, name).unlink(missing_ok=True)

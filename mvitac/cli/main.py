@@ -13,6 +13,7 @@ from ..shards.resolve import resolve_split
 from .audit import audit_command
 from .errors import one_line_errors
 from .options import progress_option, quiet_alias
+from .publish import publish_command
 from .synth import calandra_command, tag_command
 
 OTHER_COMMANDS = {"train": "mvitac-train", "probe": "mvitac-probe", "convert": "mvitac-convert"}
@@ -49,6 +50,7 @@ def synth() -> None:
 synth.add_command(tag_command)
 synth.add_command(calandra_command)
 main.add_command(audit_command)
+main.add_command(publish_command)
 
 
 @main.command("validate")
@@ -142,10 +144,13 @@ def index_command(directory: Path) -> None:
     """Write the files readers use beside the shards of DIRECTORY, from its manifest.json.
 
     DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Writes a wids
-    shard index <split-set>/<split>.wids.json per split (map-style random access) and README.md,
-    the Hugging Face dataset card (configs, features, licence, citations). Conversion writes both;
-    this is for folders converted by an older mvitac. No shard is read."""
+    shard index <split-set>/<split>.wids.json per split (map-style random access), README.md,
+    the Hugging Face dataset card (configs, features, licence, citations), and croissant.json,
+    its Croissant 1.1 metadata (shards with sha256, splits as record sets, licence, citation).
+    Conversion writes them all; this is for folders converted by an older mvitac. No shard is
+    read."""
     from ..shards.card import write_card
+    from ..shards.croissant import write_croissant
     from ..shards.validate import find_datasets
     from ..shards.wids_index import write_wids_indexes
 
@@ -156,7 +161,8 @@ def index_command(directory: Path) -> None:
         manifest = read_manifest(dataset_dir)
         indexes = write_wids_indexes(dataset_dir, manifest)  # the manifest checked every name
         card = write_card(dataset_dir, manifest)
-        click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
+        croissant = write_croissant(dataset_dir, manifest)
+        click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}, {croissant.name}")
 
 
 @main.command("report", context_settings={"help_option_names": ["-h", "--help"]})

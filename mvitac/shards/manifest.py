@@ -137,8 +137,13 @@ def load_manifest_file(path: Path) -> Manifest:
     """A manifest file (``manifest.json``, a job-array part's, a retracted one), checked: a
     ``ManifestError`` naming the file for one that is not json, of another format version or of
     a wrong shape."""
+    return parse_manifest(Path(path).read_bytes(), path)
+
+
+def parse_manifest(data: bytes | str, path: object) -> Manifest:
+    """A manifest's text (from a file or a URL, named ``path`` in errors), checked."""
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(data)
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
         raise ManifestError(f"{path}: not a manifest: {e}") from None
     return Manifest.from_json(data, path)

@@ -10,7 +10,9 @@ from tqdm import tqdm
 
 from ..errors import ShardError
 from . import schema
+from .croissant import CROISSANT, build_croissant
 from .manifest import conversion_unfinished, read_manifest
+from .model import Manifest
 from .reader import decode_image, sample_meta
 from .resolve import Shard, Split, resolve_splits
 from .tario import TMP_PREFIX, sha256_file
@@ -61,7 +63,20 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
                 and any(folder.glob("*.tar")):
             problems.append(Problem(str(folder), "shards of a split set the manifest does not "
                                                  "list (left by an earlier run?)"))
-    return problems
+    return problems + _check_croissant(dataset_dir, manifest)
+
+
+def _check_croissant(dataset_dir: Path, manifest: Manifest) -> list[Problem]:
+    """A croissant.json that no longer describes the manifest (none is fine: an older folder)."""
+    path = Path(dataset_dir) / CROISSANT
+    if not path.is_file():
+        return []
+    try:
+        stale = json.loads(path.read_text()) != build_croissant(manifest)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        stale = True
+    return [Problem(str(path), "croissant.json differs from the manifest (run 'mvitac index')")] \
+        if stale else []
 
 
 def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[str]:
