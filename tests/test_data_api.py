@@ -421,8 +421,9 @@ def test_a_json_member_that_is_a_link_is_named_by_inspect_and_the_api(folders, t
     entry["bytes"] = len(buffer.getvalue())
     (copy / "manifest.json").write_text(json.dumps(manifest))
     from mvitac.shards.croissant import write_croissant
+    from mvitac.shards.manifest import read_manifest
 
-    write_croissant(copy, manifest)  # derived from the manifest: it names the new sha256 too
+    write_croissant(copy, read_manifest(copy))  # derived from the manifest: the new sha256 too
     inspected = CliRunner().invoke(main, ["inspect", str(copy), "--sheet", str(tmp_path / "s.png")])
     assert inspected.exit_code == 1 and "is not a regular file" in inspected.output, inspected.output
     with pytest.raises(ValueError, match="is not a regular file"):
