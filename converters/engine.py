@@ -21,30 +21,36 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from mvitac.errors import BadInputError, ConversionError
+from mvitac.runtime.lock import hold
 from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
-from mvitac.shards.manifest import (
-    RETRACTED_PREFIX,
-    RETRACTED_SUFFIX,
-    load_manifest_file,
-    retract_manifest,
-    retracted_path,
-    write_card,
-    write_manifest,
-)
-from mvitac.shards.resolve import is_plain_name
+from mvitac.shards.manifest import write_card
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
 
 from .options import ConvertOptions
 from .packing import pack_splits
+from .publish import commit_manifest, previous_shards, prune
 from .reporter import SILENT, Reporter
 
 Convert = Callable[[object, SkipLog, Callable[[int], None]], Iterable[Sample]]
-PART_MANIFEST_RE = re.compile(r"^manifest\.part-(\d{3})-of-(\d{3})\.json$")
+PART_MANIFEST_RE = re.compile(r"^manifest\.part-(\d{3})-of-(\d{3})\.json$")  # for merge
 
 
-__all__ = ["BadInputError", "ConversionError", "UnitLog", "stage", "write_dataset"]
+__all__ = ["BadInputError", "ConversionError", "UnitLog", "holding", "stage", "write_dataset"]
+
+
+@contextlib.contextmanager
+def holding(dataset_dir: Path, command: str, opts: ConvertOptions, reporter: Reporter = SILENT):
+    """The conversion's hold on its dataset folder, for its whole run (a job-array part: the
+    folder shared with the other parts, its own part alone); ``FolderBusyError`` naming the
+    holder when another writer has it."""
+    part = opts.part if opts.num_parts > 1 else None
+    what = f"a conversion by {command}" + ("" if part is None else
+                                           f" (part {opts.part} of {opts.num_parts})")
+    with hold(dataset_dir, what, part=part, echo=reporter.echo,
+              advice="wait for it to finish, or convert into another OUT"):
+        yield
 
 
 class UnitLog(SkipLog):
@@ -177,18 +183,10 @@ def _drain(progress, bar) -> None:
         bar.update(progress.get())
 
 
-def _remove_temporaries(folder: Path, part: int | None = None, shards_only: bool = False) -> None:
-    """Leftovers of an interrupted run are hidden temporary files; drop them. In a split-set
-    folder (``shards_only``) only this part's shard temporaries go: another job-array part may be
-    writing its own shard there right now."""
-    if not folder.exists():
-        return
-    for tmp in folder.glob(f"{TMP_PREFIX}*"):
-        if shards_only:
-            m = schema.SHARD_RE.match(tmp.name[len(TMP_PREFIX):].rsplit(".", 1)[0])
-            mine = m is not None and m["part"] == (None if part is None else f"{part:03d}")
-            if not mine:
-                continue
+def _remove_temporaries(folder: Path) -> None:
+    """Leftovers of an interrupted run are hidden temporary files; drop them (this run holds the
+    folder: nobody else is writing them)."""
+    for tmp in folder.glob(f"{TMP_PREFIX}*") if folder.exists() else ():
         tmp.unlink(missing_ok=True)
 
 
@@ -226,48 +224,23 @@ def manifest_name(opts: ConvertOptions) -> str:
     return f"manifest.part-{opts.part:03d}-of-{opts.num_parts:03d}.json"
 
 
-def _previous_shards(dataset_dir: Path, opts: ConvertOptions) -> dict:
-    """Shards an earlier run recorded (its manifest, or the one an interrupted rerun retracted)."""
-    path = Path(dataset_dir) / manifest_name(opts)
-    if not path.is_file():
-        path = retracted_path(dataset_dir, manifest_name(opts))
-    if not path.is_file():
-        return {}
-    try:
-        old = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return {}
-    return {(set_name, split): {s["name"]: s for s in info["shards"]}
-            for set_name, entry in old.get("split_sets", {}).items()
-            for split, info in entry.get("splits", {}).items()}
-
-
 def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, split_sets: dict,
                   opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
     """Pack every split and write the manifest (and the card, for a whole dataset).
 
     ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
+    The shards are written beside the published ones (names carry their content); the manifest
+    then publishes them, and a whole run drops what no manifest lists any more (``publish``).
     """
     dataset_dir = Path(dataset_dir)
     if opts.num_parts == 1:  # a part may lack a split that other parts fill: checked at merge
         check_not_empty({n: {k: len(v) for k, v in spec["splits"].items()}
                          for n, spec in split_sets.items()}, manifest["skipped"],
                         opts.allow_empty_splits)
-    previous = _previous_shards(dataset_dir, opts)
+    previous = previous_shards(dataset_dir)
     part = opts.part if opts.num_parts > 1 else None
-    # From here on shards change: no manifest may describe them until the new one is written. A
-    # part's shards are also described by the merged manifest.json, which goes too.
-    for name in {manifest_name(opts), schema.MANIFEST}:
-        retract_manifest(dataset_dir, name)
-    for set_name, spec in split_sets.items():
-        _remove_dropped_splits(schema.shard_set_dir(dataset_dir, set_name), set(spec["splits"]),
-                               part)
-    if part is None:
-        _remove_earlier_outputs(dataset_dir, set(split_sets))
     jobs = [(set_name, split, entries) for set_name, spec in split_sets.items()
             for split, entries in spec["splits"].items()]
-    for set_name in split_sets:
-        _remove_temporaries(schema.shard_set_dir(dataset_dir, set_name), part, shards_only=True)
     with reporter.bar(total=sum(len(e) for *_, e in jobs), desc="packing shards",
                       unit="samples") as bar:
         packed = pack_splits(dataset_dir, store, jobs, seed=opts.seed, max_count=opts.max_count,
@@ -277,10 +250,8 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
         add_split(manifest, set_name, split, shards, [e for *_, e in entries],
                   disjoint=split_sets[set_name].get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
-    if opts.num_parts == 1:  # the card and indexes first: manifest.json is the commit record
-        write_card(dataset_dir, manifest)
-        write_wids_indexes(dataset_dir, manifest)
-    commit_manifest(dataset_dir, manifest, manifest_name(opts))
+    commit_manifest(dataset_dir, manifest, manifest_name(opts), whole=part is None,
+                    drop_parts=True)
     if not opts.keep_staging:
         store.remove()
     else:
@@ -301,60 +272,6 @@ def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
     if empty and not allow_empty_splits:
         raise ConversionError(f"split {empty[0]} has no sample ({why}); nothing was written "
                               "(--allow-empty-splits writes it anyway)")
-
-
-def commit_manifest(dataset_dir: Path, manifest: dict, name: str) -> None:
-    """Write the manifest last (atomically): the dataset exists from this instant."""
-    write_manifest(dataset_dir, manifest, name)
-    retracted_path(dataset_dir, name).unlink(missing_ok=True)
-
-
-def _remove_dropped_splits(directory: Path, keep: set[str], part: int | None) -> None:
-    """Shards of this part whose split is no longer produced (e.g. a phase left out on rerun)."""
-    if not directory.is_dir():
-        return
-    mine = None if part is None else f"{part:03d}"
-    for path in directory.glob("*.tar"):
-        m = schema.SHARD_RE.match(path.name)
-        if m and m["split"] not in keep and m["part"] == mine:
-            path.unlink()
-
-
-def _earlier_split_sets(dataset_dir: Path) -> set[str]:
-    """Split sets that earlier runs' manifests (whole, retracted or of job-array parts) list."""
-    names: set[str] = set()
-    for path in dataset_dir.glob("*manifest*.json*"):
-        try:
-            sets = load_manifest_file(path)["split_sets"]
-        except (OSError, ValueError):  # unreadable: it names nothing to remove
-            continue
-        names.update(n for n in sets if is_plain_name(n))
-    return names
-
-
-def _remove_earlier_outputs(dataset_dir: Path, produced: set[str]) -> None:
-    """A whole run replaces what earlier runs wrote here: the shards and wids indexes of split
-    sets it no longer makes (e.g. --split-set official after all), and the shards and manifests
-    of job-array parts. A glob of a split's shards would still find them, and they match no
-    manifest."""
-    for set_name in _earlier_split_sets(dataset_dir) | produced:
-        directory = schema.shard_set_dir(dataset_dir, set_name)
-        if not directory.is_dir():
-            continue
-        dropped = set_name not in produced
-        for path in directory.glob("*.tar"):
-            m = schema.SHARD_RE.match(path.name)
-            if m and (dropped or m["part"] is not None):
-                path.unlink()
-        if dropped:
-            for index in directory.glob(f"*{schema.WIDS_INDEX_SUFFIX}"):
-                index.unlink()
-            with contextlib.suppress(OSError):  # only if nothing else is in it
-                directory.rmdir()
-    for path in dataset_dir.iterdir():
-        name = path.name.removeprefix(RETRACTED_PREFIX).removesuffix(RETRACTED_SUFFIX)
-        if PART_MANIFEST_RE.match(name):
-            path.unlink()
 
 
 def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> dict | None:
@@ -379,6 +296,18 @@ def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions
                 if not p.is_file() or sha256_file(p) != shard["sha256"]:
                     return None
     return manifest
+
+
+def republish(dataset_dir: Path, manifest: dict, opts: ConvertOptions) -> None:
+    """A rerun that found the conversion complete finishes what a kill after the commit may have
+    left undone: the card and indexes of a whole dataset from its manifest, the pruning, and the
+    removal of what a killed run staged (unless ``--keep-staging``)."""
+    if opts.num_parts == 1:
+        write_card(dataset_dir, manifest)
+        write_wids_indexes(dataset_dir, manifest)
+        prune(dataset_dir, drop_parts=True)
+    if not opts.keep_staging:
+        staging_store(dataset_dir, opts).remove()
 
 
 def print_summary(manifest: dict, skips: SkipLog, echo) -> None:

@@ -6,11 +6,12 @@ from pathlib import Path
 from typing import Callable
 
 from mvitac.errors import ConversionError
+from mvitac.runtime.lock import hold
 from mvitac.shards import SkipLog, schema
-from mvitac.shards.manifest import load_manifest_file, write_card
-from mvitac.shards.wids_index import write_wids_indexes
+from mvitac.shards.manifest import load_manifest_file
 
-from .engine import PART_MANIFEST_RE, check_not_empty, commit_manifest
+from .engine import PART_MANIFEST_RE, check_not_empty
+from .publish import commit_manifest
 
 MergeExtras = Callable[[list[dict]], dict]
 
@@ -21,8 +22,16 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
 
     Top-level keys that a converter adds to its manifest (reports, exclusions) are merged by
     ``merge_extras[dataset](parts) -> {key: merged value}`` where the converter knows how; any other
-    such key is kept as is when every part agrees, else as ``{"parts": [value of each part]}``."""
+    such key is kept as is when every part agrees, else as ``{"parts": [value of each part]}``.
+    Holds the folder meanwhile: no part may be running."""
     dataset_dir = Path(dataset_dir)
+    with hold(dataset_dir, "a merge by mvitac-convert merge",
+              advice="merge once every part has finished"):
+        return _merge(dataset_dir, merge_extras, allow_empty_splits)
+
+
+def _merge(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None,
+           allow_empty_splits: bool) -> dict:
     found = {}
     for p in dataset_dir.glob("manifest.part-*-of-*.json"):
         m = PART_MANIFEST_RE.match(p.name)
@@ -47,9 +56,7 @@ def merge_parts(dataset_dir: Path, merge_extras: dict[str, MergeExtras] | None =
     check_not_empty({n: {k: v["count"] for k, v in e["splits"].items()}
                      for n, e in merged["split_sets"].items()}, merged["skipped"],
                     allow_empty_splits)
-    write_card(dataset_dir, merged)
-    write_wids_indexes(dataset_dir, merged)
-    commit_manifest(dataset_dir, merged, schema.MANIFEST)
+    commit_manifest(dataset_dir, merged, schema.MANIFEST, whole=True)
     return merged
 
 

@@ -37,6 +37,7 @@ from .errors import ShardChangedError, UnknownSplitError
 from .runtime.distributed import rank_and_world
 from .runtime.seeding import derive_seed
 from .shards import schema
+from .shards.generation import instead
 from .shards.intact import TarSamples, check_count, check_size
 from .shards.manifest import read_manifest
 from .shards.reader import decode_sample, sample_meta, tactile_image
@@ -159,7 +160,7 @@ class _ReadInPlace:
         # only shard files the manifest lists come here: a missing one must not make wids fetch
         # the url (it runs "pipe:" urls as shell commands)
         if not os.path.isfile(url):
-            raise FileNotFoundError(f"shard {url} is missing")
+            raise instead(url, FileNotFoundError(f"shard {url} is missing"))
         digest = hashlib.sha256(url.encode()).hexdigest()[:16]
         link = os.path.join(self.dir, f"{digest}-{os.path.basename(url)}")
         if not os.path.lexists(link):

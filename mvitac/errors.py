@@ -34,6 +34,27 @@ class UnsafeNameError(MvitacError, ValueError):
     """A manifest names a split set, split or shard that is no plain name inside the folder."""
 
 
+class DatasetReconvertedError(MvitacError, RuntimeError):
+    """A dataset folder was converted again while a reader read it: the generation the reader
+    started with is gone (it stops instead of mixing two generations)."""
+
+
+class UnlistedShardError(MvitacError, ValueError):
+    """A shard inside a dataset folder that its manifest does not list (a conversion in progress
+    is writing it, or one was killed): not part of the dataset."""
+
+
+# -- writers -------------------------------------------------------------------------------------
+class FolderBusyError(MvitacError, RuntimeError):
+    """Another writer (a conversion, merge, index or training run) holds the folder; the message
+    names it (pid, host, start time)."""
+
+
+class SaveError(MvitacError, OSError):
+    """A checkpoint or encoders file could not be written (disk full, I/O error); the previous
+    file is intact."""
+
+
 # -- conversion --------------------------------------------------------------------------------
 class ConverterError(MvitacError):
     """A conversion that cannot go on; the message says why and names the input."""

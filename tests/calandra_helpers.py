@@ -14,6 +14,7 @@ import numpy as np
 from click.testing import CliRunner
 
 from mvitac.cli.convert_calandra import calandra_command
+from mvitac.shards import schema
 
 SPLITS_DIR = Path(__file__).resolve().parents[1] / "splits" / "calandra"
 PHASES = ("before", "during", "after")
@@ -65,7 +66,7 @@ def shard_samples(folder: Path) -> dict[str, dict[str, dict]]:
     """``{split: {key: {field: bytes}}}`` of every shard in a split-set folder, via tarfile."""
     out: dict[str, dict[str, dict]] = {}
     for tar_path in sorted(folder.glob("*.tar")):
-        split = tar_path.name.rsplit("-", 1)[0]
+        split = schema.SHARD_RE.match(tar_path.name)["split"]
         with tarfile.open(tar_path) as tar:
             for member in tar:
                 key, field = member.name.split(".", 1)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from mvitac.shards import (
@@ -15,6 +17,15 @@ from mvitac.shards import (
     write_manifest,
 )
 from tiny_shards import jpeg as tiny_jpeg
+
+
+def shard_file(directory, stem: str) -> Path:
+    """The one shard at place ``stem`` (``train-000000``) in ``directory``: format 2 names carry
+    the shard's digest after it (``train-000000-<sha256[:12]>.tar``)."""
+    found = [p for p in sorted(Path(directory).glob(f"{stem}-*.tar"))
+             if schema.stem_of(p.name) == stem]
+    assert len(found) == 1, (stem, found)
+    return found[0]
 
 
 def jpeg(value: int, size: int = 16) -> bytes:

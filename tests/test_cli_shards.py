@@ -6,7 +6,7 @@ import cv2
 from click.testing import CliRunner
 
 from mvitac.cli.main import main
-from shard_helpers import build
+from shard_helpers import build, shard_file
 
 
 def run(*args):
@@ -18,14 +18,14 @@ def test_validate_ok_and_tampered(tmp_path):
     result = run("validate", "--no-progress", tmp_path)  # OUT: every dataset inside
     assert result.exit_code == 0, result.output
     assert "valid" in result.output and "validating" not in result.output
-    shard = tmp_path / "tag" / "by_video" / "test-000001.tar"
+    shard = shard_file(tmp_path / "tag" / "by_video", "test-000001")
     data = bytearray(shard.read_bytes())
     data[1500] ^= 1  # inside a member's data
     shard.write_bytes(bytes(data))
     result = run("validate", "--quiet", tmp_path / "tag")  # the old spelling still works
     assert result.output.startswith("warning: --quiet is deprecated: use --no-progress\n")
     assert result.exit_code == 1
-    assert "test-000001.tar" in result.output and "sha256" in result.output
+    assert shard.name in result.output and "sha256" in result.output
 
 
 def test_validate_without_manifest_is_one_line(tmp_path):
@@ -49,10 +49,11 @@ def test_inspect_summary_and_contact_sheet(tmp_path):
 
 def test_inspect_names_a_missing_shard(tmp_path):
     build(tmp_path / "tag")
-    (tmp_path / "tag" / "by_video" / "train-000001.tar").unlink()
+    shard = shard_file(tmp_path / "tag" / "by_video", "train-000001")
+    shard.unlink()
     result = run("inspect", tmp_path / "tag", "--sheet", tmp_path / "s.png")
     assert result.exit_code == 1 and "Traceback" not in result.output
-    assert "train-000001.tar" in result.output and "mvitac validate" in result.output
+    assert shard.name in result.output and "mvitac validate" in result.output
 
 
 def test_inspect_says_so_when_the_sheet_cannot_be_written(tmp_path):

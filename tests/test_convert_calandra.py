@@ -29,9 +29,10 @@ from calandra_helpers import (
 from mvitac.converters.calandra.convert import convert_calandra
 from mvitac.converters.merge import merge_parts
 from mvitac.converters.options import ConvertOptions
-from mvitac.shards import read_split, tactile_image
+from mvitac.shards import read_split, schema, tactile_image
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.calandra import generate_calandra
+from shard_helpers import shard_file
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +55,10 @@ def raw_copy(raw, tmp_path):
     copy = tmp_path / "raw"
     shutil.copytree(raw, copy)
     return copy
+
+
+def split_of(shard: Path) -> str:
+    return schema.SHARD_RE.match(shard.name)["split"]
 
 
 def expected_keys(raw, split_name: str, phases=PHASES) -> dict[str, set[str]]:
@@ -150,8 +155,7 @@ def test_objects_split_and_phase_filter(raw, tmp_path):
     folder = tmp_path / "calandra" / "objects"
     got = shard_samples(folder)
     assert {s: set(k) for s, k in got.items()} == expected_keys(raw, "objects", ("during",))
-    assert sorted({p.name.rsplit("-", 1)[0] for p in folder.glob("*.tar")}) == ["test_during",
-                                                                                 "train_during"]
+    assert sorted({split_of(p) for p in folder.glob("*.tar")}) == ["test_during", "train_during"]
     manifest = json.loads((tmp_path / "calandra" / "manifest.json").read_text())
     assert manifest["excluded"]["grasps"] == 0  # every synthetic object is one of the 105
 
@@ -173,7 +177,7 @@ def test_resume_reuses_staging_and_finished_output(raw_copy, tmp_path):
     assert {s: set(k) for s, k in shard_samples(tmp_path / "out" / "calandra" / "mvitac-40").items()} \
         == expected_keys(raw_copy, "mvitac-40", ("during",))
     first = shard_hashes(tmp_path / "out" / "calandra")
-    (tmp_path / "out" / "calandra" / "mvitac-40" / "train_during-000000.tar").unlink()
+    shard_file(tmp_path / "out" / "calandra" / "mvitac-40", "train_during-000000").unlink()
     again = run(raw_copy, tmp_path / "out", *args)
     assert "3 of 3 units already staged" in again.output
     assert shard_hashes(tmp_path / "out" / "calandra") == first
@@ -181,7 +185,7 @@ def test_resume_reuses_staging_and_finished_output(raw_copy, tmp_path):
     # another phase set restages (fragments depend on it) and drops the old phase's shards
     run(raw_copy, tmp_path / "out", "--split", "mvitac-40", "--phases", "before")
     folder = tmp_path / "out" / "calandra" / "mvitac-40"
-    assert {p.name.rsplit("-", 1)[0] for p in folder.glob("*.tar")} == {"train_before", "test_before"}
+    assert {split_of(p) for p in folder.glob("*.tar")} == {"train_before", "test_before"}
     assert validate_dataset(tmp_path / "out" / "calandra", progress=False) == []
 
 

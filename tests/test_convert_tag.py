@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections import defaultdict
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -221,7 +223,7 @@ def test_interrupted_run_resumes(tree, from_video, tmp_path, monkeypatch):
     out = tmp_path / "out"
     _interrupt(tree, out, monkeypatch)
     staging = out / "tag" / ".staging"
-    assert len(list(staging.glob("*.json"))) == 2 + 1  # two complete fragments + options marker
+    assert len(list(staging.glob("*.json"))) == 2  # two complete fragments
     assert len(list(staging.glob("*.tar"))) == 2  # and no partial third
     assert not (out / "tag" / "manifest.json").exists()
     assert sorted((out / "tag").rglob("*.tar")) == sorted(staging.glob("*.tar"))  # no shard yet
@@ -241,7 +243,7 @@ def test_a_rerun_after_the_video_reader_changed_converts_again(tree, tmp_path, m
     monkeypatch.undo()
     result, _ = convert(*tree, out, "--source", "video")
     assert result.exit_code == 0, result.output
-    assert "staging them again" in result.output and "resuming" not in result.output
+    assert "resuming" not in result.output  # staged by another reader: other fragments
     monkeypatch.setattr(tag_convert, "VIDEO_READER", tag_convert.VIDEO_READER + 1)
     again, manifest = convert(*tree, out, "--source", "video")
     assert again.exit_code == 0 and "already complete" not in again.output
@@ -253,7 +255,7 @@ def test_staged_videos_of_other_options_are_not_reused(tree, tmp_path, monkeypat
     _interrupt(tree, out, monkeypatch)
     result, manifest = convert(*tree, out, "--source", "video", "--quality", 60)
     assert result.exit_code == 0, result.output
-    assert "staging them again" in result.output and "resuming" not in result.output
+    assert "resuming" not in result.output
     fresh, fresh_manifest = convert(*tree, tmp_path / "fresh", "--source", "video",
                                     "--quality", 60)
     assert manifest["split_sets"] == fresh_manifest["split_sets"]
@@ -270,6 +272,31 @@ def test_rerun_after_a_video_changed_is_not_complete(tree, lists, tmp_path):
     assert manifest["skipped"]["counts"] == {"missing_video": len(_distinct_frames(lists, video))}
     # a missing video was not read at all: no note calls it read by the sequential fallback
     assert not any("read sequentially" in note for note in manifest["notes"])
+
+
+def test_a_frame_rewritten_in_place_is_converted_again(tree, lists, tmp_path):
+    """cv2.imwrite rewrites a file in place: same inode, and its folder's mtime stays as it was.
+    The rerun must see it (per-file size and mtime), restage that video alone and ship the new
+    frame's bytes."""
+    raw, split_dir = copy_tree(*tree, tmp_path)
+    out = tmp_path / "out"
+    first, _ = convert(raw, split_dir, out, "--source", "frames", "--keep-staging")
+    assert first.exit_code == 0, first.output
+    video, frame, _ = lists["test.txt"][0]
+    folder = raw / "dataset" / video / "video_frame"
+    path = folder / f"{frame:010d}.jpg"
+    inode, folder_times = path.stat().st_ino, folder.stat()
+    image = cv2.imread(str(path))
+    assert cv2.imwrite(str(path), 255 - image)  # another picture, written over the same file
+    os.utime(folder, ns=(folder_times.st_atime_ns, folder_times.st_mtime_ns))
+    assert path.stat().st_ino == inode and folder.stat().st_mtime_ns == folder_times.st_mtime_ns
+    again, manifest = convert(raw, split_dir, out, "--source", "frames", "--keep-staging")
+    assert again.exit_code == 0 and "already complete" not in again.output
+    videos = len({v for lines in lists.values() for v, _, _ in lines})
+    assert f"resuming: {videos - 1} of {videos} units already staged" in again.output
+    sample = read_shards(out / "tag", "official", "material_test")[f"{video}-{frame:010d}"]
+    assert sample["vision.jpg"] == path.read_bytes()  # passed through: the new file's bytes
+    assert "already complete" in convert(raw, split_dir, out, "--source", "frames")[0].output
 
 
 def _distinct_frames(lists, video):
@@ -420,7 +447,7 @@ def test_out_below_a_file_is_one_line(tree, tmp_path):
     result, _ = convert(*tree, tmp_path / "file" / "out", "--source", "video")
     assert result.exit_code == 1 and "Traceback" not in result.output
     assert result.output.strip().splitlines()[-1] == (
-        f"Error: {tmp_path / 'file' / 'out' / 'tag' / '.staging'}: Not a directory (a part of the "
+        f"Error: {tmp_path / 'file' / 'out' / 'tag'}: Not a directory (a part of the "
         "path is a file, not a folder)")
 
 
@@ -558,15 +585,16 @@ def test_a_whole_run_removes_what_earlier_runs_wrote_that_it_does_not_make(tree,
     assert validate_dataset(out / "tag", progress=False) == []
 
 
-def test_a_run_killed_after_removing_what_it_drops_recovers_with_either_choice(tree, tmp_path,
-                                                                              monkeypatch):
-    """Killed between removing the dropped split set and packing the new shards: readers see
-    "conversion in progress", and a rerun with the narrower choice or with the earlier one ends
-    with exactly what its manifest lists."""
+def test_a_run_killed_while_packing_a_narrower_choice_recovers_with_either_choice(
+        tree, tmp_path, monkeypatch):
+    """Killed while packing --split-set official after 'all': the earlier generation (both split
+    sets) is still published and valid, and a rerun with the narrower choice or with the
+    earlier one ends with exactly what its manifest lists."""
     import mvitac.converters.engine as engine
 
     out = tmp_path / "out"
-    assert convert(*tree, out, "--source", "video")[0].exit_code == 0
+    result, before = convert(*tree, out, "--source", "video")
+    assert result.exit_code == 0
 
     def killed(*args, **kwargs):
         raise RuntimeError("power cut")
@@ -576,15 +604,15 @@ def test_a_run_killed_after_removing_what_it_drops_recovers_with_either_choice(t
         tag_convert.convert_tag(tree[0], out, tree[1], source="video", split_set="official",
                                 opts=ConvertOptions())
     monkeypatch.undo()
-    assert not (out / "tag" / "by_video").exists()  # removed before the kill
-    problems = validate_dataset(out / "tag", progress=False)
-    assert len(problems) == 1 and "conversion in progress or interrupted" in str(problems[0])
+    assert json.loads((out / "tag" / "manifest.json").read_text()) == before
+    assert validate_dataset(out / "tag", progress=False) == []
     for choice in ("all", "official"):
         result, manifest = convert(*tree, out, "--source", "video", "--split-set", choice)
         assert result.exit_code == 0, result.output
         listed, found = _listed_and_found(out / "tag")
         assert found == listed and validate_dataset(out / "tag", progress=False) == []
     assert set(manifest["split_sets"]) == {"official"}
+    assert not (out / "tag" / "by_video").exists()
 
 
 def test_resize(tree, tmp_path):

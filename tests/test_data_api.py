@@ -147,7 +147,8 @@ def test_map_style_access_through_the_wids_index(folders):
     assert isinstance(last["label"], int) and last["tactile"].shape[0] == 3
     batch = next(iter(DataLoader(indexed, batch_size=6, shuffle=True)))
     assert batch["vision"].shape[0] == 6 and batch["label"].dtype == torch.int64
-    assert not list(folder.rglob("*.lock"))  # read in place: nothing written into the folder
+    # read in place: nothing written into the folder (.lock is the writers' own, mvitac.runtime.lock)
+    assert [p.name for p in folder.rglob("*.lock")] == [".lock"]
 
 
 def test_wids_reads_a_moved_folder_with_its_relative_index(folders, tmp_path):
@@ -181,21 +182,26 @@ def test_index_command_rewrites_the_reader_files_of_an_older_folder(folders, tmp
     assert {p: (old / p).read_bytes() for p in written} == written
 
 
-def test_card_and_indexes_come_before_the_manifest_and_after_a_merge(tmp_path, monkeypatch):
-    import mvitac.converters.engine as engine
+def test_card_and_indexes_follow_the_manifest_and_a_merge(tmp_path, monkeypatch):
+    """The manifest is the commit record; the card and indexes are derived from it right after,
+    so that they never name shards that no manifest lists (a kill in between leaves them
+    describing the previous generation, whose shards are still there, and a rerun rewrites
+    them)."""
+    import mvitac.converters.publish as publish
     from mvitac.converters.calandra.convert import merge_extras
 
     seen = []
-    real = engine.write_manifest
+    real = publish.write_manifest
 
     def spy(dataset_dir, manifest, name="manifest.json"):
         seen.append((name, (dataset_dir / "README.md").is_file(),
                      len(list(dataset_dir.rglob("*.wids.json")))))
         return real(dataset_dir, manifest, name)
 
-    monkeypatch.setattr(engine, "write_manifest", spy)
+    monkeypatch.setattr(publish, "write_manifest", spy)
     folder = convert_calandra(tmp_path / "whole")
-    assert seen == [("manifest.json", True, 6)]  # the commit record is written last
+    assert seen == [("manifest.json", False, 0)]  # the commit record comes first
+    assert (folder / "README.md").is_file() and len(list(folder.rglob("*.wids.json"))) == 6
     # job-array parts: neither card nor indexes until the merge writes them with merged counts
     seen.clear()
     raw = tmp_path / "whole" / "raw_calandra"
@@ -207,7 +213,7 @@ def test_card_and_indexes_come_before_the_manifest_and_after_a_merge(tmp_path, m
     merged_dir = tmp_path / "parts" / "calandra"
     assert not (merged_dir / "README.md").exists() and not list(merged_dir.rglob("*.wids.json"))
     merge_parts(merged_dir, {"calandra": merge_extras})
-    assert seen[-1] == ("manifest.json", True, 6)
+    assert seen[-1] == ("manifest.json", False, 0)
     for split_set, split, count in splits_of(folder):
         index = json.loads((merged_dir / split_set / f"{split}.wids.json").read_text())
         assert sum(s["nsamples"] for s in index["shardlist"]) == count

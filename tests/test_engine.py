@@ -11,7 +11,7 @@ from mvitac.converters.reporter import Reporter
 from mvitac.errors import BadInputError, ConversionError, OptionError
 from mvitac.shards import new_manifest, read_manifest
 from mvitac.shards.validate import validate_dataset
-from shard_helpers import convert_video
+from shard_helpers import convert_video, shard_file
 
 JOBS = [(f"2022010{i}_000000", (f"2022010{i}_000000", 5, i, {2} if i == 1 else set()))
         for i in range(5)]
@@ -83,7 +83,7 @@ def test_resume_skips_staged_units(tmp_path, capsys):
     assert hashes(first) == hashes(second)
     assert second["skipped"] == first["skipped"]  # skips survive the resume
     assert already_complete(tmp_path / "tag", opts.output_options(), opts) is not None
-    (tmp_path / "tag" / "by_video" / "train-000000.tar").write_bytes(b"broken")
+    shard_file(tmp_path / "tag" / "by_video", "train-000000").write_bytes(b"broken")
     assert already_complete(tmp_path / "tag", opts.output_options(), opts) is None
 
 
@@ -135,15 +135,19 @@ def test_parts_sharing_out_keep_each_others_staging(tmp_path):
     assert not staging_store(tmp_path / "tag", ConvertOptions(num_parts=2, part=0)).root.exists()
 
 
-def test_a_part_removes_only_its_own_temporary_shards(tmp_path):
+def test_parts_leave_shard_temporaries_alone_and_the_merge_removes_them(tmp_path):
     folder = tmp_path / "tag" / "by_video"
     folder.mkdir(parents=True)
-    other = folder / ".tmp-train-001-000000.tar.4242"  # part 1 is writing this right now
-    mine = folder / ".tmp-train-000-000000.tar.4243"  # left by an interrupted part 0
+    other = folder / ".tmp-train-001-000000.tar.4242"  # part 1 may be writing this right now
+    mine = folder / ".tmp-train-000-000000.tar.4243"  # or left by an interrupted part 0
     other.write_bytes(b"partial")
     mine.write_bytes(b"partial")
     convert(tmp_path, ConvertOptions(num_parts=2, part=0))
-    assert other.exists() and not mine.exists()
+    assert other.exists() and mine.exists()
+    convert(tmp_path, ConvertOptions(num_parts=2, part=1))
+    merge_parts(tmp_path / "tag")  # holds the folder: nobody is writing any of them
+    assert not other.exists() and not mine.exists()
+    assert validate_dataset(tmp_path / "tag", progress=False) == []
 
 
 def test_resume_restages_a_fragment_that_no_longer_hashes_right(tmp_path, capsys):

@@ -29,7 +29,7 @@ from mvitac.shards import (
 )
 from mvitac.shards.tario import Sample, sha256_file
 from mvitac.shards.validate import validate_dataset
-from shard_helpers import VIDEOS, build, video_samples
+from shard_helpers import VIDEOS, build, shard_file, video_samples
 
 
 def shard_hashes(manifest):
@@ -68,13 +68,14 @@ def test_deterministic_regardless_of_staging_order(tmp_path):
 
 def test_samples_are_spread_across_shards(tmp_path):
     build(tmp_path / "tag", max_count=4)
-    first = [s.key.split("-")[0] for s in iter_tar_samples(tmp_path / "tag/by_video/train-000000.tar")]
+    shard = shard_file(tmp_path / "tag/by_video", "train-000000")
+    first = [s.key.split("-")[0] for s in iter_tar_samples(shard)]
     assert len(set(first)) > 1  # a shard is not one video
 
 
 def test_tar_members_are_normalised(tmp_path):
     build(tmp_path / "tag")
-    with tarfile.open(tmp_path / "tag/by_video/train-000000.tar") as tar:
+    with tarfile.open(shard_file(tmp_path / "tag/by_video", "train-000000")) as tar:
         members = tar.getmembers()
     assert all(m.mtime == 0 and m.uid == 0 and m.uname == "" and m.isfile() for m in members)
     names = [m.name for m in members]
@@ -89,10 +90,11 @@ def test_plan_shards_limits():
 
 def test_rerun_keeps_unchanged_shards(tmp_path):
     manifest = build(tmp_path / "tag")
-    path = tmp_path / "tag/by_video/train-000000.tar"
+    path = shard_file(tmp_path / "tag/by_video", "train-000000")
     before = path.stat().st_mtime_ns
     store = FragmentStore(tmp_path / "tag")
-    previous = {s["name"]: s for s in manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]}
+    previous = {schema.stem_of(s["name"]): s
+                for s in manifest["split_sets"]["by_video"]["splits"]["train"]["shards"]}
     sel = [(v, k) for v in ("20220101_000000", "20220102_000000") for k in store.keys(v)]
     pack_split(store, sel, tmp_path / "tag/by_video", "train", seed=0, max_count=4,
                max_bytes=1 << 30, previous=previous)
@@ -209,7 +211,7 @@ def test_validate_passes_on_good_data(tmp_path):
 
 def test_validate_names_corrupted_shard(tmp_path):
     build(tmp_path / "tag")
-    path = tmp_path / "tag/by_video/train-000001.tar"
+    path = shard_file(tmp_path / "tag/by_video", "train-000001")
     data = bytearray(path.read_bytes())
     data[700] ^= 0xFF  # inside the first member's data
     path.write_bytes(bytes(data))
@@ -220,7 +222,7 @@ def test_validate_names_corrupted_shard(tmp_path):
 
 def test_validate_names_missing_shard(tmp_path):
     build(tmp_path / "tag")
-    path = tmp_path / "tag/by_video/test-000000.tar"
+    path = shard_file(tmp_path / "tag/by_video", "test-000000")
     path.unlink()
     problems = validate_dataset(tmp_path / "tag", progress=False)
     assert any(str(path) == p.where and "missing" in p.what for p in problems)
@@ -262,7 +264,7 @@ def test_corrupt_image_error_names_sample_and_shard(tmp_path):
 
 def test_sample_shuffle_differs_between_ranks(tmp_path, monkeypatch):
     build(tmp_path / "tag", max_count=18)  # the whole train split in one shard
-    url = str(tmp_path / "tag/by_video/train-000000.tar")
+    url = str(shard_file(tmp_path / "tag/by_video", "train-000000"))
 
     def order(rank):
         monkeypatch.setenv("RANK", str(rank))

@@ -22,8 +22,10 @@ from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
 
 from ..engine import (
     already_complete,
+    holding,
     manifest_name,
     print_summary,
+    republish,
     select_part,
     stage,
     unit_reports,
@@ -233,12 +235,18 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
                      opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
     """Convert every ``*.h5`` in ``raw_dir`` (this part's share of them) into
     ``out/calandra``; returns the manifest. Reports the summary and the completeness report.
-    Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
+    Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use, and
+    ``FolderBusyError`` when another writer holds OUT/calandra."""
     files = find_files(raw_dir)
     chosen = load_calandra_split(split)
-    published = published_objects()
-    phases = tuple(phases)
     dataset_dir = schema.dataset_dir(out, DATASET)
+    with holding(dataset_dir, "mvitac-convert calandra", opts, reporter):
+        return _convert(files, chosen, dataset_dir, tuple(phases), opts, reporter)
+
+
+def _convert(files: list[Path], chosen: CalandraSplit, dataset_dir: Path, phases: tuple,
+             opts: ConvertOptions, reporter: Reporter) -> dict:
+    split, published = chosen.name, published_objects()
     options_json = {**opts.output_options(), "split": split, "phases": list(phases)}
     part_label = f"{opts.part} of {opts.num_parts}" if opts.num_parts > 1 else None
     check_output(dataset_dir, split, opts)
@@ -252,6 +260,7 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     if done is not None and done.get("sources") == sources:
         reporter.echo(f"{dataset_dir} is already complete with these options and files; "
                       "nothing to do")
+        republish(dataset_dir, done, opts)
         _report(done, published, part_label, reporter.echo)
         return done
 

@@ -6,6 +6,7 @@ names are staged once, then every split set selects from the staged samples.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Iterator
@@ -30,7 +31,14 @@ from .frames import (
     read_frame_files,
     read_pairs,
 )
-from .inputs import DATASET_DIR, Frame, TagInputs, read_inputs, videos_fingerprint
+from .inputs import (
+    DATASET_DIR,
+    Frame,
+    TagInputs,
+    read_inputs,
+    video_fingerprints,
+    videos_fingerprint,
+)
 from .labels import hard_soft
 from .pictures import PictureEncoder
 
@@ -39,10 +47,6 @@ SOURCES = ("auto", "video", "frames")
 SPLIT_SETS = {"official": ("official",), "by_video": ("by_video",), "all": ("official", "by_video")}
 OFFICIAL_DISJOINT = [["rough_train", "rough_test"]]
 BY_VIDEO_FILE = "tag/by_video.json"
-STAGING_MARKER = "tag-options.json"
-# what a staged fragment depends on
-STAGING_OPTIONS = ("source", "resize", "quality", "inputs_sha256", "videos_fingerprint",
-                   "video_reader")
 # What a video converts to, as this code reads it: bump whenever that changes (frame numbering,
 # damage rules, pixels), so that a rerun after an upgrade neither reuses staged videos nor calls
 # an older finished conversion complete. 2: open-GOP leading pictures, cuts inside B-frames,
@@ -154,14 +158,24 @@ def worker_cores(workers: int) -> int:
     return max(1, usable_cores() // workers)
 
 
-def video_jobs(inputs: TagInputs, videos: list[str], *, source: str,
-               opts: ConvertOptions) -> list[tuple[str, dict]]:
+def video_jobs(inputs: TagInputs, videos: list[str], fingerprints: dict[str, str], *,
+               source: str, opts: ConvertOptions) -> list[tuple[str, dict]]:
+    """``(unit, payload)`` per video. The unit (its staged fragment's name) is the video id and a
+    digest of what its samples depend on: its files' sizes and mtimes, the frames and labels its
+    split lines give, the pixel options and the reader; so a rerun reuses a fragment only if it
+    would be made the same, and never stages into another run's fragment."""
     by_video = inputs.frames_by_video()
     cores = worker_cores(opts.workers)
-    return [(v, {"video_id": v, "dir": str(inputs.raw_root / DATASET_DIR / v), "source": source,
-                 "resize": opts.resize, "quality": opts.quality, "cores": cores,
-                 "metas": [frame_meta(f, inputs.names) for f in by_video[v]]})
-            for v in videos]
+    jobs = []
+    for v in videos:
+        payload = {"video_id": v, "dir": str(inputs.raw_root / DATASET_DIR / v), "source": source,
+                   "resize": opts.resize, "quality": opts.quality, "cores": cores,
+                   "metas": [frame_meta(f, inputs.names) for f in by_video[v]]}
+        shaping = {k: payload[k] for k in ("video_id", "source", "resize", "quality", "metas")}
+        shaping.update(files=fingerprints[v], video_reader=VIDEO_READER)
+        digest = hashlib.sha256(json.dumps(shaping, sort_keys=True).encode()).hexdigest()
+        jobs.append((f"{v}-{digest[:8]}", payload))
+    return jobs
 
 
 def by_video_assignment(inputs: TagInputs, videos: list[str]) -> tuple[dict[str, str], dict]:
@@ -198,7 +212,8 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, sou
                 reporter: Reporter = SILENT) -> dict:
     """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/).
     ``split_dir`` None reads the official split files shipped with mvitac (splits/tag/official).
-    Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use."""
+    Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use, and
+    ``FolderBusyError`` when another writer holds OUT/tag."""
     if source not in SOURCES:
         raise OptionError(f"--source must be one of {', '.join(SOURCES)}")
     split_set = split_set.replace("-", "_")  # by-video is by_video, the folder's name
@@ -208,15 +223,23 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, sou
     line_skips = engine.UnitLog(opts.strict)
     inputs = read_inputs(raw_root, split_dir, line_skips)
     reporter.echo(split_files_line(next(s for s in inputs.sources if "split_files" in s)))
+    with engine.holding(dataset_dir, "mvitac-convert tag", opts, reporter):
+        return _convert(inputs, dataset_dir, line_skips, source, split_set, opts, reporter)
+
+
+def _convert(inputs: TagInputs, dataset_dir: Path, line_skips: SkipLog, source: str,
+             split_set: str, opts: ConvertOptions, reporter: Reporter) -> dict:
     all_videos = sorted(inputs.frames_by_video())
     videos = engine.select_part(all_videos, opts.num_parts, opts.part)
+    fingerprints = video_fingerprints(inputs, all_videos)
     options = {**opts.output_options(), "source": source, "split_set": split_set,
                "inputs_sha256": {s["file"]: s["sha256"] for s in inputs.sources if "file" in s},
-               "videos_fingerprint": videos_fingerprint(inputs.raw_root, all_videos),
+               "videos_fingerprint": videos_fingerprint(fingerprints),
                "video_reader": VIDEO_READER}
     done = engine.already_complete(dataset_dir, options, opts)
     if done is not None:
         reporter.echo(f"{dataset_dir} is already complete with these options and inputs")
+        engine.republish(dataset_dir, done, opts)
         engine.print_summary(done, SkipLog.from_json(done["skipped"]), reporter.echo)
         return done
 
@@ -227,15 +250,16 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, sou
         if unassigned and opts.strict:
             raise engine.BadInputError(f"video_not_in_by_video_split: {unassigned[0]} (--strict)")
 
-    _reset_stale_staging(dataset_dir, options, opts, reporter)
-    jobs = video_jobs(inputs, videos, source=source, opts=opts)
+    jobs = video_jobs(inputs, videos, fingerprints, source=source, opts=opts)
+    unit_of = {payload["video_id"]: unit for unit, payload in jobs}
     total = sum(max(m["frame"] for m in p["metas"]) + 1 for _, p in jobs)
     store = engine.stage(dataset_dir, jobs, convert_video, opts=opts, desc="TAG videos",
                          unit="frames", total=total, reporter=reporter)
-    skips, extras = engine.unit_reports(store, videos, opts.strict)
+    skips, by_unit = engine.unit_reports(store, [unit_of[v] for v in videos], opts.strict)
     if opts.part == 0:  # line-level skips are counted once, in part 0
         skips.merge(line_skips)
-    staged = {v: set(store.keys(v)) for v in videos}
+    extras = {v: by_unit[unit_of[v]] for v in videos}
+    staged = {v: set(store.keys(unit_of[v])) for v in videos}
 
     split_sets, report = {}, {"split_files": _file_report(inputs, videos, staged, extras, opts)}
     if "official" in wanted:
@@ -258,25 +282,13 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, sou
     manifest["skipped"] = skips.to_json()
     manifest["notes"] = _notes(inputs, split_sets, report)
     manifest["tag"] = report
+    for spec in split_sets.values():  # the samples of video v are in its unit's fragment
+        spec["splits"] = {split: [(unit_of[v], key, episode) for v, key, episode in entries]
+                          for split, entries in spec["splits"].items()}
     manifest = engine.write_dataset(dataset_dir, store, manifest=manifest, split_sets=split_sets,
                                     opts=opts, reporter=reporter)
     engine.print_summary(manifest, skips, reporter.echo)
     return manifest
-
-
-def _reset_stale_staging(dataset_dir: Path, options: dict, opts: ConvertOptions,
-                         reporter: Reporter) -> None:
-    """Fragments left by an interrupted run are reused only if they were made from the same
-    inputs with the same pixel options; otherwise they are made again."""
-    relevant = {k: options[k] for k in STAGING_OPTIONS}
-    store = engine.staging_store(dataset_dir, opts)
-    marker = store.root / STAGING_MARKER
-    text = json.dumps(relevant, sort_keys=True)
-    if marker.is_file() and marker.read_text() != text:
-        reporter.echo("staged videos were made from other inputs or options: staging them again")
-        store.remove()
-    marker.parent.mkdir(parents=True, exist_ok=True)
-    marker.write_text(text)
 
 
 def _official_splits(inputs: TagInputs, staged: dict[str, set[str]]) -> dict:

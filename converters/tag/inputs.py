@@ -63,17 +63,49 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def videos_fingerprint(raw_root: Path, videos: list[str]) -> str:
-    """A digest of the size and modification time of every video file and frame folder, so that a
-    rerun notices a replaced, added or removed video (hashing gigabytes of video would not do)."""
+VIDEO_FILES = ("video.mp4", "gelsight.mp4")
+FRAME_FOLDERS = ("video_frame", "gelsight_frame")
+
+
+def _stat(path: Path) -> str:
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return "absent"
+    return f"{st.st_size}:{st.st_mtime_ns}"
+
+
+def video_fingerprint(video_dir: Path, frames: list[int]) -> str:
+    """A digest of the size and modification time of every file a video's samples come from:
+    its two mp4 files and the listed frames' JPEGs in both frame folders (absent ones as such).
+    A file rewritten in place (same inode, its folder's mtime unchanged, as ``cv2.imwrite``
+    does) changes it; a rewrite of the same size whose mtime is then set back does not (hashing
+    every frame and gigabytes of video on each run would)."""
     sha = hashlib.sha256()
-    for video in videos:
-        folder = Path(raw_root) / DATASET_DIR / video
-        for name in ("video.mp4", "gelsight.mp4", "video_frame", "gelsight_frame"):
-            path = folder / name
-            st = path.stat() if path.exists() else None
-            sha.update(f"{video}/{name}:{st and st.st_size}:{st and st.st_mtime_ns}\n".encode())
+    for name in VIDEO_FILES:
+        sha.update(f"{name}:{_stat(video_dir / name)}\n".encode())
+    for folder in FRAME_FOLDERS:
+        if not (video_dir / folder).is_dir():
+            sha.update(f"{folder}:absent\n".encode())
+            continue
+        for frame in frames:
+            sha.update(f"{folder}/{frame}:{_stat(video_dir / folder / f'{frame:010d}.jpg')}\n"
+                       .encode())
     return sha.hexdigest()
+
+
+def video_fingerprints(inputs: "TagInputs", videos: list[str]) -> dict[str, str]:
+    """``video_fingerprint`` of each of ``videos``, from the frames its split lines name."""
+    by_video = inputs.frames_by_video()
+    return {v: video_fingerprint(Path(inputs.raw_root) / DATASET_DIR / v,
+                                 [f.frame for f in by_video[v]]) for v in videos}
+
+
+def videos_fingerprint(fingerprints: dict[str, str]) -> str:
+    """One digest of every video's fingerprint: a rerun notices a video or frame replaced,
+    rewritten, added or removed."""
+    return hashlib.sha256("".join(f"{v}:{fingerprints[v]}\n" for v in sorted(fingerprints))
+                          .encode()).hexdigest()
 
 
 def check_layout(raw_root: Path, split_dir: Path) -> dict[str, Path]:

@@ -145,7 +145,9 @@ def index_command(directory: Path) -> None:
     DIRECTORY is OUT/<dataset> (holding manifest.json) or OUT (every dataset inside). Writes a wids
     shard index <split-set>/<split>.wids.json per split (map-style random access) and README.md,
     the Hugging Face dataset card (configs, features, licence, citations). Conversion writes both;
-    this is for folders converted by an older mvitac. No shard is read."""
+    this is for folders converted by an older mvitac. No shard is read. A folder that a
+    conversion is writing is refused (it writes both itself when it finishes)."""
+    from ..runtime.lock import hold
     from ..shards.card import write_card
     from ..shards.validate import find_datasets
     from ..shards.wids_index import write_wids_indexes
@@ -154,9 +156,11 @@ def index_command(directory: Path) -> None:
     if not datasets:
         raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
     for dataset_dir in datasets:
-        manifest = read_manifest(dataset_dir)
-        indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
-        card = write_card(dataset_dir, manifest)
+        with hold(dataset_dir, "an index by mvitac index", advice="a conversion in progress writes the "
+                  "card and indexes itself when it finishes; run 'mvitac index' after it"):
+            manifest = read_manifest(dataset_dir)
+            indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
+            card = write_card(dataset_dir, manifest)
         click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
 
 

@@ -16,6 +16,7 @@ import tarfile
 from typing import Iterable, Iterator, Mapping, Sequence
 
 from ..errors import ShardChangedError
+from .generation import instead
 from .resolve import Shard, shards_of_urls
 
 _VALIDATE = "run 'mvitac validate' on the dataset folder, then convert or copy it again"
@@ -99,4 +100,10 @@ class TarSamples(StreamSamples):
     def __call__(self, shards: Iterable[dict]) -> Iterator[dict]:
         from webdataset.tariterators import url_opener
 
-        return super().__call__(url_opener(shards))
+        return super().__call__(url_opener(shards, handler=_reconverted_or_raise))
+
+
+def _reconverted_or_raise(error: Exception) -> bool:
+    """``url_opener``'s handler (it appends the url to the args): a listed shard gone because its
+    folder was converted again is that one-line error (``generation``)."""
+    raise instead(error.args[-1], error)

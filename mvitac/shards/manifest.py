@@ -15,7 +15,6 @@ Shape (documented in docs/shards.md)::
 from __future__ import annotations
 
 import json
-import os
 from collections import Counter
 from pathlib import Path
 
@@ -110,28 +109,13 @@ def write_manifest(dataset_dir: Path, manifest: dict, name: str = schema.MANIFES
     return path
 
 
-RETRACTED_PREFIX = "."
-RETRACTED_SUFFIX = ".retracted"
-
-
-def retracted_path(dataset_dir: Path, name: str = schema.MANIFEST) -> Path:
-    """Where a manifest goes while a conversion rewrites the shards it describes."""
-    return Path(dataset_dir) / f"{RETRACTED_PREFIX}{name}{RETRACTED_SUFFIX}"
-
-
-def retract_manifest(dataset_dir: Path, name: str = schema.MANIFEST) -> None:
-    """Take a manifest out of sight before the first shard it describes changes: ``manifest.json``
-    is the commit record, so it must never describe bytes that are not on disk. The retracted copy
-    stays beside it (hidden) so that the rerun can keep the shards that did not change."""
-    path = Path(dataset_dir) / name
-    if path.is_file():
-        os.replace(path, retracted_path(dataset_dir, name))
-
-
 def conversion_unfinished(dataset_dir: Path) -> bool:
-    """A conversion started here and has not written its manifest yet (running or killed)."""
+    """A conversion started here and has not written its first manifest yet (running or killed):
+    it holds the folder, or its staging folder is there."""
+    from ..runtime.lock import holder
+
     dataset_dir = Path(dataset_dir)
-    return (any(dataset_dir.glob(f"{RETRACTED_PREFIX}manifest*{RETRACTED_SUFFIX}"))
+    return (holder(dataset_dir) is not None
             or any(p.is_dir() for p in dataset_dir.glob(".staging*")))
 
 
@@ -152,9 +136,9 @@ def load_manifest_file(path: Path) -> dict:
         manifest = json.loads(Path(path).read_text())
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
         raise ManifestError(f"{path}: not a manifest: {e}") from None
-    if isinstance(manifest, dict) and manifest.get("format_version") != schema.FORMAT_VERSION:
+    if isinstance(manifest, dict) and manifest.get("format_version") not in schema.READABLE_FORMATS:
         raise ManifestError(f"{path}: format_version {manifest.get('format_version')!r}, this mvitac "
-                            f"reads {schema.FORMAT_VERSION}")
+                            f"reads {' and '.join(map(str, schema.READABLE_FORMATS))}")
     problem = shape_problem(manifest)
     if problem:
         raise ManifestError(f"{path}: not a manifest mvitac can read: {problem}")

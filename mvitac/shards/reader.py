@@ -275,6 +275,11 @@ def open_ahead(shards: Iterable[dict], open_url: Callable | None = None) -> Iter
 
 def _handed_on(shard: dict, error: Exception | None) -> dict:
     if error is not None:
+        from .generation import instead
+
+        replaced = instead(shard["url"], error)  # gone because the folder was converted again?
+        if replaced is not error:
+            raise replaced from None
         error.args = (*error.args, shard["url"])
         raise error
     return shard

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
 
-from ..errors import UnknownSplitError, UnsafeNameError
+from ..errors import UnknownSplitError, UnlistedShardError, UnsafeNameError
 from . import schema
 from .urls import is_remote
 
@@ -142,8 +142,9 @@ def dataset_of_urls(urls: Sequence[str]) -> dict[str, str]:
 
 def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None, Path | None]]:
     """(manifest, its entry for the url, the dataset folder) per url. Raises FileNotFoundError
-    for a shard of a dataset folder whose conversion is in progress or was interrupted: its
-    shards may be of two runs at once."""
+    for a shard of a dataset folder whose first conversion is in progress or was interrupted,
+    and ``UnlistedShardError`` for one in a dataset folder that its manifest does not list:
+    either may be of another generation than the manifest's."""
     manifests: dict[Path, dict | None] = {}
     found = []
     for url in urls:
@@ -152,12 +153,19 @@ def _lookup(urls: Sequence[str]) -> list[tuple[dict | None, Shard | None, Path |
             continue
         # as given made absolute ("train-*.tar" run in the split-set folder), else where a
         # symlink points (a folder of links to shards)
+        inside = None
         for where in dict.fromkeys((Path(os.path.abspath(url)), Path(url).resolve())):
             dataset_dir = where.parent.parent
             manifest = _manifest_of(dataset_dir, manifests)
             shard = _listed(manifest, where, Path(url))
             if shard is not None:
                 break
+            inside = inside or (dataset_dir if manifest is not None else None)
+        if shard is None and inside is not None:
+            raise UnlistedShardError(f"{url} is not listed in {inside / schema.MANIFEST}: a "
+                                     "conversion in progress is writing it or left it behind, "
+                                     "so it is no part of the dataset; pass the shards the "
+                                     "manifest lists (wait for a conversion to finish)")
         found.append((manifest, shard, dataset_dir))
     return found
 

@@ -9,7 +9,10 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-FORMAT_VERSION = 1
+# 2: shard names carry their content's digest (<split>-NNNNNN-<sha256[:12]>.tar), so a published
+# name never changes meaning; folders of version 1 (names without it) are still read.
+FORMAT_VERSION = 2
+READABLE_FORMATS = (1, 2)
 
 # --- fields (tar member suffixes) ---------------------------------------------------------
 VISION = "vision.jpg"
@@ -72,15 +75,30 @@ def calandra_key(file_stem: str, index: int, phase: str) -> str:
 MANIFEST = "manifest.json"
 CARD = "README.md"
 WIDS_INDEX_SUFFIX = ".wids.json"  # <split-set>/<split>.wids.json: the split's wids shard index
-SHARD_RE = re.compile(r"^(?P<split>[A-Za-z0-9_]+)-(?:(?P<part>\d{3})-)?(?P<index>\d{6})\.tar$")
+DIGEST_CHARS = 12  # of the shard's sha256, in its name
+SHARD_RE = re.compile(r"^(?P<split>[A-Za-z0-9_]+)-(?:(?P<part>\d{3})-)?(?P<index>\d{6})"
+                      r"(?:-(?P<digest>[0-9a-f]{12}))?\.tar$")  # the digest: format 2 on
 
 
-def shard_name(split: str, index: int, part: int | None = None) -> str:
-    """``train-000003.tar``; with job-array parts ``train-002-000003.tar`` (part 2)."""
+def shard_stem(split: str, index: int, part: int | None = None) -> str:
+    """``train-000003``; with job-array parts ``train-002-000003`` (part 2): a shard's place."""
     if not re.match(r"^[A-Za-z0-9_]+$", split):
         raise ValueError(f"invalid split name {split!r}")
     middle = "" if part is None else f"{part:03d}-"
-    return f"{split}-{middle}{index:06d}.tar"
+    return f"{split}-{middle}{index:06d}"
+
+
+def shard_name(split: str, index: int, part: int | None = None, sha256: str | None = None) -> str:
+    """``train-000003-<sha256[:12]>.tar``: the place and the content, so a file of this name holds
+    these bytes and no others (without ``sha256``: a format-1 name, ``train-000003.tar``)."""
+    stem = shard_stem(split, index, part)
+    return f"{stem}-{sha256[:DIGEST_CHARS]}.tar" if sha256 else f"{stem}.tar"
+
+
+def stem_of(name: str) -> str | None:
+    """The place (``shard_stem``) of a format-2 shard name; None for any other name."""
+    m = SHARD_RE.match(name)
+    return name.rsplit("-", 1)[0] if m and m["digest"] else None
 
 
 def shard_set_dir(dataset_dir: Path, split_set: str) -> Path:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+from .schema import DIGEST_CHARS
+
 TMP_PREFIX = ".tmp-"
 
 
@@ -78,26 +80,47 @@ class _HashingFile(io.RawIOBase):
         return len(data)
 
 
+def fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (the new name survives a power cut)."""
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def temporary_path(path: Path) -> Path:
+    """The hidden name ``path`` is written under until it is complete (``.tmp-<name>.<pid>``)."""
+    return path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}")
+
+
+def _named(e: OSError, path: Path) -> OSError:
+    if e.filename is None:  # write() and fsync() name no file (e.g. disk full): name it
+        return OSError(e.errno, e.strerror, str(path))
+    return e
+
+
 @contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a hidden temporary path beside ``path``; rename it to ``path`` only on success."""
+def atomic_path(path: Path, durable: bool = False) -> Iterator[Path]:
+    """Yield a hidden temporary path beside ``path``; rename it to ``path`` only on success
+    (``durable``: and fsync the folder after the rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}")
+    tmp = temporary_path(path)
     try:
         yield tmp
         os.replace(tmp, path)
+        if durable:
+            fsync_dir(path.parent)
     except OSError as e:
-        if e.filename is None:  # write() and fsync() name no file (e.g. disk full): name it
-            raise OSError(e.errno, e.strerror, str(path)) from e
-        raise
+        raise _named(e, path) from e
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
 
 
 def write_bytes_atomic(path: Path, data: bytes, durable: bool = True) -> None:
-    with atomic_path(path) as tmp:
+    with atomic_path(path, durable) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
@@ -109,12 +132,15 @@ class TarWriter:
     """Stream samples into ``path`` atomically. Use as a context manager; ``offsets`` maps each key
     to ``{field: (data offset, size)}`` so the tar can later be read back member by member.
 
-    ``durable=False`` skips the fsync: for staging files that a rerun re-verifies by their
-    sha256 before reusing them (``FragmentStore``), so a power loss cannot leave a bad one."""
+    ``durable=False`` skips the fsyncs: for staging files that a rerun re-verifies by their
+    sha256 before reusing them (``FragmentStore``), so a power loss cannot leave a bad one.
+    ``by_digest``: the file's final name is ``path``'s stem, ``-``, the first
+    ``schema.DIGEST_CHARS`` hex digits of its sha256 and its suffix (``path`` is then set to it),
+    so that a name always stands for the same bytes."""
 
-    def __init__(self, path: Path, durable: bool = True):
+    def __init__(self, path: Path, durable: bool = True, by_digest: bool = False):
         self.path = Path(path)
-        self.durable = durable
+        self.durable, self.by_digest = durable, by_digest
         self.offsets: dict[str, dict[str, tuple[int, int]]] = {}
         self.sha256 = ""
         self.nbytes = 0
@@ -122,8 +148,8 @@ class TarWriter:
         self._copied = False
 
     def __enter__(self) -> "TarWriter":
-        self._atomic = atomic_path(self.path)
-        self._tmp = self._atomic.__enter__()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = temporary_path(self.path)
         self._file = open(self._tmp, "wb")
         self._hashing = _HashingFile(self._file)
         return self
@@ -165,20 +191,32 @@ class TarWriter:
         self.offsets[key] = {f: (start + offset, size) for f, (offset, size) in fields.items()}
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            try:  # the archive's end, then the data on disk
-                self._tarfile().close()
-                self._file.flush()
-                if self.durable:
-                    os.fsync(self._file.fileno())
-            except BaseException as error:
-                self._file.close()
-                if not self._atomic.__exit__(type(error), error, error.__traceback__):
-                    raise
-                return
+        try:
+            if exc_type is None:
+                self._finish()
+        finally:
+            self._file.close()  # after a failed write: no archive end, the temporary file goes
+            with contextlib.suppress(FileNotFoundError):
+                self._tmp.unlink()
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise _named(exc, self.path) from exc
+
+    def _finish(self) -> None:
+        """The archive's end, the data on disk, then the final name."""
+        try:
+            self._tarfile().close()
+            self._file.flush()
+            if self.durable:
+                os.fsync(self._file.fileno())
             self.sha256, self.nbytes = self._hashing.sha.hexdigest(), self._hashing.count
-        self._file.close()  # after a failed write: no archive end, the temporary file goes
-        self._atomic.__exit__(exc_type, exc, tb)
+            if self.by_digest:
+                digest = self.sha256[:DIGEST_CHARS]
+                self.path = self.path.with_name(f"{self.path.stem}-{digest}{self.path.suffix}")
+            os.replace(self._tmp, self.path)
+            if self.durable:
+                fsync_dir(self.path.parent)
+        except OSError as e:
+            raise _named(e, self.path) from e
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:

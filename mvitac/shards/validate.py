@@ -8,7 +8,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from ..runtime.lock import holder
 from . import schema
+from .generation import reconverted
 from .manifest import conversion_unfinished, read_manifest
 from .reader import decode_image, sample_meta
 from .resolve import Shard, resolve_split, resolve_splits
@@ -28,8 +30,13 @@ class Problem:
 
 
 def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Problem]:
-    """Every problem found in ``dataset_dir`` (OUT/<dataset>); an empty list means valid."""
+    """Every problem found in ``dataset_dir`` (OUT/<dataset>); an empty list means valid. A
+    folder that a writer holds is not validated: it is about to change."""
     dataset_dir = Path(dataset_dir)
+    writer = holder(dataset_dir)
+    if writer is not None:
+        return [Problem(str(dataset_dir), f"{writer.describe()} is in progress: validate after "
+                                          "it finishes")]
     try:
         manifest = read_manifest(dataset_dir)
         list(resolve_splits(dataset_dir, manifest))  # every name it holds must lie inside
@@ -72,7 +79,8 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
         if directory.is_dir():
             for path in sorted(directory.glob("*.tar")):
                 if path.name not in listed and not path.name.startswith(TMP_PREFIX):
-                    problems.append(Problem(str(path), "shard not listed in the manifest"))
+                    problems.append(Problem(str(path), "shard not listed in the manifest (left "
+                                                       "by a killed conversion? rerun it)"))
     bar.close()
     for folder in sorted(p for p in dataset_dir.iterdir() if p.is_dir()):
         if folder.name not in manifest["split_sets"] and not folder.name.startswith(".") \
@@ -102,7 +110,9 @@ def _check_shard(shard: Shard, dataset: str, fields: set[str], seen_keys: set[st
     returns how many samples it holds."""
     path = shard.path
     if not path.is_file():
-        problems.append(Problem(str(path), "shard is missing"))
+        again = reconverted(path)
+        problems.append(Problem(str(path), "shard is missing" if again is None else
+                                f"{again} (validate again)"))
         return 0
     if sha256_file(path) != shard.sha256:
         problems.append(Problem(str(path), "sha256 differs from the manifest (modified or "

@@ -7,8 +7,8 @@ Conversion runs in two steps so that it is parallel, resumable and deterministic
    in any order; a rerun skips fragments that are complete.
 2. ``pack_split`` orders the selected samples by a seeded hash of their keys (a shuffle that does not
    depend on which worker finished first, and spreads every video or object over many shards), cuts
-   them into shards by count and size, and writes each shard atomically. A shard whose plan and bytes
-   are unchanged since the last run is kept as it is.
+   them into shards by count and size, and writes each shard atomically under a name that carries
+   its digest. A shard whose plan and bytes are unchanged since the last run is kept as it is.
 """
 
 from __future__ import annotations
@@ -196,8 +196,11 @@ def pack_split(
 ) -> list[ShardInfo]:
     """Write the samples ``selection`` = [(unit, key), ...] as the shards of one split.
 
-    ``previous`` maps shard names to their manifest entries from an earlier run: a shard with the
-    same plan whose file still hashes to the recorded sha256 is not rewritten."""
+    Each shard is named by its place and its content (``schema.shard_name``), so it never replaces
+    a file of another content: the shards of the generation readers are reading stay as they are
+    until the new manifest no longer lists them. ``previous`` maps shard places
+    (``schema.shard_stem``) to manifest entries of earlier runs: a shard with the same plan whose
+    file still hashes to the recorded sha256 is kept, not written again."""
     items = sorted(set(selection), key=lambda uk: (shuffle_order(uk[1], seed), uk[1]))
     keys = [k for _, k in items]
     if len(set(keys)) != len(keys):
@@ -207,22 +210,24 @@ def pack_split(
     directory.mkdir(parents=True, exist_ok=True)
     infos = []
     for index, span in enumerate(plan_shards(sizes, max_count, max_bytes)):
-        name = schema.shard_name(split, index, part)
+        stem = schema.shard_stem(split, index, part)
         chunk = [items[i] for i in span]
         plan = _plan_digest(store, chunk)
-        old = (previous or {}).get(name)
-        path = directory / name
-        if old and old.get("plan") == plan and path.exists() and sha256_file(path) == old["sha256"]:
-            infos.append(ShardInfo(name, old["count"], old["bytes"], old["sha256"], plan))
+        old = (previous or {}).get(stem)
+        if old and old.get("plan") == plan and _intact(directory / old["name"], old["sha256"]):
+            infos.append(ShardInfo(old["name"], old["count"], old["bytes"], old["sha256"], plan))
         else:
-            with TarWriter(path) as tw:
+            with TarWriter(directory / f"{stem}.tar", by_digest=True) as tw:
                 for unit, key in chunk:
                     tw.copy_sample(key, *store.read_block(unit, key))
-            infos.append(ShardInfo(name, len(chunk), tw.nbytes, tw.sha256, plan))
+            infos.append(ShardInfo(tw.path.name, len(chunk), tw.nbytes, tw.sha256, plan))
         if progress is not None:
             progress(len(chunk))
-    _remove_stale(directory, split, part, {i.name for i in infos})
     return infos
+
+
+def _intact(path: Path, sha256: str) -> bool:
+    return path.is_file() and sha256_file(path) == sha256
 
 
 def _staged_tar_size(store: FragmentStore, unit: str, key: str) -> int:
@@ -234,14 +239,3 @@ def _plan_digest(store: FragmentStore, chunk: list[tuple[str, str]]) -> str:
     for unit, key in chunk:
         sha.update(f"{key}\0{store.index(unit)['sha256']}\n".encode())
     return sha.hexdigest()
-
-
-def _remove_stale(directory: Path, split: str, part: int | None, keep: set[str]) -> None:
-    """Delete shards of this split (and part) left over from an earlier, larger run."""
-    for path in directory.glob(f"{split}-*.tar"):
-        m = schema.SHARD_RE.match(path.name)
-        if not m or m["split"] != split or path.name in keep:
-            continue
-        same_part = (m["part"] is None) if part is None else (m["part"] == f"{part:03d}")
-        if same_part:
-            path.unlink()
