@@ -232,3 +232,19 @@ def test_test_samples_that_are_training_samples_are_refused(tmp_path_factory, su
     assert result.exit_code == 1
     assert f"{len(shared):,} test samples are training samples too" in result.output
     assert not (out / "results.json").exists()
+
+
+def test_an_existing_results_json_is_replaced_only_with_overwrite(data, tmp_path):
+    out = tmp_path / "run"
+    args = ["--encoders", data["enc"], "--train", data["train"][0], "--test", data["test"][0],
+            "--task", "hard_soft", "--out", out, "--seeds", "0", "--epochs", 2, "--image-size",
+            32, "--workers", 0, "--no-cache", "--no-progress"]
+    assert run_cli(*args).exit_code == 0
+    first = (out / "results.json").read_bytes()
+    result = CliRunner().invoke(main, [str(a) for a in [*args, "--seeds", "1"]])
+    assert result.exit_code == 1 and result.output.count("\n") == 1
+    assert result.output == (f"Error: {out / 'results.json'} exists: pass --overwrite to replace "
+                             "it, or choose another --out\n")
+    assert (out / "results.json").read_bytes() == first
+    assert run_cli(*args, "--seeds", "1", "--overwrite").exit_code == 0
+    assert json.loads((out / "results.json").read_text())["accuracy"]["seeds"] == [1]

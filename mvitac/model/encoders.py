@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from ..errors import EncoderLoadError, InitError
-from ..shards.tario import atomic_path
+from ..runtime.durable import save_torch
 from .backbones import build_backbone, imagenet_backbone
 
 ENCODERS_FORMAT = 1
@@ -27,7 +27,7 @@ REQUIRED_META = ("arch", "vision_channels", "tactile_channels")
 
 
 def save_encoders(path: Path, vision: nn.Module, tactile: nn.Module, meta: dict) -> Path:
-    """Write both backbones' state dicts atomically. ``meta`` must name ``arch`` and the channel
+    """Write both backbones' state dicts atomically and durably. ``meta`` must name ``arch`` and the channel
     counts; anything else json-like (step, objective, image size, ...) is kept as given."""
     missing = [k for k in REQUIRED_META if k not in meta]
     if missing:
@@ -38,10 +38,7 @@ def save_encoders(path: Path, vision: nn.Module, tactile: nn.Module, meta: dict)
         "vision": {k: v.detach().cpu() for k, v in vision.state_dict().items()},
         "tactile": {k: v.detach().cpu() for k, v in tactile.state_dict().items()},
     }
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
-    return path
+    return save_torch(payload, Path(path), "encoders")
 
 
 def _load_strict(module: nn.Module, state: dict, what: str) -> None:

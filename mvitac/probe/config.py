@@ -49,6 +49,9 @@ class ProbeConfig:
     modality: str = option("tactile", choices=MODALITIES)  # tactile | tactile+vision
     out: str | None = option(  # results.json goes here
         None, "Folder for results.json.", folder=True, required=True)
+    overwrite: bool = option(  # an existing results.json is refused before anything runs
+        False, "Replace an existing OUT/results.json (without it, one is refused before the "
+               "probe starts).")
     seeds: list[int] = option(  # classifier seeds
         help="Comma-separated classifier seeds; the table reports mean ± std.",
         factory=lambda: [0, 1, 2], cli_default="0,1,2", value_type=str, parse=parse_seeds)

@@ -104,6 +104,7 @@ def _inputs(config: ProbeConfig):
 def probe(config: ProbeConfig) -> dict:
     """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
     check_fields(config, ProbeError)  # bounds and choices from the options' metadata, as on the CLI
+    check_out(config)
     task, train_urls, test_urls, device, prints = _inputs(config)
     if config.supervised:
         from .supervised import probe_supervised
@@ -158,6 +159,13 @@ def probe(config: ProbeConfig) -> dict:
         "per_seed": per_seed,
     }
     return finish(config, results, task, encoders.source.get("meta"))
+
+
+def check_out(config: ProbeConfig) -> None:
+    """An existing results.json is someone's table: replaced only when asked (``--overwrite``)."""
+    if config.out and (Path(config.out) / RESULTS).exists() and not config.overwrite:
+        raise ProbeError(f"{Path(config.out) / RESULTS} exists: pass --overwrite to replace it, "
+                         "or choose another --out")
 
 
 def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> dict:

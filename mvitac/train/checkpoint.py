@@ -1,4 +1,5 @@
-"""Run checkpoints: state dicts, config, step and RNG states, written atomically and loadable with
+"""Run checkpoints: state dicts, config, step and RNG states, written atomically and durably
+(``runtime.durable``: a failed save leaves the previous checkpoint intact) and loadable with
 ``torch.load(weights_only=True)`` (RNG states are stored as tensors and ints, never pickled
 objects)."""
 
@@ -11,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..shards.tario import atomic_path
+from ..runtime.durable import save_torch
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
@@ -57,10 +58,7 @@ def save_checkpoint(path: Path, *, config: dict, step: int, model_state: dict,
     payload = {"format": CHECKPOINT_FORMAT, "config": config, "step": int(step),
                "online": online, "momentum": momentum, "optimizer": optimizer_state,
                "rng": rng_states()}
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
-    return path
+    return save_torch(payload, Path(path), "checkpoint")
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> dict:

@@ -36,6 +36,8 @@ from ..runtime.distributed import (
     resolve_sync_bn,
     shutdown,
 )
+from ..runtime.durable import remove_temporaries
+from ..runtime.lock import hold
 from ..shards import expand_urls
 from ..shards.resolve import dataset_of_urls
 from . import checkpoint as ckpt
@@ -203,13 +205,11 @@ def _restore(path: Path, model: MViTac, optimizer: torch.optim.Optimizer) -> int
     return state["step"]
 
 
-def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
-    """Check the shards, count the steps, build (or restore) the model and optimiser and open the
-    metrics log."""
+def setup(config: TrainConfig, dist_info: DistInfo, resume: bool,
+          held: contextlib.ExitStack) -> Run:
+    """Check the shards, hold the run folder (into ``held``), count the steps, build (or restore)
+    the model and optimiser and open the metrics log."""
     run_dir = Path(config.run.out)
-    if not resume and (run_dir / ckpt.CHECKPOINT).exists():
-        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
-                          "or choose another --out")
     urls = expand_urls(config.data.shards)
     if not config.data.allow_test_shards:
         check_not_test_shards(urls)
@@ -217,6 +217,10 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
     if len(datasets) > 1:
         raise DataError(f"the shards come from {' and '.join(sorted(datasets))} datasets "
                         f"({', '.join(sorted(datasets.values()))}): one run trains on one")
+    held.enter_context(holding_run_folder(config, dist_info))
+    if not resume and (run_dir / ckpt.CHECKPOINT).exists():
+        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
+                          "or choose another --out")
     tactile_channels = detect_tactile_channels(urls)
     dataset_samples = count_samples(urls)
     steps = total_steps(config, dataset_samples, dist_info.world_size)
@@ -266,8 +270,29 @@ def _step(run: Run, batch, step: int) -> dict[str, float]:
                                  f"training stopped, {kept}") from None
 
 
+@contextlib.contextmanager
+def holding_run_folder(config: TrainConfig, dist_info: DistInfo):
+    """Rank 0's hold on the run folder for the whole run (the only rank that writes there): a
+    second run on the same ``--out`` is refused in one line naming this one. Temporaries that a
+    killed run left (``.tmp-checkpoint.pt.<pid>``) are removed once it is held."""
+    if not dist_info.is_main:
+        yield
+        return
+    run_dir = Path(config.run.out)
+    with hold(run_dir, "a training run by mvitac-train", echo=print,
+              advice="wait for it to finish, or choose another --out"):
+        remove_temporaries(run_dir)
+        yield
+
+
 def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
-    run = setup(config, dist_info, resume)
+    with contextlib.ExitStack() as held:  # the run folder, from setup to the end
+        return _train_held(config, dist_info, resume, held)
+
+
+def _train_held(config: TrainConfig, dist_info: DistInfo, resume: bool,
+                held: contextlib.ExitStack) -> RunResult:
+    run = setup(config, dist_info, resume, held)
     optim, run_config = config.optim, config.run
     stream = BatchStream(run.urls, config.data, seed=run_config.seed, rank=dist_info.rank,
                          device=dist_info.device, tactile_channels=run.tactile_channels,
