@@ -22,6 +22,11 @@ class ShardChangedError(MvitacError, ValueError):
     """A shard that is not what its dataset's manifest says (size, sample count, repeated key)."""
 
 
+class DownloadError(MvitacError, OSError):
+    """A remote shard (http, s3, ...) that could not be read to its end; the message names the
+    URL and why (the connection was cut, an HTTP error)."""
+
+
 class UnsafeFieldError(MvitacError, ValueError):
     """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
 

@@ -8,8 +8,10 @@ Shard layout: ``OUT/calandra/<split name>/<train|test>_<phase>-NNNNNN.tar`` (e.g
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
+import stat
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +23,7 @@ from mvitac.errors import ConverterError
 from mvitac.shards import Sample, SkipLog, make_sample, new_manifest, schema
 
 from ..engine import (
+    UnitLog,
     already_complete,
     holding,
     manifest_name,
@@ -130,17 +133,48 @@ def _grasp_samples(h5, path: Path, index: int, name: str, job: FileJob, skips: S
 # --- the whole conversion ---------------------------------------------------------------------
 
 
-def find_files(raw_dir: Path) -> list[Path]:
-    files = sorted(p for p in Path(raw_dir).glob("*.h5") if p.is_file())
+NOT_A_FILE = "*.h5 entry that is no regular file"
+
+
+def entry_kind(path: Path) -> str | None:
+    """None for a regular file (through symlinks), else what ``path`` is: h5py must never open
+    a FIFO (it would wait for a writer forever), a device or a folder."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return "a broken symlink"
+    except OSError as e:  # ELOOP: a symlink loop; EACCES, ...
+        return "a symlink loop" if e.errno == errno.ELOOP else f"unreadable ({e.strerror})"
+    if stat.S_ISREG(mode):
+        return None
+    kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+             (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
+    for test, name in kinds:
+        if test(mode):
+            return name
+    return "not a file"
+
+
+def find_files(raw_dir: Path, skips: SkipLog | None = None) -> list[Path]:
+    """The regular ``*.h5`` files of ``raw_dir``; every other ``*.h5`` entry is a skip in
+    ``skips`` (``NOT_A_FILE``, the example naming what it is)."""
+    files = []
+    for p in sorted(Path(raw_dir).glob("*.h5")):
+        kind = entry_kind(p)
+        if kind is None:
+            files.append(p)
+        elif skips is not None:
+            skips.add(NOT_A_FILE, f"{p.name}: {kind}")
     if not files:
         raise ConverterError(f"no .h5 files in {raw_dir} (expected calandra_corl2017_NNN.h5)")
     by_key: dict[str, Path] = {}
     for p in files:
         try:
-            key = schema.calandra_key(p.stem, 0, "during")
-        except ValueError:
-            raise ConverterError(f"file name {p.name!r} cannot be part of a sample key: "
-                                       "rename it using letters, digits, '_' and '-'") from None
+            key = schema.calandra_key(p.stem, 0, "before")  # the longest phase
+        except ValueError as e:
+            raise ConverterError(f"file name {p.name[:80]!r}{'...' if len(p.name) > 80 else ''} "
+                                 f"cannot be part of a sample key ({e}): rename it (letters, "
+                                 "digits, '_' and '-', like calandra_corl2017_000.h5)") from None
         if key in by_key:
             raise ConverterError(f"{by_key[key].name} and {p.name} would give their grasps the "
                                  "same sample keys (the 'calandra_' prefix is not part of them): "
@@ -237,15 +271,16 @@ def convert_calandra(raw_dir: Path, out: Path, *, split: str, phases: Sequence[s
     ``out/calandra``; returns the manifest. Reports the summary and the completeness report.
     Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use, and
     ``FolderBusyError`` when another writer holds OUT/calandra."""
-    files = find_files(raw_dir)
+    entry_skips = UnitLog(opts.strict)  # --strict: an entry that is no file stops the run
+    files = find_files(raw_dir, entry_skips)
     chosen = load_calandra_split(split)
     dataset_dir = schema.dataset_dir(out, DATASET)
     with holding(dataset_dir, "mvitac-convert calandra", opts, reporter):
-        return _convert(files, chosen, dataset_dir, tuple(phases), opts, reporter)
+        return _convert(files, entry_skips, chosen, dataset_dir, tuple(phases), opts, reporter)
 
 
-def _convert(files: list[Path], chosen: CalandraSplit, dataset_dir: Path, phases: tuple,
-             opts: ConvertOptions, reporter: Reporter) -> dict:
+def _convert(files: list[Path], entry_skips: SkipLog, chosen: CalandraSplit, dataset_dir: Path,
+             phases: tuple, opts: ConvertOptions, reporter: Reporter) -> dict:
     split, published = chosen.name, published_objects()
     options_json = {**opts.output_options(), "split": split, "phases": list(phases)}
     part_label = f"{opts.part} of {opts.num_parts}" if opts.num_parts > 1 else None
@@ -272,6 +307,8 @@ def _convert(files: list[Path], chosen: CalandraSplit, dataset_dir: Path, phases
     store = stage(dataset_dir, jobs, convert_file, opts=opts, desc="calandra", unit="grasps",
                   total=sum(count_grasps(by_unit[u]) for u in units), reporter=reporter)
     skips, extras = unit_reports(store, units, opts.strict)
+    if opts.part == 0:  # entries of the folder are counted once, in part 0
+        skips.merge(entry_skips)
 
     manifest = calandra_manifest(chosen, phases, options_json, sources, skips, extras, published)
     splits = phase_splits(chosen, phases, extras)

@@ -33,6 +33,7 @@ class BadGrasp(Exception):
 
 
 NOT_A_GRASP = "not a grasp group (want /data/i<N>)"
+MAX_NAME_BYTES = 255  # the longest of the 105 published object names has 48
 BROKEN_NODE = "unreadable /data node (a broken link?)"
 SAME_INDEX = "two grasp groups with one index (e.g. i3 and i03)"
 
@@ -109,6 +110,9 @@ def grasp_labels(group: h5py.Group) -> tuple[str, int]:
     name = as_text(group.attrs["object_name"])
     if not name:
         raise BadGrasp("object_name is empty")
+    if len(name.encode()) > MAX_NAME_BYTES:  # no object is; it would flood manifest and report
+        raise BadGrasp(f"object_name longer than {MAX_NAME_BYTES} bytes",
+                       f"{name[:60]}... ({len(name.encode()):,} bytes)")
     return name, as_success(group.attrs["is_gripping"])
 
 

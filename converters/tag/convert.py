@@ -372,6 +372,12 @@ def _notes(inputs: TagInputs, split_sets: dict, report: dict) -> list[str]:
                      "with OpenCV: their frames are numbered and paired in decode order, so a "
                      "packet lost from one stream shifts its pairs, and a change of frame size "
                      "is scaled to the first size (tag.videos.<id>.streams.index_unavailable)")
+    several = sorted(v for v, r in report["videos"].items()
+                     if (r["streams"] or {}).get("video_streams"))
+    if several:
+        notes.append(f"{len(several)} videos have an mp4 file with more than one video stream: "
+                     "the first was read (tag.videos.<id>.streams.video_streams names the "
+                     "streams and the one read)")
     patched = {v: len(r["frames_from_video"]) for v, r in report["videos"].items()
                if r.get("frames_from_video")}
     if patched:

@@ -24,7 +24,7 @@ import numpy as np
 
 from mvitac.shards.reader import JPEG_MAGIC
 
-from .packet_index import IndexUnavailable, StreamIndex, build_index
+from .packet_index import IndexUnavailable, StreamIndex, build_index, video_streams
 from .pictures import PictureEncoder
 from .seek_reader import StreamReader
 
@@ -119,6 +119,9 @@ def read_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick, f
     video and what it found."""
     paths = [video_dir / VISION_VIDEO, video_dir / TACTILE_VIDEO]
     indexes, why = None, "FORCE_SEQUENTIAL" if FORCE_SEQUENTIAL else None
+    several = {p.name: found for p in paths if p.is_file() and (found := video_streams(p))}
+    if several:  # which stream of a file with several was read (a manifest note says so)
+        facts["video_streams"] = several
     if all(p.is_file() for p in paths) and not FORCE_SEQUENTIAL:
         try:
             indexes = [build_index(p) for p in paths]

@@ -58,6 +58,18 @@ class StreamIndex:
                 "partial_packets": self.partial_tail, "frames_after_cut": self.after_cut}
 
 
+def video_streams(path: Path) -> dict | None:
+    """``{"streams": [container index of each video stream], "read": the one read}`` for a file
+    with more than one video stream, None for one (or none, or a file FFmpeg cannot open). Both
+    readers read the first: PyAV's ``streams.video[0]``, and OpenCV takes the first it finds."""
+    try:
+        with av.open(str(path)) as container:
+            indices = [s.index for s in container.streams.video]
+    except av.FFmpegError:
+        return None
+    return {"streams": indices, "read": indices[0]} if len(indices) > 1 else None
+
+
 def build_index(path: Path) -> StreamIndex:
     """Index the first video stream of ``path``; raises ``IndexUnavailable`` (or an ``av`` error
     for a file FFmpeg cannot open) where the numbering could not be exact."""

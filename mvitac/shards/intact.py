@@ -15,9 +15,10 @@ import os
 import tarfile
 from typing import Iterable, Iterator, Mapping, Sequence
 
-from ..errors import ShardChangedError
+from ..errors import DownloadError, ShardChangedError
 from .generation import instead
 from .resolve import Shard, shards_of_urls
+from .urls import download_error, is_remote
 
 _VALIDATE = "run 'mvitac validate' on the dataset folder, then convert or copy it again"
 
@@ -86,6 +87,10 @@ class StreamSamples:
                 # webdataset appends the stream and url to the args: keep the message
                 reason = exc.args[0] if exc.args and isinstance(exc.args[0], str) else exc
                 raise ShardChangedError(f"cannot read shard {url}: {reason}") from None
+            except OSError as exc:  # a download cut short, an HTTP error
+                if not is_remote(url):
+                    raise
+                raise DownloadError(download_error(url, exc)) from None
 
 
 class TarSamples(StreamSamples):

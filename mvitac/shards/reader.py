@@ -7,6 +7,7 @@ every rank so that distributed training never waits on a rank that ran out of da
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import glob
 import io
@@ -270,7 +271,8 @@ def open_ahead(shards: Iterable[dict], open_url: Callable | None = None) -> Iter
             yield _handed_on(*current)
     finally:
         if pending is not None and "stream" in pending[0]:
-            pending[0]["stream"].close()
+            with contextlib.suppress(OSError):  # a failed download says so when it is read
+                pending[0]["stream"].close()
 
 
 def _handed_on(shard: dict, error: Exception | None) -> dict:

@@ -50,13 +50,19 @@ CALANDRA_PHASES = ("before", "during", "after")
 
 # --- keys -----------------------------------------------------------------------------
 _KEY_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+# A ustar member name holds 100 bytes (longer ones need a '/' to split at): key + "." + field
+MAX_KEY = 100 - 1 - max(len(f) for f in (*IMAGE_FIELDS, META))
 
 
 def check_key(key: str) -> str:
     """Return ``key`` if it is a valid sample key (ASCII letters, digits, ``_`` and ``-``; no dots,
-    because WebDataset splits a member name at its first dot into key and field)."""
+    because WebDataset splits a member name at its first dot into key and field; at most
+    ``MAX_KEY`` characters, so that every member name fits a ustar header)."""
     if not _KEY_RE.match(key):
         raise ValueError(f"invalid sample key {key!r}: use ASCII letters, digits, '_' and '-' only")
+    if len(key) > MAX_KEY:
+        raise ValueError(f"sample key of {len(key)} characters: at most {MAX_KEY} fit a tar "
+                         "member name")
     return key
 
 
