@@ -25,7 +25,7 @@ def test_snippet_reads_shards_without_mvitac(tmp_path, capsys):
     code = snippet()
     assert "mvitac" not in code.replace("# shards-snippet", "")
     before = set(sys.modules)
-    exec(compile(code, str(DOC), "exec"), {"SPLIT_DIR": tmp_path / "tag" / "by_video"})
+    exec(compile(code, str(DOC), "exec"), {"DATASET_DIR": tmp_path / "tag"})
     assert not any(m.startswith("mvitac") for m in set(sys.modules) - before)
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 12  # the train split: two videos of six frames

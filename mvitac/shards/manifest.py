@@ -2,13 +2,14 @@
 
 Shape (documented in docs/shards.md)::
 
-    {"format_version": 1, "tool": "mvitac", "tool_version": "0.1.0", "dataset": "tag",
+    {"format_version": 2, "tool": "mvitac", "tool_version": "0.1.0", "dataset": "tag",
      "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
      "labels": {"material": ["concrete", ...], ...},
      "split_sets": {"official": {"disjoint": [["rough_train", "rough_test"]],
                                  "splits": {"material_train": {
                                      "count": 123, "episodes": 80, "episode_ids": [...],
                                      "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
+     # shard names: <split>-NNNNNN-<sha256[:12]>.tar (format 2; format 1 had no digest)
      "skipped": {"reason": count}, "skipped_examples": {"reason": ["...", ...]}, "notes": [...]}
 """
 
