@@ -120,26 +120,24 @@ def shard_hashes(dataset_dir: Path) -> dict:
 
 def test_sigkill_at_several_points_of_a_reconversion(tree, tmp_path):
     """A finished --seed 0 output, reconverted with --seed 1 and killed at several moments: after
-    each kill a reader sees a valid dataset or the "interrupted" error; the last rerun equals an
-    uninterrupted --seed 1 run byte for byte."""
-    from mvitac.shards import read_manifest
+    each kill the published generation is the --seed 0 one or the --seed 1 one, whole, and only
+    what the killed run had not published yet is unlisted; the next run takes the killed run's
+    lock over, and the last rerun equals an uninterrupted --seed 1 run byte for byte."""
     from mvitac.shards.validate import validate_dataset
 
     fresh = tmp_path / "fresh"
     assert start(tree, fresh, "--seed", "1", "--shard-max-count", "20").wait(timeout=300) == 0
     out = tmp_path / "out"
     assert start(tree, out, "--shard-max-count", "20").wait(timeout=300) == 0
+    generations = [shard_hashes(out / "tag"), shard_hashes(fresh / "tag")]
     for delay in (0.8, 1.5, 2.2, 3.0):
         proc = start(tree, out, "--seed", "1", "--shard-max-count", "20")
         time.sleep(delay)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
-        try:
-            read_manifest(out / "tag")
-        except FileNotFoundError as e:
-            assert "conversion in progress or interrupted" in str(e)
-        else:
-            assert validate_dataset(out / "tag", progress=False) == []
+        assert shard_hashes(out / "tag") in generations
+        problems = validate_dataset(out / "tag", progress=False)
+        assert all("not listed in the manifest" in p.what for p in problems), problems
     assert start(tree, out, "--seed", "1", "--shard-max-count", "20").wait(timeout=300) == 0
     assert shard_hashes(out / "tag") == shard_hashes(fresh / "tag")
     assert validate_dataset(out / "tag", progress=False) == []

@@ -142,8 +142,8 @@ def test_a_cut_download_is_one_line_naming_the_url(cut_server, tmp_path, capsys)
                  "--workers", "0", "--no-progress", "--device", "cpu"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err
-    assert err == (f"Error: reading the training shards failed: cannot read shard {cut_server}: "
-                   "the transfer was cut short (curl exit 18)")
+    assert err.startswith("Error: ")  # the trainer may say which reading it was doing
+    assert err.endswith(f"cannot read shard {cut_server}: the transfer was cut short (curl exit 18)")
 
 
 def test_names_too_long_are_refused_in_one_line_or_counted(tmp_path):

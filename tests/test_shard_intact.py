@@ -242,7 +242,7 @@ def test_the_pipelines_pickle_for_workers_started_by_spawn(dataset):
 def test_the_probe_finds_a_cut_shard_on_a_feature_cache_hit(dataset, tmp_path):
     def probe():
         return run_probe(dataset, tmp_path, str(dataset / SPLIT[0] / "train-*.tar"),
-                         "--cache-dir", str(tmp_path / "cache"))
+                         "--cache-dir", str(tmp_path / "cache"), "--overwrite")
 
     assert probe().exit_code == 0  # features cached from the intact shards
     cut_after_samples(manifest_paths(dataset, *SPLIT)[0], 3)

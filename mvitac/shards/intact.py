@@ -83,14 +83,21 @@ class StreamSamples:
                                     self.listed.get(url))
             except ShardChangedError:
                 raise
-            except (ValueError, tarfile.TarError) as exc:  # a member twice, a cut member, ...
-                # webdataset appends the stream and url to the args: keep the message
-                reason = exc.args[0] if exc.args and isinstance(exc.args[0], str) else exc
-                raise ShardChangedError(f"cannot read shard {url}: {reason}") from None
-            except OSError as exc:  # a download cut short, an HTTP error
-                if not is_remote(url):
-                    raise
-                raise DownloadError(download_error(url, exc)) from None
+            except (ValueError, tarfile.TarError, OSError) as exc:
+                raise _unreadable(url, exc) from None
+
+
+def _unreadable(url: str, exc: Exception) -> Exception:
+    """The one-line error for a shard that does not read: a download cut short or refused
+    (``curl`` failed: the error names its exit status, whichever layer raised it), a member twice
+    or cut (``ShardChangedError``); a local file's OSError is itself."""
+    # webdataset appends the stream and url to the args: keep the message
+    reason = exc.args[0] if exc.args and isinstance(exc.args[0], str) else exc
+    if is_remote(url) and (isinstance(exc, OSError) or "exit " in str(reason)):
+        return DownloadError(download_error(url, str(reason)))
+    if isinstance(exc, OSError):
+        return exc
+    return ShardChangedError(f"cannot read shard {url}: {reason}")
 
 
 class TarSamples(StreamSamples):

@@ -20,11 +20,11 @@ CURL_EXITS = {6: "host not found", 7: "connection refused", 18: "the transfer wa
               55: "sending failed", 56: "the connection was cut"}
 
 
-def download_error(url: str, error: OSError) -> str:
+def download_error(url: str, reason: str) -> str:
     """One line for a remote shard that could not be read to its end: webdataset reports a
-    ``curl`` that failed as its whole command line, the exit code inside."""
-    found = re.search(r"exit (\d+)", str(error.args[0] if error.args else error))
+    ``curl`` that failed as its whole command line, the exit status inside ``reason``."""
+    found = re.search(r"exit (\d+)", reason)
     if found is None:
-        return f"cannot read shard {url}: {error.strerror or error}"
+        return f"cannot read shard {url}: {reason}"
     code = int(found[1])
     return f"cannot read shard {url}: {CURL_EXITS.get(code, 'download failed')} (curl exit {code})"

@@ -19,10 +19,11 @@ import torch
 import webdataset as wds
 from torch.utils.data import DataLoader, default_collate, get_worker_info
 
-from ..errors import DataError, one_line_message
+from ..errors import DataError, MvitacError, one_line_message
 from ..model.augment import BatchViews, random_view_transform, resize_transform
 from ..runtime.seeding import derive_seed
 from ..shards import reader, schema, shard_pipeline, tactile_image
+from ..shards.intact import TarSamples
 from .config import DataConfig, grayscale_probability, views_in_workers
 
 
@@ -54,11 +55,14 @@ def check_not_test_shards(urls: Sequence[str]) -> None:
 
 def detect_tactile_channels(urls: Sequence[str]) -> int:
     """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked), from the first sample."""
-    first = wds.DataPipeline(wds.SimpleShardList(list(urls[:1])), wds.tarfile_to_samples())
+    # read with the checks every reader makes (a cut download, a changed shard: one line)
+    first = wds.DataPipeline(wds.SimpleShardList(list(urls[:1])), TarSamples.of(urls[:1]))
     try:
         sample = next(iter(first))
     except StopIteration:
         raise DataError(f"shard {urls[0]} holds no samples") from None
+    except MvitacError:
+        raise
     except (OSError, tarfile.TarError, ValueError) as exc:
         # webdataset's errors carry (message, stream, url) as args: keep the message; an OSError's
         # first arg is its errno, so use its text
