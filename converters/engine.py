@@ -10,7 +10,6 @@ fragments into the final shard sets and writes the manifest and the dataset card
 from __future__ import annotations
 
 import contextlib
-import json
 import multiprocessing as mp
 import os
 import re
@@ -22,8 +21,8 @@ from typing import Callable, Iterable, Sequence
 
 from mvitac.errors import BadInputError, ConversionError
 from mvitac.runtime.lock import hold
-from mvitac.shards import FragmentStore, Sample, SkipLog, add_split, schema
-from mvitac.shards.manifest import write_card
+from mvitac.shards import FragmentStore, Manifest, Sample, SkipLog, add_split, schema
+from mvitac.shards.manifest import load_manifest_file, write_card
 from mvitac.shards.tario import TMP_PREFIX, sha256_file
 from mvitac.shards.wids_index import write_wids_indexes
 from mvitac.shards.writer import STAGING
@@ -204,10 +203,13 @@ def unit_reports(store: FragmentStore, units: Iterable[str],
     return skips, extras
 
 
-def fail_on_skips(skips: SkipLog | dict, where: str) -> None:
+def skip_log(manifest: Manifest) -> SkipLog:
+    """The skips a manifest records, as the log they were written from."""
+    return SkipLog.from_json({"counts": manifest.skipped, "examples": manifest.skip_examples})
+
+
+def fail_on_skips(skips: SkipLog, where: str) -> None:
     """``--strict`` on every path: raise for the first recorded skip (reasons in sorted order)."""
-    if isinstance(skips, dict):
-        skips = SkipLog.from_json(skips)
     for reason in sorted(skips.counts):
         if skips.counts[reason]:
             example = (skips.examples.get(reason) or ["?"])[0]
@@ -225,8 +227,9 @@ def manifest_name(opts: ConvertOptions) -> str:
 
 
 def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, split_sets: dict,
-                  opts: ConvertOptions, reporter: Reporter = SILENT) -> dict:
-    """Pack every split and write the manifest (and the card, for a whole dataset).
+                  opts: ConvertOptions, reporter: Reporter = SILENT) -> Manifest:
+    """Pack every split and write the manifest (and the card, for a whole dataset); returns it
+    as readers will read it.
 
     ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
     The shards are written beside the published ones (names carry their content); the manifest
@@ -250,13 +253,13 @@ def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, sp
         add_split(manifest, set_name, split, shards, [e for *_, e in entries],
                   disjoint=split_sets[set_name].get("disjoint", []))
     manifest["parts"] = {"num_parts": opts.num_parts, "part": part}
-    commit_manifest(dataset_dir, manifest, manifest_name(opts), whole=part is None,
-                    drop_parts=True)
+    typed = commit_manifest(dataset_dir, manifest, manifest_name(opts), whole=part is None,
+                            drop_parts=True)
     if not opts.keep_staging:
         store.remove()
     else:
         store.close()
-    return manifest
+    return typed
 
 
 def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
@@ -274,31 +277,27 @@ def check_not_empty(counts: dict[str, dict[str, int]], skipped: dict,
                               "(--allow-empty-splits writes it anyway)")
 
 
-def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> dict | None:
+def already_complete(dataset_dir: Path, options_json: dict, opts: ConvertOptions) -> Manifest | None:
     """The existing manifest when a previous run with the same options finished and every shard
     still hashes to what the manifest records; otherwise None."""
     path = Path(dataset_dir) / manifest_name(opts)
-    if not path.is_file():
-        return None
     try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError:
+        manifest = load_manifest_file(path) if path.is_file() else None
+    except ValueError:  # unreadable: convert again
         return None
-    if manifest.get("options") != options_json:
+    if manifest is None or manifest.options != options_json:
         return None
     if opts.strict:
-        fail_on_skips(manifest.get("skipped", {}), "in the finished conversion")
-    for set_name, entry in manifest["split_sets"].items():
-        directory = schema.shard_set_dir(dataset_dir, set_name)
-        for info in entry["splits"].values():
-            for shard in info["shards"]:
-                p = directory / shard["name"]
-                if not p.is_file() or sha256_file(p) != shard["sha256"]:
-                    return None
+        fail_on_skips(skip_log(manifest), "in the finished conversion")
+    for set_name, _, info in manifest.splits():
+        for shard in info.shards:
+            p = schema.shard_set_dir(dataset_dir, set_name) / shard.name
+            if not p.is_file() or sha256_file(p) != shard.sha256:
+                return None
     return manifest
 
 
-def republish(dataset_dir: Path, manifest: dict, opts: ConvertOptions) -> None:
+def republish(dataset_dir: Path, manifest: Manifest, opts: ConvertOptions) -> None:
     """A rerun that found the conversion complete finishes what a kill after the commit may have
     left undone: the card and indexes of a whole dataset from its manifest, the pruning, and the
     removal of what a killed run staged (unless ``--keep-staging``)."""
@@ -310,12 +309,11 @@ def republish(dataset_dir: Path, manifest: dict, opts: ConvertOptions) -> None:
         staging_store(dataset_dir, opts).remove()
 
 
-def print_summary(manifest: dict, skips: SkipLog, echo) -> None:
+def print_summary(manifest: Manifest, skips: SkipLog, echo) -> None:
     """End-of-run summary: samples per split and every skip reason with its count."""
-    for set_name, entry in sorted(manifest["split_sets"].items()):
-        for split, info in sorted(entry["splits"].items()):
-            echo(f"  {set_name}/{split}: {info['count']:,} samples, {info['episodes']} "
-                 f"episodes, {len(info['shards'])} shards")
+    for set_name, split, info in manifest.splits():
+        echo(f"  {set_name}/{split}: {info.count:,} samples, {info.episodes} episodes, "
+             f"{len(info.shards)} shards")
     if skips.total():
         echo(f"skipped {skips.total():,} inputs (see manifest.json 'skipped'):")
         for line in skips.summary_lines():

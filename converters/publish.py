@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from mvitac.shards import schema
+from mvitac.shards import Manifest, schema
 from mvitac.shards.manifest import load_manifest_file, write_card, write_manifest
 from mvitac.shards.tario import TMP_PREFIX
 from mvitac.shards.wids_index import write_wids_indexes
@@ -23,17 +23,20 @@ PART_MANIFESTS = "manifest.part-*-of-*.json"
 
 
 def commit_manifest(dataset_dir: Path, manifest: dict, name: str, *, whole: bool,
-                    drop_parts: bool = False) -> None:
+                    drop_parts: bool = False) -> Manifest:
     """Write ``name`` (atomically): the generation is published from this instant. For a whole
     dataset (``whole``: a whole run or a merge) the card and wids indexes follow it, so that they
     never name shards no manifest lists, and then the earlier generations go; ``drop_parts``
-    also retires the job-array parts' manifests (a whole run replaces what parts wrote)."""
+    also retires the job-array parts' manifests (a whole run replaces what parts wrote).
+    Returns the manifest as readers will read it."""
     dataset_dir = Path(dataset_dir)
+    typed = Manifest.from_json(manifest, dataset_dir / name)  # checked before anything is written
     write_manifest(dataset_dir, manifest, name)
     if whole:
-        write_card(dataset_dir, manifest)
-        write_wids_indexes(dataset_dir, manifest)
+        write_card(dataset_dir, typed)
+        write_wids_indexes(dataset_dir, typed)
         prune(dataset_dir, drop_parts=drop_parts)
+    return typed
 
 
 def manifests_here(dataset_dir: Path) -> list[Path]:
@@ -51,10 +54,9 @@ def listed_files(dataset_dir: Path) -> set[str] | None:
             manifest = load_manifest_file(path)
         except (OSError, ValueError):
             return None
-        for set_name, entry in manifest["split_sets"].items():
-            for split, info in entry["splits"].items():
-                keep.add(f"{set_name}/{split}{schema.WIDS_INDEX_SUFFIX}")
-                keep.update(f"{set_name}/{s['name']}" for s in info["shards"])
+        for set_name, split, info in manifest.splits():
+            keep.add(f"{set_name}/{split}{schema.WIDS_INDEX_SUFFIX}")
+            keep.update(f"{set_name}/{s.name}" for s in info.shards)
     return keep
 
 
@@ -92,19 +94,18 @@ def prune(dataset_dir: Path, drop_parts: bool = False) -> list[Path]:
 
 
 def previous_shards(dataset_dir: Path) -> dict:
-    """``{(split set, split): {shard place: manifest entry}}`` of the format-2 shards that the
-    folder's manifests list: a rerun keeps those whose plan and bytes are unchanged."""
+    """``{(split set, split): {shard place: ShardInfo}}`` of the format-2 shards that the folder's
+    manifests list: a rerun keeps those whose plan and bytes are unchanged."""
     found: dict = {}
     for path in manifests_here(dataset_dir):
         try:
             manifest = load_manifest_file(path)
         except (OSError, ValueError):  # unreadable: its shards are written again
             continue
-        for set_name, entry in manifest["split_sets"].items():
-            for split, info in entry["splits"].items():
-                places = found.setdefault((set_name, split), {})
-                for shard in info["shards"]:
-                    stem = schema.stem_of(shard["name"])
-                    if stem is not None:
-                        places.setdefault(stem, shard)
+        for set_name, split, info in manifest.splits():
+            places = found.setdefault((set_name, split), {})
+            for shard in info.shards:
+                stem = schema.stem_of(shard.name)
+                if stem is not None:
+                    places.setdefault(stem, shard)
     return found

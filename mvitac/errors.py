@@ -18,25 +18,39 @@ class ManifestError(MvitacError, ValueError):
     """A manifest.json that is missing, not json, or not the shape mvitac writes."""
 
 
-class ShardChangedError(MvitacError, ValueError):
-    """A shard that is not what its dataset's manifest says (size, sample count, repeated key)."""
+class UnknownSplitError(MvitacError, ValueError):
+    """A split set or split the dataset folder does not hold (the message lists those it does)."""
+
+
+class UnsafeNameError(ManifestError):
+    """A manifest names a split set, split or shard that is no plain name inside the folder."""
+
+
+class ShardError(MvitacError, ValueError):
+    """A shard that every reader refuses (named in the message, with the sample where there is one)."""
+
+
+class ShardChangedError(ShardError):
+    """A shard that is not what its manifest says (size, count, a key twice), or a tar that does
+    not read."""
+
+
+class BadSampleError(ShardError):
+    """A sample whose json or image does not decode (named with its shard)."""
+
+
+class UnsafeFieldError(ShardError):
+    """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
+
+
+class UnsafeShardError(ShardError):
+    """A shard holding what no reader takes in: a member over the byte cap, an image over the pixel
+    cap or of a format other than JPEG and PNG, a member that is no plain file, a compressed tar."""
 
 
 class DownloadError(MvitacError, OSError):
     """A remote shard (http, s3, ...) that could not be read to its end; the message names the
     URL and why (the connection was cut, an HTTP error)."""
-
-
-class UnsafeFieldError(MvitacError, ValueError):
-    """A shard member whose type mvitac refuses to decode (pickle, torch, unknown)."""
-
-
-class UnknownSplitError(MvitacError, ValueError):
-    """A split set or split that the dataset folder does not hold (the message lists those it does)."""
-
-
-class UnsafeNameError(MvitacError, ValueError):
-    """A manifest names a split set, split or shard that is no plain name inside the folder."""
 
 
 class DatasetReconvertedError(MvitacError, RuntimeError):
@@ -88,6 +102,10 @@ class UnsupportedCompression(ConversionError):
 
 class VideoWriteError(MvitacError, RuntimeError):
     """OpenCV could not open an mp4v writer (a codec missing from its build, an unwritable folder)."""
+
+
+class AuditError(MvitacError, ValueError):
+    """A path ``mvitac audit`` cannot audit: neither a converted dataset nor TAG split files."""
 
 
 # -- training, probing, reporting ----------------------------------------------------------------
@@ -166,10 +184,10 @@ def one_line_message(exc: BaseException) -> str:
     return _TYPE_PREFIX.sub("", lines[-1])
 
 
-def reraise_one_line(iterable, kind: type[Exception]):
+def reraise_one_line(iterable, kind: type[Exception] | tuple[type[Exception], ...]):
     """Iterate ``iterable`` (a DataLoader); a ``kind`` error, from a worker or not, is raised
-    again as ``kind`` with its one-line message."""
+    again as its own type with its one-line message."""
     try:
         yield from iterable
     except kind as exc:
-        raise kind(one_line_message(exc)) from None
+        raise type(exc)(one_line_message(exc)) from None

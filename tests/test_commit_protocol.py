@@ -11,8 +11,7 @@ import pytest
 import mvitac.shards.writer as writer
 from mvitac.converters.options import ConvertOptions
 from mvitac.errors import UnlistedShardError
-from mvitac.shards import read_manifest, schema
-from mvitac.shards.reader import read_split
+from mvitac.shards import read_manifest, read_split, schema
 from mvitac.shards.validate import validate_dataset
 from test_engine import JOBS, convert, hashes
 
@@ -54,7 +53,7 @@ def on_disk(dataset_dir):
 
 def listed(manifest):
     return set(hashes(manifest)) | {f"{split}{schema.WIDS_INDEX_SUFFIX}"
-                                    for split in manifest["split_sets"]["by_video"]["splits"]}
+                                    for split in manifest.split_sets["by_video"].splits}
 
 
 @pytest.mark.parametrize("crash_at", [0, 1, 4, "before-manifest"])
@@ -87,9 +86,9 @@ def test_crash_during_reconversion_keeps_the_old_generation_published(tmp_path, 
     # a glob that catches the half-written generation is refused, not read as a mix
     half = sorted(str(p) for p in (out / "tag" / "by_video").glob("*.tar") if p.name not in old)
     if half:
-        from mvitac.shards.resolve import manifest_count
+        from mvitac.shards import resolve_shards
         with pytest.raises(UnlistedShardError, match="not listed in .*manifest.json"):
-            manifest_count(half)
+            resolve_shards(half)
 
     # The rerun finishes byte-identical to an uninterrupted run and leaves only what it lists;
     # so does going back to the old options afterwards (a rerun with other flags).

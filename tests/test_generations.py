@@ -13,7 +13,7 @@ import pytest
 
 from mvitac.data import load_split
 from mvitac.errors import DatasetReconvertedError
-from mvitac.shards.reader import read_split
+from mvitac.shards import read_split
 
 CONVERT = Path(sys.executable).parent / "mvitac-convert"
 SPLIT = ("official", "material_train")
@@ -95,8 +95,8 @@ def test_a_byte_identical_reconversion_does_not_disturb_a_reader(raw, out, reade
 
 def test_map_style_access_stops_in_one_line_too(raw, out):
     dataset = load_split(out / "tag", *SPLIT, modalities=("vision",), access="map")
-    first = dataset[0]["key"]
+    assert dataset[0]["key"] and dataset[len(dataset) - 1]["key"]
     reconvert(raw, out, "--seed", "1")
-    assert dataset[0]["key"] == first  # its shard is open: the generation it started with
-    with pytest.raises(DatasetReconvertedError, match="converted again while this read it"):
-        dataset[len(dataset) - 1]
+    for index in (0, len(dataset) - 1):  # each access opens its shard: gone, whichever it is
+        with pytest.raises(DatasetReconvertedError, match="converted again while this read it"):
+            dataset[index]

@@ -131,7 +131,7 @@ def cut_server(tmp_path):
 def test_a_cut_download_is_one_line_naming_the_url(cut_server, tmp_path, capsys):
     from mvitac.cli.train import main
     from mvitac.errors import DownloadError
-    from mvitac.shards.reader import shard_pipeline
+    from mvitac.shards import shard_pipeline
 
     with pytest.raises(DownloadError) as error:
         list(shard_pipeline([cut_server], split_by_node=False))
@@ -170,10 +170,10 @@ def test_names_too_long_are_refused_in_one_line_or_counted(tmp_path):
     manifest = convert_calandra(raw, tmp_path / "out", split="objects", phases=("during",),
                                 opts=ConvertOptions(allow_empty_splits=True))
     reason = "object_name longer than 255 bytes"
-    assert manifest["skipped"]["counts"][reason] == 1
-    (example,) = manifest["skipped"]["examples"][reason]
+    assert manifest.skipped[reason] == 1
+    (example,) = manifest.skip_examples[reason]
     assert example.endswith(f"{'o' * 60}... (300 bytes)") and len(example) < 120
-    assert not any(len(name) > 255 for name in manifest["completeness"]["per_object"])
+    assert not any(len(name) > 255 for name in manifest.extras["completeness"]["per_object"])
 
 
 def test_a_tag_video_id_is_never_longer_than_its_fixed_format(tmp_path):

@@ -37,8 +37,9 @@ def test_cli_writes_results_with_the_protocol(data, tmp_path):
     result = run_cli("--encoders", data["enc"], "--train", data["train"][0], "--train",
                      *data["train"][1:2], "--test", data["root"] / "tag" / "by_video" / "test-*.tar",
                      "--task", "hard_soft", "--modality", "tactile+vision", "--out", out,
-                     "--seeds", "0,1", "--epochs", 10, "--lr", 1e-2, "--image-size", 32,
-                     "--workers", 0, "--cache-dir", tmp_path / "cache", "--no-progress")
+                     "--seeds", "0,1", "--protocol", "paper", "--epochs", 10, "--lr", 1e-2,
+                     "--image-size", 32, "--workers", 0, "--cache-dir", tmp_path / "cache",
+                     "--no-progress")
     assert result.exit_code == 0, result.output
     r = json.loads((out / "results.json").read_text())
     assert (r["task"], r["modality"], r["method"], r["num_classes"]) == (
@@ -117,17 +118,25 @@ def test_cached_and_uncached_runs_give_the_same_accuracy(data, tmp_path):
     assert cold["accuracy"]["mean"] > 0.6 > 0.25 == cold["chance"]["rate"]  # well above chance
 
 
-def test_validation_selection_does_not_look_at_the_test_set(data):
+@pytest.mark.parametrize("protocol", ["paper", "fair"])
+def test_validation_selection_does_not_look_at_the_test_set(data, protocol):
     kwargs = dict(encoders=str(data["enc"]), train=data["train"], task="material",
-                  val_fraction=0.25, seeds=[0, 1], cache_dir="", **FAST)
+                  val_fraction=0.25, seeds=[0, 1], cache_dir="", protocol=protocol, **FAST)
     a = probe(ProbeConfig(test=data["test"], **kwargs))
     b = probe(ProbeConfig(test=data["test_other"], **kwargs))
-    assert a["epoch_selection"].startswith("best validation")
+    assert a["protocol"] == protocol
+    assert a["epoch_selection"].startswith("best validation" if protocol == "paper" else "fair")
     assert [s["selected_epoch"] for s in a["per_seed"]] == [s["selected_epoch"] for s in b["per_seed"]]
     assert [s["history"] for s in a["per_seed"]] == [s["history"] for s in b["per_seed"]]
+    if protocol == "fair":  # the same (L2, epochs) chosen from the same validation accuracies
+        assert [s["selection"] for s in a["per_seed"]] == [s["selection"] for s in b["per_seed"]]
     val = set(a["validation"]["episode_ids"])
-    assert val and a["train"]["episodes"] == 8 - len(val)
-    assert a["train"]["count"] + a["validation"]["count"] == 24
+    if protocol == "paper":  # fit on the rest of train, the selected epoch's weights kept
+        assert val and a["train"]["episodes"] == 8 - len(val)
+        assert a["train"]["count"] + a["validation"]["count"] == 24
+    else:  # chosen on validation, then refit on all of train
+        assert val and a["train"]["episodes"] == 8 and a["train"]["count"] == 24
+        assert 0 < a["validation"]["count"] < 24
 
 
 def test_grasp_probe_uses_during_and_six_channels(tmp_path):
@@ -215,7 +224,7 @@ def test_a_seed_given_twice_is_refused():
 def test_test_samples_that_are_training_samples_are_refused(tmp_path_factory, supervised):
     """by_video/train with official/material_test shares frames: the classifier would be scored
     on samples it was fit on (the count was only recorded in results.json)."""
-    from converted_helpers import convert_tag, manifest_paths, tar_samples
+    from shard_helpers import convert_tag, manifest_paths, tar_samples
 
     folder = convert_tag(tmp_path_factory.mktemp("shared"))
     train, test = (manifest_paths(folder, "by_video", "train"),

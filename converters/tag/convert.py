@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from mvitac.errors import ConversionError, OptionError
-from mvitac.shards import SkipLog, make_sample, new_manifest, schema
+from mvitac.shards import Manifest, SkipLog, make_sample, new_manifest, schema
 from mvitac.shards.published_splits import load_split
 
 from .. import engine
@@ -209,8 +209,8 @@ def split_files_line(record: dict) -> str:
 
 def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, source: str = "auto",
                 split_set: str = "all", opts: ConvertOptions = ConvertOptions(),
-                reporter: Reporter = SILENT) -> dict:
-    """Convert a raw Touch-and-Go tree; returns the manifest (also written to OUT/tag/).
+                reporter: Reporter = SILENT) -> Manifest:
+    """Convert a raw Touch-and-Go tree; returns the manifest written to OUT/tag/.
     ``split_dir`` None reads the official split files shipped with mvitac (splits/tag/official).
     Raises ``ConverterError`` (``converters.errors``) for inputs or options it cannot use, and
     ``FolderBusyError`` when another writer holds OUT/tag."""
@@ -228,7 +228,7 @@ def convert_tag(raw_root: Path, out: Path, split_dir: Path | None = None, *, sou
 
 
 def _convert(inputs: TagInputs, dataset_dir: Path, line_skips: SkipLog, source: str,
-             split_set: str, opts: ConvertOptions, reporter: Reporter) -> dict:
+             split_set: str, opts: ConvertOptions, reporter: Reporter) -> Manifest:
     all_videos = sorted(inputs.frames_by_video())
     videos = engine.select_part(all_videos, opts.num_parts, opts.part)
     fingerprints = video_fingerprints(inputs, all_videos)
@@ -240,7 +240,7 @@ def _convert(inputs: TagInputs, dataset_dir: Path, line_skips: SkipLog, source: 
     if done is not None:
         reporter.echo(f"{dataset_dir} is already complete with these options and inputs")
         engine.republish(dataset_dir, done, opts)
-        engine.print_summary(done, SkipLog.from_json(done["skipped"]), reporter.echo)
+        engine.print_summary(done, engine.skip_log(done), reporter.echo)
         return done
 
     wanted = SPLIT_SETS[split_set]

@@ -9,7 +9,8 @@ import click
 from ..errors import describe_os_error
 from ..shards import schema
 from ..shards.manifest import read_manifest
-from ..shards.resolve import resolve_split, split_set_name
+from ..shards.resolve import resolve_split
+from .audit import audit_command
 from .errors import one_line_errors
 from .options import progress_option, quiet_alias
 from .synth import calandra_command, tag_command
@@ -47,6 +48,7 @@ def synth() -> None:
 
 synth.add_command(tag_command)
 synth.add_command(calandra_command)
+main.add_command(audit_command)
 
 
 @main.command("validate")
@@ -117,23 +119,20 @@ def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set
     from ..shards.summary import format_summary
 
     manifest = read_manifest(directory)
-    sets = manifest["split_sets"]
-    split_set = split_set or next(iter(sorted(sets)), None)
-    if split_set is None:
+    first = next(manifest.splits(), None)
+    if first is None:
         raise click.ClickException(f"{directory}: the manifest lists no split set")
-    split_set = split_set_name(manifest, split_set, directory)
-    split = split or next(iter(sorted(sets[split_set]["splits"])), None)
-    chosen = resolve_split(directory, split_set, split, manifest)  # before anything is printed
-    out = sheet or Path(f"contact_sheet_{manifest['dataset']}.png")
+    split_set = manifest.split_set_name(split_set or first[0], directory)
+    chosen = resolve_split(directory, split_set,  # before anything is printed
+                           split or sorted(manifest.split_sets[split_set].splits)[0], manifest)
+    out = sheet or Path(f"contact_sheet_{manifest.dataset}.png")
     try:
         click.echo(format_summary(directory, manifest))
-        contact_sheet(directory, manifest, split_set, split, samples, out)
-    except ValueError as e:  # a shard that does not read
-        raise click.ClickException(str(e)) from None
+        contact_sheet(directory, manifest, chosen.split_set, chosen.split, samples, out)
     except OSError as e:
         raise click.ClickException(f"cannot write the contact sheet: {describe_os_error(e)}") from None
     shown = min(samples, chosen.count)
-    click.echo(f"\ncontact sheet ({split_set}/{split}, {shown} samples): {out}")
+    click.echo(f"\ncontact sheet ({chosen.name}, {shown} samples): {out}")
 
 
 @main.command("index")
@@ -159,7 +158,7 @@ def index_command(directory: Path) -> None:
         with hold(dataset_dir, "an index by mvitac index", advice="a conversion in progress writes the "
                   "card and indexes itself when it finishes; run 'mvitac index' after it"):
             manifest = read_manifest(dataset_dir)
-            indexes = write_wids_indexes(dataset_dir, manifest)  # resolving checks every name
+            indexes = write_wids_indexes(dataset_dir, manifest)  # the manifest checked every name
             card = write_card(dataset_dir, manifest)
         click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}")
 
@@ -186,7 +185,8 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
 @main.command("demo", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), default="demo-out")
 @click.option("--quick", is_flag=True,
-              help="The reduced version the tests run (40 pre-training steps; a few minutes).")
+              help="The reduced version the tests run (20 pre-training steps, 2 seeds; a few "
+                   "minutes). It checks the plumbing, not the science.")
 @click.option("--ablation", is_flag=True,
               help="Also pre-train and probe the inter-modal-only (SSVTP-style) and intra-modal-only "
                    "objectives (about three times the pre-training time).")
@@ -194,8 +194,12 @@ def report_command(runs: tuple[Path, ...], out: Path | None, no_paper: bool) -> 
 def demo_command(out: Path, quick: bool, ablation: bool) -> None:
     """Run the whole pipeline on synthetic data into OUT (an earlier demo output there is
     replaced):
-    synthetic raw data → shards → validation → MViTac pre-training → linear probes against
-    random init → results.md with the paper's table layout, loss curves and contact sheets."""
+    synthetic raw data → shards → validation and leakage audit → MViTac pre-training (3 seeds)
+    → linear probes (fair and paper protocols) against random init (3 weight seeds) →
+    results.md with the paper's table layout, each cell a mean over seeds with its 95 %
+    interval and each claim a paired comparison with its verdict; loss curves, contact sheets,
+    audit.json. The jobs run single-threaded side by side on the usable cores, so the numbers do
+    not depend on the machine; the plan and an estimate of the time print first."""
     from ..demo import FULL, QUICK, run_demo
 
     run_demo(out, QUICK if quick else FULL, ablation)

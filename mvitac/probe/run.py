@@ -1,9 +1,9 @@
 """``probe(config) -> results``: one task, one modality, one encoder pair, several seeds.
 
 Order of work: resolve and freeze the encoders → features of train and test (cached) → labels
-(null labels excluded and counted) → optional validation split by episode → one linear classifier
-per seed → test accuracy of the selected (final or best-validation) epoch, evaluated once →
-check that the encoders did not change → results.json.
+(null labels excluded and counted) → validation split by episode (the fair protocol's default) →
+one linear classifier per seed under the protocol (``classify``) → test accuracy, evaluated once
+→ check that the encoders did not change → results.json.
 """
 
 from __future__ import annotations
@@ -17,16 +17,14 @@ from .. import __version__
 from ..config_fields import check_fields
 from ..errors import ProbeError
 from ..report.tables import RESULTS_FORMAT
-from ..shards.reader import expand_urls
-from ..shards.resolve import dataset_of_urls
+from ..shards import ShardSet, resolve_shards
 from ..shards.tario import write_bytes_atomic
 from ..shards.tasks import check_dataset, check_modality, get_task, task_labels
 from . import evaluate
 from .backbones import assert_unchanged, resolve_encoders, resolve_image_size, snapshot
+from .classify import classify
 from .config import ProbeConfig, resolve_device
 from .features import load_features, refuse_shared_samples, shard_fingerprints
-from .linear import LinearOptions, predict, train_linear
-from .validation import carve_validation
 
 RESULTS = "results.json"
 OBJECTIVE_METHODS = {"mvitac": "MViTac", "inter": "inter-modal only (SSVTP-style)",
@@ -46,9 +44,9 @@ def method_name(config: ProbeConfig, encoder_meta: dict | None) -> str:
     return OBJECTIVE_METHODS.get(objective, objective)
 
 
-def expand(specs: list[str], what: str) -> list[str]:
+def resolve(specs: list[str], what: str) -> ShardSet:
     try:
-        return expand_urls(specs)
+        return resolve_shards(specs)
     except FileNotFoundError as exc:
         raise ProbeError(f"--{what}: {exc}") from None
 
@@ -85,31 +83,32 @@ def _inputs(config: ProbeConfig):
         raise ProbeError(str(exc)) from None
     if not config.seeds:
         raise ProbeError("--seeds: give at least one seed")
-    train_urls, test_urls = expand(config.train, "train"), expand(config.test, "test")
-    for dataset, folder in dataset_of_urls(train_urls + test_urls).items():
+    train, test = resolve(config.train, "train"), resolve(config.test, "test")
+    for dataset, folder in {**train.datasets, **test.datasets}.items():
         try:
             check_dataset(task, dataset, folder)
         except ValueError as exc:
             raise ProbeError(str(exc)) from None
     device = resolve_device(config.device)
-    prints = {"train": shard_fingerprints(train_urls), "test": shard_fingerprints(test_urls)}
+    prints = {"train": shard_fingerprints(train), "test": shard_fingerprints(test)}
     shared = {f["sha256"] for f in prints["train"]} & {f["sha256"] for f in prints["test"]} - {None}
     if shared:
         name = next(f["url"] for f in prints["test"] if f["sha256"] in shared)
         raise ProbeError(f"{len(shared)} shard(s) are in both --train and --test (e.g. {name}); "
                          "pass each split's shards (a glob per split, not the split-set folder)")
-    return task, train_urls, test_urls, device, prints
+    return task, train, test, device, prints
 
 
 def probe(config: ProbeConfig) -> dict:
     """Run the probe described by ``config``; write ``results.json`` to ``config.out`` if set."""
     check_fields(config, ProbeError)  # bounds and choices from the options' metadata, as on the CLI
     check_out(config)
-    task, train_urls, test_urls, device, prints = _inputs(config)
+    config = config.resolved()
+    task, train, test, device, prints = _inputs(config)
     if config.supervised:
         from .supervised import probe_supervised
 
-        return finish(config, probe_supervised(config, task, train_urls, test_urls, device, prints))
+        return finish(config, probe_supervised(config, task, train, test, device, prints))
     encoders = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                 config.encoder_seed)
     image_size, config = resolve_image_size(config, encoders.source)
@@ -119,44 +118,35 @@ def probe(config: ProbeConfig) -> dict:
     identities = {s: encoders.identity(s) for s in streams}
     cache_dir = config.resolved_cache_dir()
     sets, summaries = {}, {}
-    for name, urls in (("train", train_urls), ("test", test_urls)):
-        fs = load_features(backbones, identities, urls, task, config.image_size, cache_dir,
+    for name, shards in (("train", train), ("test", test)):
+        fs = load_features(backbones, identities, shards, task, config.image_size, cache_dir,
                            fingerprints=prints[name], batch_size=config.extract_batch_size,
                            device=device, workers=config.workers, progress=config.progress)
         sets[name], summaries[name] = labelled_features(fs, streams, task, name, prints[name])
     (x_train, y_train, ep_train, keys_train), (x_test, y_test, ep_test, keys_test) = (
         sets["train"], sets["test"])
     refuse_shared_samples(keys_train, keys_test)
-    validation = None
-    if config.val_fraction:
-        val_mask = carve_validation(ep_train, config.val_fraction)
-        validation = (x_train[val_mask], y_train[val_mask])
-        val_episodes = sorted(set(np.asarray(ep_train, object)[val_mask].tolist()))
-        x_train, y_train = x_train[~val_mask], y_train[~val_mask]
-        summaries["train"].update(count=len(y_train), class_counts=evaluate.class_counts(
-            y_train, task.num_classes), episodes=len(set(ep_train) - set(val_episodes)))
-        summaries["validation"] = {"fraction": config.val_fraction, "count": int(val_mask.sum()),
-                                   "episode_ids": val_episodes}
-    options = LinearOptions(config.epochs, config.lr, config.batch_size, config.dropout)
-    per_seed = []
-    for seed in config.seeds:
-        trained = train_linear(x_train, y_train, task.num_classes, options, seed, validation, device)
-        predicted = predict(trained.model, x_test, device)  # the test set, once, after training
-        per_seed.append(evaluate.seed_result(seed, predicted, y_test, task.num_classes,
-                                             trained.selected_epoch, trained.history))
+    classified = classify(config, task, (x_train, y_train, ep_train), (x_test, y_test), device)
+    fit_part = classified.pop("fit", None)
+    if fit_part is not None:  # the paper protocol with validation fits on the rest of train
+        summaries["train"].update(fit_part)
+    if "validation" in classified:
+        summaries["validation"] = classified.pop("validation")
     for modality, state in before.items():
         assert_unchanged(encoders.backbone(modality), state, modality)
     results = {
         "encoders": {"spec": config.encoders, **encoders.source},
         "image_size": image_size,
         "feature_dim": int(x_train.shape[1]),
-        "epoch_selection": trained.rule,
+        "protocol": classified["protocol"],
+        "epoch_selection": classified["epoch_selection"],
+        "constant_classifier_seeds": classified["constant_classifier_seeds"],
         "encoders_unchanged": True,
         **summaries,
         "episodes_shared_by_train_and_test": len(set(ep_train) & set(ep_test)),
         "samples_shared_by_train_and_test": len(set(keys_train) & set(keys_test)),
         "chance": evaluate.chance_rate(y_test, task.num_classes),
-        "per_seed": per_seed,
+        "per_seed": classified["per_seed"],
     }
     return finish(config, results, task, encoders.source.get("meta"))
 
@@ -172,6 +162,8 @@ def finish(config: ProbeConfig, results: dict, task=None, encoder_meta=None) -> 
     """Common fields, the seed summary, and results.json."""
     task = task or get_task(config.task)
     per_seed = results["per_seed"]
+    if config.supervised:
+        results = {"protocol": "supervised (end to end)", **results}
     ordered = {
         "format": RESULTS_FORMAT, "tool_version": __version__,
         "task": task.name, "dataset": task.dataset, "label": task.label,

@@ -6,8 +6,8 @@ new manifest has replaced the old (``converters/publish.py``). A reader therefor
 shards it started with, or finds one of them gone; then its dataset was converted again meanwhile,
 and the reader stops with one line instead of carrying on with another generation's samples.
 
-Every reader calls ``instead`` with the error of a shard it could not open (the shared opener
-``reader.open_ahead`` does, and the wids and validate paths).
+Every reader goes through ``tarread`` and ``pipeline.open_ahead``, which call ``reconverted`` /
+``instead`` for a listed shard that is gone (validate too).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..errors import DatasetReconvertedError
 from . import schema
-from .urls import is_remote
+from .model import is_remote
 
 
 def reconverted(path: Path) -> DatasetReconvertedError | None:
@@ -31,9 +31,8 @@ def reconverted(path: Path) -> DatasetReconvertedError | None:
         manifest = load_manifest_file(dataset_dir / schema.MANIFEST)
     except (OSError, ValueError):
         return None
-    entry = manifest["split_sets"].get(path.parent.name) or {}
-    if any(s["name"] == path.name for info in entry.get("splits", {}).values()
-           for s in info["shards"]):
+    entry = manifest.split_sets.get(path.parent.name)
+    if entry and any(s.name == path.name for info in entry.splits.values() for s in info.shards):
         return None
     return DatasetReconvertedError(
         f"{dataset_dir} was converted again while this read it: {path.parent.name}/{path.name}, "

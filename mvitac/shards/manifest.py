@@ -1,17 +1,8 @@
-"""``manifest.json``: what a dataset folder holds and how it was made (the card is in ``card``).
-
-Shape (documented in docs/shards.md)::
-
-    {"format_version": 2, "tool": "mvitac", "tool_version": "0.1.0", "dataset": "tag",
-     "options": {...}, "sources": [...], "fields": ["json", "tactile.jpg", "vision.jpg"],
-     "labels": {"material": ["concrete", ...], ...},
-     "split_sets": {"official": {"disjoint": [["rough_train", "rough_test"]],
-                                 "splits": {"material_train": {
-                                     "count": 123, "episodes": 80, "episode_ids": [...],
-                                     "shards": [{"name", "count", "bytes", "sha256", "plan"}]}}}},
-     # shard names: <split>-NNNNNN-<sha256[:12]>.tar (format 2; format 1 had no digest)
-     "skipped": {"reason": count}, "skipped_examples": {"reason": ["...", ...]}, "notes": [...]}
-"""
+"""``manifest.json``, what a dataset folder holds and how it was made (docs/shards.md): writers
+build its json (``new_manifest``, ``add_split``) and commit it (``converters/publish.py``);
+readers get the typed, checked ``Manifest`` (``model``) from ``read_manifest``. Shard names carry
+their digest, ``<split>-NNNNNN-<sha256[:12]>.tar`` (format 2; format 1 had none). The card is in
+``card``."""
 
 from __future__ import annotations
 
@@ -23,7 +14,7 @@ from .. import __version__
 from ..errors import ManifestError
 from . import schema
 from .card import write_card  # noqa: F401  (the card lives in card.py; kept importable here)
-from .manifest_shape import shape_problem
+from .model import Manifest
 from .tario import write_bytes_atomic
 
 MAX_SKIP_EXAMPLES = 20
@@ -100,10 +91,6 @@ def add_split(manifest: dict, split_set: str, split: str, shards: list, episodes
     }
 
 
-def manifest_path(dataset_dir: Path) -> Path:
-    return Path(dataset_dir) / schema.MANIFEST
-
-
 def write_manifest(dataset_dir: Path, manifest: dict, name: str = schema.MANIFEST) -> Path:
     path = Path(dataset_dir) / name
     write_bytes_atomic(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
@@ -120,8 +107,10 @@ def conversion_unfinished(dataset_dir: Path) -> bool:
             or any(p.is_dir() for p in dataset_dir.glob(".staging*")))
 
 
-def read_manifest(dataset_dir: Path) -> dict:
-    path = manifest_path(dataset_dir)
+def read_manifest(dataset_dir: Path) -> Manifest:
+    """The dataset folder's manifest, checked; ``FileNotFoundError`` when it has none (saying so
+    when a conversion is in progress or was interrupted there)."""
+    path = Path(dataset_dir) / schema.MANIFEST
     if not path.is_file():
         if conversion_unfinished(dataset_dir):
             raise FileNotFoundError(f"{dataset_dir}: conversion in progress or interrupted (no "
@@ -130,17 +119,12 @@ def read_manifest(dataset_dir: Path) -> dict:
     return load_manifest_file(path)
 
 
-def load_manifest_file(path: Path) -> dict:
-    """A manifest file (``manifest.json`` or a job-array part's), checked: ManifestError naming
-    the file for one that is not json, of another format version or of a wrong shape."""
+def load_manifest_file(path: Path) -> Manifest:
+    """A manifest file (``manifest.json`` or a job-array part's), checked: a
+    ``ManifestError`` naming the file for one that is not json, of another format version or of
+    a wrong shape."""
     try:
-        manifest = json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text())
     except (ValueError, RecursionError) as e:  # not json (or nested too deep to parse)
         raise ManifestError(f"{path}: not a manifest: {e}") from None
-    if isinstance(manifest, dict) and manifest.get("format_version") not in schema.READABLE_FORMATS:
-        raise ManifestError(f"{path}: format_version {manifest.get('format_version')!r}, this mvitac "
-                            f"reads {' and '.join(map(str, schema.READABLE_FORMATS))}")
-    problem = shape_problem(manifest)
-    if problem:
-        raise ManifestError(f"{path}: not a manifest mvitac can read: {problem}")
-    return manifest
+    return Manifest.from_json(data, path)

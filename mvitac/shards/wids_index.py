@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .model import Manifest
 from .resolve import Split, resolve_splits
 from .tario import write_bytes_atomic
 
@@ -27,7 +28,7 @@ def wids_index(split: Split) -> dict:
     }
 
 
-def write_wids_indexes(dataset_dir: Path, manifest: dict) -> list[Path]:
+def write_wids_indexes(dataset_dir: Path, manifest: Manifest) -> list[Path]:
     """Write ``<split-set>/<split>.wids.json`` for every split of the manifest."""
     written = []
     for split in resolve_splits(dataset_dir, manifest):
