@@ -64,6 +64,32 @@ class LicenceError(MvitacError, ValueError):
     """Publishing data whose licence limits redistribution, without saying it is allowed."""
 
 
+class DownloadError(RemoteError):
+    """A remote shard (http, s3, ...) that could not be read to its end; the message names the
+    URL and why (the connection was cut, an HTTP error)."""
+
+
+class DatasetReconvertedError(MvitacError, RuntimeError):
+    """A dataset folder was converted again while a reader read it: the generation the reader
+    started with is gone (it stops instead of mixing two generations)."""
+
+
+class UnlistedShardError(MvitacError, ValueError):
+    """A shard inside a dataset folder that its manifest does not list (a conversion in progress
+    is writing it, or one was killed): not part of the dataset."""
+
+
+# -- writers -------------------------------------------------------------------------------------
+class FolderBusyError(MvitacError, RuntimeError):
+    """Another writer (a conversion, merge, index or training run) holds the folder; the message
+    names it (pid, host, start time)."""
+
+
+class SaveError(MvitacError, OSError):
+    """A checkpoint or encoders file could not be written (disk full, I/O error); the previous
+    file is intact."""
+
+
 # -- conversion --------------------------------------------------------------------------------
 class ConverterError(MvitacError):
     """A conversion that cannot go on; the message says why and names the input."""

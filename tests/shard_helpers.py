@@ -44,6 +44,15 @@ from mvitac.shards.tario import Sample
 # --- readers (plain tarfile and json) ----------------------------------------------------------
 
 
+def shard_file(directory, stem: str) -> Path:
+    """The one shard at place ``stem`` (``train-000000``) in ``directory``: format 2 names carry
+    the shard's digest after it (``train-000000-<sha256[:12]>.tar``)."""
+    found = [p for p in sorted(Path(directory).glob(f"{stem}-*.tar"))
+             if schema.stem_of(p.name) == stem]
+    assert len(found) == 1, (stem, found)
+    return found[0]
+
+
 def read_tar(path) -> list[tuple[str, bytes]]:
     """Every member of a tar, in order: (name, bytes)."""
     with tarfile.open(path) as tar:

@@ -148,7 +148,9 @@ def index_command(directory: Path) -> None:
     the Hugging Face dataset card (configs, features, licence, citations), and croissant.json,
     its Croissant 1.1 metadata (shards with sha256, splits as record sets, licence, citation).
     Conversion writes them all; this is for folders converted by an older mvitac. No shard is
-    read."""
+    read. A folder that a conversion is writing is refused (it writes them itself when it
+    finishes)."""
+    from ..runtime.lock import hold
     from ..shards.card import write_card
     from ..shards.croissant import write_croissant
     from ..shards.validate import find_datasets
@@ -158,10 +160,12 @@ def index_command(directory: Path) -> None:
     if not datasets:
         raise click.ClickException(f"no {schema.MANIFEST} in {directory} or its sub-folders")
     for dataset_dir in datasets:
-        manifest = read_manifest(dataset_dir)
-        indexes = write_wids_indexes(dataset_dir, manifest)  # the manifest checked every name
-        card = write_card(dataset_dir, manifest)
-        croissant = write_croissant(dataset_dir, manifest)
+        with hold(dataset_dir, "an index by mvitac index", advice="a conversion in progress writes the "
+                  "card and indexes itself when it finishes; run 'mvitac index' after it"):
+            manifest = read_manifest(dataset_dir)
+            indexes = write_wids_indexes(dataset_dir, manifest)  # the manifest checked every name
+            card = write_card(dataset_dir, manifest)
+            croissant = write_croissant(dataset_dir, manifest)
         click.echo(f"{dataset_dir}: {len(indexes)} wids indexes, {card.name}, {croissant.name}")
 
 

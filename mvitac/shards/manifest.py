@@ -1,11 +1,12 @@
 """``manifest.json``, what a dataset folder holds and how it was made (docs/shards.md): writers
-build its json (``new_manifest``, ``add_split``) and commit it last; readers get the typed,
-checked ``Manifest`` (``model``) from ``read_manifest``. The card is in ``card``."""
+build its json (``new_manifest``, ``add_split``) and commit it (``converters/publish.py``);
+readers get the typed, checked ``Manifest`` (``model``) from ``read_manifest``. Shard names carry
+their digest, ``<split>-NNNNNN-<sha256[:12]>.tar`` (format 2; format 1 had none). The card is in
+``card``."""
 
 from __future__ import annotations
 
 import json
-import os
 from collections import Counter
 from pathlib import Path
 
@@ -96,28 +97,13 @@ def write_manifest(dataset_dir: Path, manifest: dict, name: str = schema.MANIFES
     return path
 
 
-RETRACTED_PREFIX = "."
-RETRACTED_SUFFIX = ".retracted"
-
-
-def retracted_path(dataset_dir: Path, name: str = schema.MANIFEST) -> Path:
-    """Where a manifest goes while a conversion rewrites the shards it describes."""
-    return Path(dataset_dir) / f"{RETRACTED_PREFIX}{name}{RETRACTED_SUFFIX}"
-
-
-def retract_manifest(dataset_dir: Path, name: str = schema.MANIFEST) -> None:
-    """Take a manifest out of sight before the first shard it describes changes: ``manifest.json``
-    is the commit record, so it must never describe bytes that are not on disk. The retracted copy
-    stays beside it (hidden) so that the rerun can keep the shards that did not change."""
-    path = Path(dataset_dir) / name
-    if path.is_file():
-        os.replace(path, retracted_path(dataset_dir, name))
-
-
 def conversion_unfinished(dataset_dir: Path) -> bool:
-    """A conversion started here and has not written its manifest yet (running or killed)."""
+    """A conversion started here and has not written its first manifest yet (running or killed):
+    it holds the folder, or its staging folder is there."""
+    from ..runtime.lock import holder
+
     dataset_dir = Path(dataset_dir)
-    return (any(dataset_dir.glob(f"{RETRACTED_PREFIX}manifest*{RETRACTED_SUFFIX}"))
+    return (holder(dataset_dir) is not None
             or any(p.is_dir() for p in dataset_dir.glob(".staging*")))
 
 
@@ -134,7 +120,7 @@ def read_manifest(dataset_dir: Path) -> Manifest:
 
 
 def load_manifest_file(path: Path) -> Manifest:
-    """A manifest file (``manifest.json``, a job-array part's, a retracted one), checked: a
+    """A manifest file (``manifest.json`` or a job-array part's), checked: a
     ``ManifestError`` naming the file for one that is not json, of another format version or of
     a wrong shape."""
     return parse_manifest(Path(path).read_bytes(), path)

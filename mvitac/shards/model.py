@@ -120,9 +120,9 @@ class Manifest:
     @classmethod
     def from_json(cls, data: object, where: object) -> "Manifest":
         """The manifest in parsed json ``data`` (read from ``where``), checked."""
-        if isinstance(data, dict) and data.get("format_version") != schema.FORMAT_VERSION:
+        if isinstance(data, dict) and data.get("format_version") not in schema.READABLE_FORMATS:
             raise ManifestError(f"{where}: format_version {data.get('format_version')!r}, this "
-                                f"mvitac reads {schema.FORMAT_VERSION}")
+                                f"mvitac reads {' and '.join(map(str, schema.READABLE_FORMATS))}")
         try:
             manifest = _manifest(data)
         except _Bad as bad:

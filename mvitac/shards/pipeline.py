@@ -8,6 +8,7 @@ the manifest, so ``len()`` is exact (a rank's does not depend on its workers).""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import random
@@ -19,9 +20,10 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 from ..runtime.distributed import rank_and_world
 from ..runtime.seeding import derive_seed
+from .generation import instead
 from .reader import decode_sample
 from .resolve import ShardSet, resolve_shards, resolve_split
-from .tarread import check_images, check_size, open_shard, read_shard, scan_shard
+from .tarread import check_images, check_size, open_shard, opened_local, read_shard, scan_shard
 
 Piece = tuple[int, int, int]  # (shard index, stride, offset): positions offset, offset + stride, ...
 
@@ -48,8 +50,10 @@ def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Itera
         try:
             return dict(shard, stream=open_url(shard["url"]))
         except Exception as error:  # raised again in this shard's turn
-            error.args = (*error.args, shard["url"])
-            return dict(shard, error=error)
+            replaced = instead(shard["url"], error)  # gone: the folder was converted again?
+            if replaced is error:
+                error.args = (*error.args, shard["url"])
+            return dict(shard, error=replaced)
 
     pending = None
     try:
@@ -61,7 +65,8 @@ def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Itera
                 yield current
     finally:
         if pending is not None and "stream" in pending:
-            pending["stream"].close()
+            with contextlib.suppress(OSError):  # a failed download says so when it is read
+                pending["stream"].close()
 
 
 def _decoded(fields: Sequence[str] | None, map_fn: Callable | None, raw: dict):
@@ -220,7 +225,7 @@ class SampleIndex:
             self._scanned[j] = scan_shard(shard)
         key, members = self._scanned[j][position - self.starts[j]]
         raw = {"__key__": key, "__url__": shard.url}
-        with open(shard.url, "rb") as f:  # its size was checked: every member the scan saw is there
+        with opened_local(shard) as f:  # its size was checked: every member the scan saw is there
             for field, member in members.items():
                 f.seek(member.offset)
                 raw[field] = f.read(member.size)

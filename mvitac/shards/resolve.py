@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 from typing import Iterable, Iterator
 
+from ..errors import UnlistedShardError
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .model import Manifest, Shard, ShardSet, Split, is_remote
@@ -43,8 +44,9 @@ def resolve_shards(specs: str | os.PathLike | Iterable[str]) -> ShardSet:
     """Shard paths, folders, globs, brace patterns or URLs → the ``ShardSet`` to read. A shard
     its dataset's manifest lists carries the manifest's count, size and sha256; a local tar no
     manifest lists, the count of its tar headers (read with every check); a URL, nothing. A
-    shard of a folder whose conversion is in progress or was interrupted is a FileNotFoundError:
-    its shards may be of two runs at once."""
+    shard of a folder whose first conversion is in progress or was interrupted is a
+    FileNotFoundError, and one inside a dataset folder that its manifest does not list an
+    ``UnlistedShardError``: either may be of another generation than the manifest's."""
     manifests: dict[Path, Manifest | None] = {}
     shards = []
     for url in expand_urls(specs):
@@ -56,6 +58,10 @@ def resolve_shards(specs: str | os.PathLike | Iterable[str]) -> ShardSet:
 
 
 def _listed(url: str, manifests: dict[Path, Manifest | None]) -> Shard | None:
+    """The shard as its dataset's manifest lists it; None outside any dataset folder. One inside
+    a dataset folder that its manifest does not list is refused (``UnlistedShardError``): a
+    conversion in progress is writing it, or a killed one left it; another generation's."""
+    inside = None
     for where in dict.fromkeys((Path(os.path.abspath(url)), Path(url).resolve())):
         dataset_dir = where.parent.parent
         if dataset_dir not in manifests:
@@ -70,6 +76,12 @@ def _listed(url: str, manifests: dict[Path, Manifest | None]) -> Shard | None:
         for s in (s for info in (entry.splits.values() if entry else ()) for s in info.shards):
             if s.name == where.name:
                 return Shard(url, s.count, s.bytes, s.sha256, manifest.dataset, dataset_dir)
+        inside = inside or (dataset_dir if manifest is not None else None)
+    if inside is not None:
+        raise UnlistedShardError(f"{url} is not listed in {inside / schema.MANIFEST}: a conversion "
+                                 "in progress is writing it or left it behind, so it is no part "
+                                 "of the dataset; pass the shards the manifest lists (wait for a "
+                                 "conversion to finish)")
     return None
 
 

@@ -5,13 +5,15 @@ length into memory first; members a reader does not want are skipped unread (a s
 
 from __future__ import annotations
 
-import contextlib
 import os
+import re
+import sys
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterator, NamedTuple
 
-from ..errors import ShardChangedError, UnsafeFieldError, UnsafeShardError
+from ..errors import DownloadError, ShardChangedError, UnsafeFieldError, UnsafeShardError
 from . import schema
+from .generation import instead, reconverted
 from .model import Shard, is_remote
 from .reader import image_problem
 from .tario import Sample
@@ -35,6 +37,33 @@ def open_shard(url: str) -> BinaryIO:
 
         return gopen(url)
     return open(url, "rb")
+
+
+def opened_local(shard: Shard) -> BinaryIO:
+    """A local shard opened for reading; one gone because its folder was converted again is that
+    one-line error (``generation``)."""
+    try:
+        return open(shard.url, "rb")
+    except FileNotFoundError as error:
+        raise instead(shard.url, error) from None
+
+
+# curl's exit codes for a download that did not arrive whole (webdataset opens http(s) with curl)
+CURL_EXITS = {6: "host not found", 7: "connection refused", 18: "the transfer was cut short",
+              22: "HTTP error", 28: "timed out", 52: "the server sent nothing",
+              55: "sending failed", 56: "the connection was cut"}
+
+
+def download_error(url: str, error: OSError) -> DownloadError:
+    """One line for a remote shard that could not be read to its end: webdataset reports a
+    ``curl`` that failed as its whole command line, the exit status inside."""
+    reason = str(error.args[0] if error.args else error)
+    found = re.search(r"exit (\d+)", reason)
+    if found is None:
+        return DownloadError(f"cannot read shard {url}: {error.strerror or reason}")
+    code = int(found[1])
+    return DownloadError(f"cannot read shard {url}: {CURL_EXITS.get(code, 'download failed')} "
+                         f"(curl exit {code})")
 
 
 def check_size(shard: Shard) -> None:
@@ -181,23 +210,41 @@ def read_shard(shard: Shard, *, take: Callable[[int], bool] | None = None,
     which members to read (default all); ``stream``: the shard already opened."""
     check_size(shard)
     if stream is None and shard.listed and not os.path.isfile(shard.url):
-        raise ShardChangedError(f"shard {shard.url} is missing: its manifest lists it ({VALIDATE})")
-    with contextlib.closing(stream or open_shard(shard.url)) as opened:
+        raise reconverted(Path(shard.url)) or ShardChangedError(
+            f"shard {shard.url} is missing: its manifest lists it ({VALIDATE})")
+    opened = stream or open_shard(shard.url)
+    try:
         def want(position: int, field: str) -> bool:
             return (take is None or take(position)) and (fields is None or field in fields)
 
         samples = _count_checked(shard, _samples(_Tar(opened, shard.url), want))
         for position, (key, members) in enumerate(samples):
             if take is None or take(position):
-                yield check_images({"__key__": key, "__url__": shard.url,
-                                    **{f: m.data for f, m in members.items() if m.data is not None}})
+                yield check_images({"__key__": key, "__url__": shard.url, **{
+                    f: m.data for f, m in members.items() if m.data is not None}})
+    except OSError as error:  # over a URL: a download cut short or refused
+        if not is_remote(shard.url) or isinstance(error, DownloadError):
+            raise
+        raise download_error(shard.url, error) from None
+    finally:
+        _close(opened, shard.url, ending=sys.exc_info()[0] is not None)
+
+
+def _close(stream: BinaryIO, url: str, ending: bool) -> None:
+    """Close a shard's stream. webdataset's pipe to ``curl`` raises here when the download
+    failed: that is the error, unless another one (or the reader stopping early) ends the read."""
+    try:
+        stream.close()
+    except OSError as error:
+        if not ending:
+            raise download_error(url, error) if is_remote(url) else error from None
 
 
 def scan_shard(shard: Shard) -> list[tuple[str, dict[str, Member]]]:
     """Every sample's key and members (offsets and sizes, nothing read) of a local shard, with
     the checks of ``read_shard``: the index of random access, the count of an unlisted tar."""
     check_size(shard)
-    with open(shard.url, "rb") as f:
+    with opened_local(shard) as f:
         return list(_count_checked(shard, _samples(_Tar(f, shard.url), lambda *_: False)))
 
 

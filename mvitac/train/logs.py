@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..errors import one_line_message
 from .metrics import METRICS, MetricsLog
 
 TRAIN_LOG = "train.log"
@@ -34,6 +35,23 @@ def record_line(record: dict, steps: int) -> str:
     if "epoch" in record:
         parts.append(f"epoch {record['epoch']:.2f}")
     return " ".join(parts)
+
+
+def stopped_line(exc: BaseException) -> str:
+    """How a run that did not finish ended, as ``train.log`` says it."""
+    return "stopped: " + ("interrupted" if isinstance(exc, KeyboardInterrupt) else one_line_message(exc))
+
+
+def _stamped(text: str) -> str:
+    return f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}"
+
+
+def note_stopped(run_dir: Path, exc: BaseException) -> None:
+    """A run that failed before its log was open (checking or reading its first samples) still
+    says why in ``train.log``."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / TRAIN_LOG, "a", encoding="utf-8") as file:
+        file.write(_stamped(stopped_line(exc)) + "\n")
 
 
 class RunLog:
@@ -56,7 +74,7 @@ class RunLog:
             self.events = SummaryWriter(str(self.run_dir), purge_step=purge)
 
     def line(self, text: str) -> None:
-        stamped = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}"
+        stamped = _stamped(text)
         self.file.write(stamped + "\n")
         if self.echo:
             print(stamped, flush=True)

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from .. import __version__
 from ..config_fields import check_fields
-from ..errors import ConfigError, DataError, NonFiniteLossError, one_line_message
+from ..errors import ConfigError, DataError, NonFiniteLossError
 from ..model.encoders import save_encoders
 from ..model.loss import mvitac_loss, term_weights
 from ..model.momentum import update_momentum
@@ -36,11 +36,13 @@ from ..runtime.distributed import (
     resolve_sync_bn,
     shutdown,
 )
+from ..runtime.durable import remove_temporaries
+from ..runtime.lock import hold
 from ..shards import ShardSet, resolve_shards
 from . import checkpoint as ckpt
 from .config import SECTIONS, TrainConfig
 from .data import BatchStream, check_not_test_shards, check_ranks, detect_tactile_channels
-from .logs import RunLog, progress_bar_shown
+from .logs import RunLog, note_stopped, progress_bar_shown, stopped_line
 from .metrics import LOSS_CURVE, METRICS, LossWindow, plot_loss_curve
 from .schedules import lr_at, momentum_at
 
@@ -216,13 +218,11 @@ def _restore(path: Path, model: MViTac, optimizer: torch.optim.Optimizer) -> int
     return state["step"]
 
 
-def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
-    """Check the shards, count the steps, build (or restore) the model and optimiser and open the
-    metrics log."""
+def setup(config: TrainConfig, dist_info: DistInfo, resume: bool,
+          held: contextlib.ExitStack) -> Run:
+    """Check the shards, hold the run folder (into ``held``), count the steps, build (or restore)
+    the model and optimiser and open the metrics log."""
     run_dir = Path(config.run.out)
-    if not resume and (run_dir / ckpt.CHECKPOINT).exists():
-        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
-                          "or choose another --out")
     shards = resolve_shards(config.data.shards)
     if not config.data.allow_test_shards:
         check_not_test_shards(shards.urls)
@@ -230,6 +230,21 @@ def setup(config: TrainConfig, dist_info: DistInfo, resume: bool) -> Run:
     if len(datasets) > 1:
         raise DataError(f"the shards come from {' and '.join(sorted(datasets))} datasets "
                         f"({', '.join(sorted(map(str, datasets.values())))}): one run trains on one")
+    held.enter_context(holding_run_folder(config, dist_info))
+    if not resume and (run_dir / ckpt.CHECKPOINT).exists():
+        raise ConfigError(f"{run_dir} already holds a run: continue it with --resume {run_dir} "
+                          "or choose another --out")
+    try:
+        return _build(config, dist_info, resume, shards)
+    except BaseException as exc:  # held: this run's train.log is the one to say why
+        if dist_info.is_main:
+            note_stopped(run_dir, exc)
+        raise
+
+
+def _build(config: TrainConfig, dist_info: DistInfo, resume: bool, shards: ShardSet) -> Run:
+    """The model, optimiser and log of a run whose folder is held."""
+    run_dir = Path(config.run.out)
     tactile_channels = detect_tactile_channels(shards)
     check_ranks(shards, dist_info.world_size)
     dataset_samples = shards.count
@@ -279,22 +294,37 @@ def _step(run: Run, batch, step: int) -> dict[str, float]:
                                  f"training stopped, {kept}") from None
 
 
+@contextlib.contextmanager
+def holding_run_folder(config: TrainConfig, dist_info: DistInfo):
+    """Rank 0's hold on the run folder for the whole run (the only rank that writes there): a
+    second run on the same ``--out`` is refused in one line naming this one. Temporaries that a
+    killed run left (``.tmp-checkpoint.pt.<pid>``) are removed once it is held."""
+    if not dist_info.is_main:
+        yield
+        return
+    run_dir = Path(config.run.out)
+    with hold(run_dir, "a training run by mvitac-train", echo=print,
+              advice="wait for it to finish, or choose another --out"):
+        remove_temporaries(run_dir)
+        yield
+
+
 def _train(config: TrainConfig, dist_info: DistInfo, resume: bool) -> RunResult:
-    run = setup(config, dist_info, resume)
-    try:
-        final_loss = _steps(run)
-        result = _finish(run, final_loss)
-    except BaseException as exc:  # the run's own log says how it ended, also when it failed
+    with contextlib.ExitStack() as held:  # the run folder, from setup to the end
+        run = setup(config, dist_info, resume, held)
+        try:
+            final_loss = _steps(run)
+            result = _finish(run, final_loss)
+        except BaseException as exc:  # the run's own log says how it ended, also when it failed
+            if run.log is not None:
+                run.log.line(stopped_line(exc))
+                run.log.close()
+            raise
         if run.log is not None:
-            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else one_line_message(exc)
-            run.log.line(f"stopped: {reason}")
+            loss = "n/a" if final_loss is None else f"{final_loss:.4f}"
+            run.log.line(f"finished: {run.steps} steps, final loss {loss}; wrote {result.encoders}")
             run.log.close()
-        raise
-    if run.log is not None:
-        loss = "n/a" if final_loss is None else f"{final_loss:.4f}"
-        run.log.line(f"finished: {run.steps} steps, final loss {loss}; wrote {result.encoders}")
-        run.log.close()
-    return result
+        return result
 
 
 def _steps(run: Run) -> float | None:
