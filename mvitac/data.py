@@ -31,7 +31,7 @@ from .runtime.distributed import rank_and_world
 from .shards import schema
 from .shards.pipeline import SampleIndex, SampleStream
 from .shards.reader import decode_sample, raw_meta, tactile_image
-from .shards.resolve import Split, resolve_split
+from .shards.resolve import Split, dataset_folder, resolve_split
 from .shards.tarread import read_shard
 from .shards.tasks import Task, check_dataset, get_task, task_labels
 
@@ -147,7 +147,9 @@ def load_split(folder: str | Path, split_set: str, split: str, *, task: str | No
                modalities: Sequence[str] = MODALITIES, transform: Callable | dict = to_tensor,
                access: str = "stream", shuffle: bool = False, seed: int = 0,
                rank: int | None = None, world_size: int | None = None):
-    """One split of the dataset folder ``folder`` (``OUT/tag``) as a torch dataset.
+    """One split of the dataset folder ``folder`` (``OUT/tag``, or its URL: ``https://…``,
+    ``s3://…``, ``gs://…``, ``hf://datasets/<user>/<repo>/…``) as a torch dataset; a remote
+    shard's size, sha256 and count are checked as it streams.
 
     - ``split_set``: ``by_video`` (or ``by-video``), ``official``, ``mvitac-40``, ...; a wrong name
       is an ``UnknownSplitError`` that lists the valid ones.
@@ -158,7 +160,7 @@ def load_split(folder: str | Path, split_set: str, split: str, *, task: str | No
     - ``access``: ``"stream"`` (an IterableDataset) or ``"map"`` (random access, ``dataset[i]``).
     - ``rank``/``world_size``: default from torch.distributed or RANK/WORLD_SIZE (stream only).
     """
-    folder = Path(folder)
+    folder = dataset_folder(folder)  # a local path or a URL (https://, s3://, gs://, hf://)
     resolved = resolve_split(folder, split_set, split)
     the_task = None
     if task is not None:

@@ -23,6 +23,7 @@ class Faults:
     slow: dict[str, float] = field(default_factory=dict)  # seconds before answering a GET
     drops: dict[str, int] = field(default_factory=dict)  # GETs to cut off halfway (then fine)
     gone: set[str] = field(default_factory=set)  # 404 although the file exists
+    no_ranges: bool = False  # answer every GET with the whole file, as python -m http.server does
     requests: list[tuple[str, str, str]] = field(default_factory=list)  # (method, path, range)
 
 
@@ -64,7 +65,7 @@ def _handler(root: Path, faults: Faults):
             size = path.stat().st_size
             match = re.fullmatch(r"bytes=(\d+)-(\d*)", wanted)
             start, end = 0, size
-            if match:
+            if match and not faults.no_ranges:
                 start = int(match[1])
                 end = min(int(match[2]) + 1, size) if match[2] else size
                 self.send_response(206)
@@ -146,17 +147,15 @@ def upload_folder(client, folder: Path, bucket: str, prefix: str) -> None:
 
 
 def read_keys(shards, chunk: int | None = None) -> list[str]:
-    """The sample keys of remote shards (``RemoteShard``s), each read through a checked
-    ``RemoteShardStream`` by the checked tar reader (``tarread.read_shard``: counted against the
-    manifest)."""
-    from mvitac.shards.model import Shard
-    from mvitac.shards.remote_stream import CHUNK, RemoteShardStream
+    """The sample keys of remote shards (``Shard``s that ``resolve_split`` made from the remote
+    manifest), read by the checked tar reader (``tarread.read_shard``) through the checked
+    ``RemoteShardStream`` it opens (or one fetching ``chunk`` bytes a request)."""
+    from mvitac.shards.remote_stream import RemoteShardStream
     from mvitac.shards.tarread import read_shard
 
     keys = []
     for shard in shards:
-        stream = RemoteShardStream(shard.url, size=shard.bytes, sha256=shard.sha256,
-                                   chunk=chunk or CHUNK)
-        listed = Shard(shard.url, shard.count, shard.bytes, shard.sha256, dataset="remote")
-        keys += [s["__key__"] for s in read_shard(listed, stream=stream)]
+        stream = (RemoteShardStream(shard.url, size=shard.bytes, sha256=shard.sha256, chunk=chunk)
+                  if chunk else None)
+        keys += [raw["__key__"] for raw in read_shard(shard, fields=(), stream=stream)]
     return keys

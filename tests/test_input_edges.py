@@ -101,11 +101,8 @@ def test_h5_entries_that_are_no_regular_file_are_counted_skips(tmp_path):
 def cut_server(tmp_path):
     """An HTTP server that promises a whole shard, sends half of it and hangs up."""
     import http.server
-    import shutil
     import threading
 
-    if shutil.which("curl") is None:
-        pytest.skip("webdataset reads http with curl, which is not installed")
     from train_helpers import write_shards
 
     data = write_shards(tmp_path / "tag", "tag", samples=8, shards=1)[0].read_bytes()
@@ -128,22 +125,24 @@ def cut_server(tmp_path):
     server.shutdown()
 
 
-def test_a_cut_download_is_one_line_naming_the_url(cut_server, tmp_path, capsys):
+def test_a_cut_download_is_one_line_naming_the_url(cut_server, tmp_path, capsys, monkeypatch):
     from mvitac.cli.train import main
-    from mvitac.errors import DownloadError
+    from mvitac.errors import RemoteError
     from mvitac.shards import shard_pipeline
 
-    with pytest.raises(DownloadError) as error:
+    monkeypatch.setenv("MVITAC_RETRY_PAUSE", "0")
+    with pytest.raises(RemoteError) as error:
         list(shard_pipeline([cut_server], split_by_node=False))
-    assert str(error.value) == (f"cannot read shard {cut_server}: the transfer was cut short "
-                                "(curl exit 18)")
+    said = str(error.value)
+    assert said.startswith(f"{cut_server}: reading failed 4 times (") and "\n" not in said
+    assert "received 25600 of 51200 bytes" in said or "payload" in said.lower()
     assert main([cut_server, "--out", str(tmp_path / "run"), "--steps", "1", "--backbone",
                  "tiny", "--init", "random", "--image-size", "32", "--batch-size", "2",
                  "--workers", "0", "--no-progress", "--device", "cpu"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err
     assert err.startswith("Error: ")  # the trainer may say which reading it was doing
-    assert err.endswith(f"cannot read shard {cut_server}: the transfer was cut short (curl exit 18)")
+    assert f"{cut_server}: reading failed 4 times" in err
 
 
 def test_names_too_long_are_refused_in_one_line_or_counted(tmp_path):

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from mvitac.cli.main import main as mvitac
 from mvitac.errors import ShardChangedError
 from mvitac.shards import publish as publishing
-from mvitac.shards.remote_dataset import resolve_remote_split
+from mvitac.shards.resolve import resolve_split
 from remote_servers import read_keys, s3_server
 from shard_helpers import convert_calandra, convert_tag, manifest_paths, tar_samples
 
@@ -34,8 +34,9 @@ def objects(s3, prefix: str) -> dict[str, int]:
 
 
 def local_files(folder) -> dict[str, int]:
+    """The folder's files but the writers' lock (``.lock``: no data, and not published)."""
     return {p.relative_to(folder).as_posix(): p.stat().st_size for p in folder.rglob("*")
-            if p.is_file()}
+            if p.is_file() and p.name != ".lock"}
 
 
 def run(*args):
@@ -51,7 +52,7 @@ def test_publish_uploads_everything_verifies_it_and_the_copy_reads_back(converte
         assert local_files(tag) == objects(s3, "pub/tag")  # the folder as it is
         n = len(local_files(tag))
         assert f"{n} files uploaded" in out and f"{n} files verified against the manifest" in out
-        split = resolve_remote_split("s3://bucket/pub/tag", "by_video", "test")
+        split = resolve_split("s3://bucket/pub/tag", "by_video", "test")
         assert sorted(read_keys(list(split.shards))) == sorted(
             tar_samples(manifest_paths(tag, "by_video", "test")))
         code, out = run(tag, "s3://bucket/pub/tag/")  # again: nothing to upload, all checked
@@ -106,3 +107,14 @@ def test_refusals(converted, tmp_path, monkeypatch):
         assert objects(s3, "b") == {}
     code, out = run(tag, "https://example.org/tag")
     assert code == 1 and "publish to s3://, gs:// or hf://" in out
+
+
+def test_a_folder_a_writer_holds_is_not_published(converted, monkeypatch):
+    from mvitac.errors import FolderBusyError
+    from mvitac.runtime.lock import hold
+    from mvitac.shards.publish import publish
+
+    tag, _ = converted
+    with hold(tag, "a conversion by mvitac-convert tag"):
+        with pytest.raises(FolderBusyError, match="a conversion by mvitac-convert tag .*is in progress"):
+            publish(tag, "s3://bucket/pub/tag")

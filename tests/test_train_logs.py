@@ -78,7 +78,7 @@ def test_a_failing_run_says_why_in_train_log(tmp_path, capsys):
     run = tmp_path / "run"
     assert main([str(tmp_path / "broken.tar"), "--out", str(run), "--steps", "2", *TINY]) == 1
     last = (run / "train.log").read_text().splitlines()[-1]
-    assert "stopped: " in last and last.endswith("image bytes do not decode")
+    assert "stopped: " in last and "tactile.jpg: image bytes do not decode" in last
 
 
 def test_no_tensorboard_writes_no_events(tmp_path, capsys):

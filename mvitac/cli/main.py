@@ -9,10 +9,10 @@ import click
 from ..errors import describe_os_error
 from ..shards import schema
 from ..shards.manifest import read_manifest
-from ..shards.resolve import resolve_split
+from ..shards.resolve import read_dataset_manifest, resolve_split
 from .audit import audit_command
 from .errors import one_line_errors
-from .options import progress_option, quiet_alias
+from .options import DatasetFolder, progress_option, quiet_alias
 from .publish import publish_command
 from .synth import calandra_command, tag_command
 
@@ -54,7 +54,7 @@ main.add_command(publish_command)
 
 
 @main.command("validate")
-@click.argument("directory", type=click.Path(path_type=Path))
+@click.argument("directory", type=DatasetFolder())
 @progress_option
 @quiet_alias
 @one_line_errors
@@ -66,12 +66,14 @@ def validate_command(directory: Path, progress: bool) -> None:
     (none over 100 megapixels), that keys and members are unique plain names, that every label is
     null or one of the manifest's, that splits declared disjoint share no episode (video or
     object), that the manifest names nothing outside DIRECTORY and that the wids indexes match
-    the manifest.
+    the manifest. DIRECTORY may be a dataset folder's URL (https://, s3://, gs://,
+    hf://datasets/...): every shard is read and checked there.
     Exits with status 1 and names every bad shard or sample."""
     from ..shards.validate import find_datasets, unfinished_conversions, validate_dataset
 
-    datasets = find_datasets(directory)
-    unfinished = unfinished_conversions(directory)
+    remote = isinstance(directory, str)
+    datasets = [directory] if remote else find_datasets(directory)
+    unfinished = [] if remote else unfinished_conversions(directory)
     for folder in unfinished:
         click.echo(f"{folder}: conversion in progress or interrupted (no {schema.MANIFEST} yet): "
                    "rerun it", err=True)
@@ -100,7 +102,7 @@ def _png_path(ctx, param, value: Path | None) -> Path | None:
 
 
 @main.command("inspect")
-@click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("directory", type=DatasetFolder(exists=True))
 @click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
               callback=_png_path,
               help="Write the contact sheet PNG here (a .png name) "
@@ -113,14 +115,15 @@ def _png_path(ctx, param, value: Path | None) -> Path | None:
 @one_line_errors
 def inspect_command(directory: Path, sheet: Path | None, samples: int, split_set: str | None,
                     split: str | None) -> None:
-    """Print a summary of the shards in DIRECTORY (OUT/<dataset>) and write a contact sheet.
+    """Print a summary of the shards in DIRECTORY (OUT/<dataset>, or its URL) and write a
+    contact sheet.
 
     The summary lists splits, shard and sample counts and label histograms; the contact sheet
     shows vision and tactile images side by side with their labels, for a person to look at."""
     from ..shards.contact_sheet import contact_sheet
     from ..shards.summary import format_summary
 
-    manifest = read_manifest(directory)
+    manifest = read_dataset_manifest(directory)
     first = next(manifest.splits(), None)
     if first is None:
         raise click.ClickException(f"{directory}: the manifest lists no split set")

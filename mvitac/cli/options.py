@@ -9,6 +9,7 @@ import functools
 import math
 import typing
 from dataclasses import MISSING
+from pathlib import Path
 from typing import Any, Callable
 
 import click
@@ -139,3 +140,20 @@ def quiet_alias(fn: Callable) -> Callable:
         return fn(*args, **kwargs)
 
     return click.option("--quiet", is_flag=True, hidden=True)(wrapper)
+
+
+class DatasetFolder(click.ParamType):
+    """A dataset folder: a local path (a ``Path``), or a URL kept as text (``https://…``,
+    ``s3://…``, ``gs://…``, ``hf://datasets/…``) that a ``Path`` would mangle."""
+
+    name = "FOLDER|URL"
+
+    def __init__(self, exists: bool = False):
+        self.local = click.Path(exists=exists, file_okay=False, path_type=Path)
+
+    def convert(self, value, param, ctx):
+        from ..shards.remote import is_dataset_url
+
+        if is_dataset_url(value):
+            return str(value)
+        return self.local.convert(value, param, ctx)

@@ -53,7 +53,7 @@ class FeatureSet:
 
 
 def shard_fingerprints(shards: ShardSet) -> list[dict]:
-    """``[{"url", "sha256"}]`` per shard; sha256 is None for remote shards. A shard its dataset's
+    """``[{"url", "sha256"}]`` per shard; sha256 is None for a URL no manifest lists. A shard its dataset's
     manifest lists takes the manifest's sha256 (``mvitac validate`` checks it) instead of being
     re-hashed, once its size matches the manifest's (so a cut shard is found on a cache hit too)."""
     out = []

@@ -203,7 +203,7 @@ class Shard:
     bytes: int | None = None  # file size its manifest records (None: unlisted)
     sha256: str | None = None
     dataset: str | None = None  # the dataset of the manifest that lists it
-    dataset_dir: Path | None = None
+    dataset_dir: Path | str | None = None  # a URL (text) for a dataset folder at one
 
     @property
     def listed(self) -> bool:
@@ -245,7 +245,7 @@ class ShardSet:
 class Split(ShardSet):
     """One split as its manifest describes it; ``shards`` in manifest order."""
 
-    dataset_dir: Path = field(default=Path("."))
+    dataset_dir: Path | str = field(default=Path("."))  # a URL (text) for a remote folder
     dataset: str = ""  # "tag" or "calandra"
     split_set: str = ""  # the on-disk name, e.g. "by_video"
     split: str = ""

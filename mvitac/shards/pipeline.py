@@ -18,9 +18,11 @@ from typing import Callable, Iterable, Iterator, Sequence
 
 from torch.utils.data import IterableDataset, get_worker_info
 
+from ..errors import RemoteError
 from ..runtime.distributed import rank_and_world
 from ..runtime.seeding import derive_seed
 from .generation import instead
+from .model import is_remote
 from .reader import decode_sample
 from .resolve import ShardSet, resolve_shards, resolve_split
 from .tarread import check_images, check_size, open_shard, opened_local, read_shard, scan_shard
@@ -156,7 +158,9 @@ class SampleStream(IterableDataset):
 
     def _read(self, pieces: list[Piece]) -> Iterator[dict]:
         shards = self.shards.shards
-        for opened in open_ahead({"url": shards[j].url, "piece": (j, s, o)} for j, s, o in pieces):
+        by_url = {shard.url: shard for shard in shards}  # opened with what its manifest vouches for
+        for opened in open_ahead(({"url": shards[j].url, "piece": (j, s, o)} for j, s, o in pieces),
+                                 open_url=lambda url: open_shard(by_url[url])):
             j, stride, offset = opened["piece"]
             kept = None if self.kept is None else set(self.kept[j])
             yield from read_shard(shards[j], stream=opened["stream"], take=lambda p: _in_piece(
@@ -211,6 +215,9 @@ class SampleIndex:
 
     def __init__(self, shards: ShardSet):
         for shard in shards.shards:
+            if is_remote(shard.url):
+                raise RemoteError(f"{shard.url}: random access (access='map') reads local shards; "
+                                  "stream it (access='stream') or copy the folder first")
             check_size(shard)
         self.shards, self._scanned = shards, {}
         self.starts = list(itertools.accumulate((s.count for s in shards.shards), initial=0))

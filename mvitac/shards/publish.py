@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..errors import LicenceError, ManifestError, RemoteError, RemoteNotFoundError
+from ..errors import FolderBusyError, LicenceError, ManifestError, RemoteError, RemoteNotFoundError
+from ..runtime.lock import holder
 from . import schema
 from .card import build_card
 from .croissant import CROISSANT, build_croissant
@@ -112,6 +113,10 @@ def publish(dataset_dir: Path, dest: str, *, accept_calandra_licence: bool = Fal
     dataset_dir = Path(dataset_dir)
     local_manifest = (dataset_dir / schema.MANIFEST).read_bytes() if \
         (dataset_dir / schema.MANIFEST).is_file() else None
+    writer = holder(dataset_dir)
+    if writer is not None:  # it may replace the generation being uploaded
+        raise FolderBusyError(f"not publishing {dataset_dir}: {writer.describe()} is in progress; "
+                              "publish after it finishes")
     manifest = read_manifest(dataset_dir)  # a folder mid-conversion is refused here
     if manifest.dataset == "calandra" and not accept_calandra_licence:
         raise LicenceError(f"not publishing {dataset_dir}: {CALANDRA_TERMS}")

@@ -4,7 +4,8 @@
   short, or replaced by one of another size, stops here) and that it exists at all.
 - As it is read: the bytes arrive in chunks (``CHUNK``), one fetched ahead in a thread, each a
   range request with the timeouts and retries of ``remote``; a chunk of the wrong length (the
-  object changed while it was read, or a server that ignores range requests) is an error.
+  object changed while it was read) is an error. A server that ignores range requests (``python
+  -m http.server``) sends the whole object for the first one, which is then read from memory.
 - When its last chunk arrives, before the bytes in it are handed on: the sha256 of the whole
   object against the manifest's. The last chunk holds at least the last ``TAIL`` bytes (or a
   whole chunk, if smaller), so a tar reader reaches it when it reads the end-of-archive block;
@@ -44,20 +45,12 @@ class RemoteShardStream:
         self.buffer, self.position = b"", 0
         self.closed = False
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvitac-fetch")
-        self._pending: Future | None = self._request()
+        self._pending: tuple[tuple[int, int], Future] | None = self._request()
         if self.size == 0:
             self._verify()
 
     # -- fetching ---------------------------------------------------------------------------------
-    def _fetch(self, start: int, end: int) -> bytes:
-        data = read_remote_bytes(self.url, start, end)
-        if len(data) != end - start:
-            raise ShardChangedError(f"shard {self.url}: bytes {start:,}..{end:,} came back as "
-                                    f"{len(data):,} bytes: it changed while it was read, or the "
-                                    "server ignores range requests")
-        return data
-
-    def _request(self) -> Future | None:
+    def _request(self) -> tuple[tuple[int, int], Future] | None:
         if self.fetched >= self.size:
             return None
         start = self.fetched
@@ -65,12 +58,19 @@ class RemoteShardStream:
         if self.size - end < self.tail:  # the end-of-archive block and what follows: one chunk
             end = self.size
         self.fetched = end
-        return self._pool.submit(self._fetch, start, end)
+        return (start, end), self._pool.submit(read_remote_bytes, self.url, start, end)
 
     def _next_chunk(self) -> bool:
         if self._pending is None:
             return False
-        self.buffer, self.position = self._pending.result(), 0  # a fetch's error, raised here
+        (start, end), future = self._pending
+        data = future.result()  # a fetch's error, raised here
+        if len(data) != end - start:
+            if start != 0 or len(data) != self.size:
+                raise ShardChangedError(f"shard {self.url}: bytes {start:,}..{end:,} came back as "
+                                        f"{len(data):,} bytes: it changed while it was read")
+            self.fetched = self.size  # a server that ignores range requests sent it whole
+        self.buffer, self.position = data, 0
         self.hash.update(self.buffer)
         self._pending = self._request()
         if self._pending is None:  # every byte hashed: check before handing on the last ones
@@ -114,7 +114,7 @@ class RemoteShardStream:
         if not self.closed:
             self.closed = True
             if self._pending is not None:
-                self._pending.cancel()
+                self._pending[1].cancel()
             self._pool.shutdown(wait=False)
             self.buffer = b""
 

@@ -3,7 +3,9 @@ or a ``Split`` of a dataset folder, resolved once, at the boundary, from what a 
 folder and a split (names checked by ``Manifest.split``), or shard paths, globs, folders and URLs.
 A shard path is looked up in its dataset folder's manifest (``D/<split-set>/<name>.tar`` →
 ``D/manifest.json``; as given made absolute, else where a symlink points); a shard none lists is
-"unlisted" (a local tar's count from its headers, a URL's unknown).
+"unlisted" (a local tar's count from its headers, a URL's unknown). A dataset folder at a URL
+(``https://``, ``s3://``, ``gs://``, ``hf://datasets/``) resolves the same way through its remote
+manifest (``remote_dataset``).
 """
 
 from __future__ import annotations
@@ -17,19 +19,38 @@ from ..errors import UnlistedShardError
 from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .model import Manifest, Shard, ShardSet, Split, is_remote
+from .remote import is_dataset_url, join_url
+from .remote_dataset import RemoteManifests, read_remote_manifest
 from .tarread import scan_shard
 
 
-def resolve_split(dataset_dir: Path, split_set: str, split: str,
+def dataset_folder(folder: str | os.PathLike) -> Path | str:
+    """A dataset folder as given: a local path, or a URL kept as text (a ``Path`` would fold
+    ``https://`` into ``https:/``)."""
+    return str(folder) if is_dataset_url(folder) else Path(folder)
+
+
+def read_dataset_manifest(folder: str | os.PathLike) -> Manifest:
+    """The manifest of a dataset folder, local or at a URL."""
+    folder = dataset_folder(folder)
+    return read_remote_manifest(folder) if isinstance(folder, str) else read_manifest(folder)
+
+
+def resolve_split(dataset_dir: Path | str, split_set: str, split: str,
                   manifest: Manifest | None = None) -> Split:
-    """The split ``split_set/split`` of ``dataset_dir`` (its manifest is read unless given)."""
-    dataset_dir = Path(dataset_dir)
-    manifest = read_manifest(dataset_dir) if manifest is None else manifest
+    """The split ``split_set/split`` of ``dataset_dir``, local or at a URL (its manifest is read
+    unless given)."""
+    dataset_dir = dataset_folder(dataset_dir)
+    manifest = read_dataset_manifest(dataset_dir) if manifest is None else manifest
     set_name = manifest.split_set_name(split_set, dataset_dir)
     info = manifest.split(set_name, split, dataset_dir)
-    directory = schema.shard_set_dir(dataset_dir, set_name)
-    shards = tuple(Shard(str(directory / s.name), s.count, s.bytes, s.sha256, manifest.dataset,
-                         dataset_dir) for s in info.shards)
+    if isinstance(dataset_dir, str):
+        urls = [join_url(dataset_dir.rstrip("/"), set_name, s.name) for s in info.shards]
+        dataset_dir = dataset_dir.rstrip("/")
+    else:
+        urls = [str(schema.shard_set_dir(dataset_dir, set_name) / s.name) for s in info.shards]
+    shards = tuple(Shard(url, s.count, s.bytes, s.sha256, manifest.dataset, dataset_dir)
+                   for url, s in zip(urls, info.shards))
     return Split(shards, dataset_dir, manifest.dataset, set_name, split, info.episodes,
                  manifest.fields)
 
@@ -48,8 +69,12 @@ def resolve_shards(specs: str | os.PathLike | Iterable[str]) -> ShardSet:
     FileNotFoundError, and one inside a dataset folder that its manifest does not list an
     ``UnlistedShardError``: either may be of another generation than the manifest's."""
     manifests: dict[Path, Manifest | None] = {}
+    remote = RemoteManifests()
     shards = []
-    for url in expand_urls(specs):
+    for url in expand_urls(specs, remote):
+        if is_dataset_url(url):
+            shards.append(remote.shard(url))
+            continue
         shard = None if is_remote(url) else _listed(url, manifests)
         if shard is None and not is_remote(url) and os.path.isfile(url):
             shard = Shard(url, len(scan_shard(Shard(url))))
@@ -85,16 +110,22 @@ def _listed(url: str, manifests: dict[Path, Manifest | None]) -> Shard | None:
     return None
 
 
-def expand_urls(specs: str | os.PathLike | Iterable[str]) -> list[str]:
-    """Shard paths, directories (all ``*.tar`` inside), globs, brace patterns or URLs → a list."""
+def expand_urls(specs: str | os.PathLike | Iterable[str],
+                remote: RemoteManifests | None = None) -> list[str]:
+    """Shard paths, directories (all ``*.tar`` inside), globs, brace patterns or URLs → a list.
+    A glob or split-set folder at a dataset URL is matched against its manifest (``remote``)."""
     from braceexpand import braceexpand
 
     if isinstance(specs, (str, os.PathLike)):
         specs = [specs]
+    remote = remote or RemoteManifests()
     urls: list[str] = []
     for spec in specs:
         for item in braceexpand(str(spec)):
-            if is_remote(item):
+            listed = remote.expand(item) if is_dataset_url(item) else None
+            if listed is not None:
+                urls.extend(listed)
+            elif is_remote(item):
                 urls.append(item)
             elif os.path.isdir(item):
                 found = sorted(str(p) for p in Path(item).glob("*.tar"))

@@ -11,11 +11,12 @@ import sys
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterator, NamedTuple
 
-from ..errors import DownloadError, ShardChangedError, UnsafeFieldError, UnsafeShardError
+from ..errors import DownloadError, RemoteError, ShardChangedError, UnsafeFieldError, UnsafeShardError
 from . import schema
 from .generation import instead, reconverted
 from .model import Shard, is_remote
 from .reader import image_problem
+from .remote import is_dataset_url
 from .tario import Sample
 
 BLOCK = 512
@@ -30,13 +31,20 @@ class Member(NamedTuple):
     data: bytes | None  # None: skipped unread
 
 
-def open_shard(url: str) -> BinaryIO:
-    """A local shard, or a URL through webdataset's opener (``pipe:``, ``http://``, ...)."""
-    if is_remote(url):
-        from webdataset.gopen import gopen  # imports torch: only for URLs
+def open_shard(shard: Shard | str) -> BinaryIO:
+    """A local shard; one at a dataset URL as a stream that checks the size and sha256 its
+    manifest records (``remote_stream``; unchecked when no manifest lists it); a ``pipe:``
+    command through webdataset's opener."""
+    shard = shard if isinstance(shard, Shard) else Shard(str(shard))
+    if is_dataset_url(shard.url):
+        from .remote_stream import RemoteShardStream
 
-        return gopen(url)
-    return open(url, "rb")
+        return RemoteShardStream(shard.url, size=shard.bytes, sha256=shard.sha256)
+    if is_remote(shard.url):
+        from webdataset.gopen import gopen  # imports torch: only for pipes
+
+        return gopen(shard.url)
+    return open(shard.url, "rb")
 
 
 def opened_local(shard: Shard) -> BinaryIO:
@@ -48,22 +56,13 @@ def opened_local(shard: Shard) -> BinaryIO:
         raise instead(shard.url, error) from None
 
 
-# curl's exit codes for a download that did not arrive whole (webdataset opens http(s) with curl)
-CURL_EXITS = {6: "host not found", 7: "connection refused", 18: "the transfer was cut short",
-              22: "HTTP error", 28: "timed out", 52: "the server sent nothing",
-              55: "sending failed", 56: "the connection was cut"}
-
-
 def download_error(url: str, error: OSError) -> DownloadError:
-    """One line for a remote shard that could not be read to its end: webdataset reports a
-    ``curl`` that failed as its whole command line, the exit status inside."""
+    """One line for a ``pipe:`` shard whose command failed: webdataset reports it as the whole
+    command line, the exit status inside."""
     reason = str(error.args[0] if error.args else error)
     found = re.search(r"exit (\d+)", reason)
-    if found is None:
-        return DownloadError(f"cannot read shard {url}: {error.strerror or reason}")
-    code = int(found[1])
-    return DownloadError(f"cannot read shard {url}: {CURL_EXITS.get(code, 'download failed')} "
-                         f"(curl exit {code})")
+    said = f"its command exited with status {found[1]}" if found else (error.strerror or reason)
+    return DownloadError(f"cannot read shard {url}: {said}")
 
 
 def check_size(shard: Shard) -> None:
@@ -202,6 +201,14 @@ def _count_checked(shard: Shard, samples: Iterator) -> Iterator:
                                 f"{shard.count:,} ({VALIDATE})")
 
 
+def _to_the_end(samples: Iterator, stream: BinaryIO) -> Iterator:
+    """The samples, then the stream read to its end: a remote shard's sha256 is checked there,
+    also when the tar ends before the file does."""
+    yield from samples
+    if hasattr(stream, "finish"):
+        stream.finish()
+
+
 def read_shard(shard: Shard, *, take: Callable[[int], bool] | None = None,
                fields: tuple[str, ...] | None = None,
                stream: BinaryIO | None = None) -> Iterator[dict]:
@@ -209,21 +216,22 @@ def read_shard(shard: Shard, *, take: Callable[[int], bool] | None = None,
     which positions (0, 1, ... in the shard) to yield, the others skipped unread; ``fields``:
     which members to read (default all); ``stream``: the shard already opened."""
     check_size(shard)
-    if stream is None and shard.listed and not os.path.isfile(shard.url):
+    local = not is_remote(shard.url)
+    if stream is None and shard.listed and local and not os.path.isfile(shard.url):
         raise reconverted(Path(shard.url)) or ShardChangedError(
             f"shard {shard.url} is missing: its manifest lists it ({VALIDATE})")
-    opened = stream or open_shard(shard.url)
+    opened = stream or open_shard(shard)
     try:
         def want(position: int, field: str) -> bool:
             return (take is None or take(position)) and (fields is None or field in fields)
 
-        samples = _count_checked(shard, _samples(_Tar(opened, shard.url), want))
+        samples = _count_checked(shard, _to_the_end(_samples(_Tar(opened, shard.url), want), opened))
         for position, (key, members) in enumerate(samples):
             if take is None or take(position):
                 yield check_images({"__key__": key, "__url__": shard.url, **{
                     f: m.data for f, m in members.items() if m.data is not None}})
-    except OSError as error:  # over a URL: a download cut short or refused
-        if not is_remote(shard.url) or isinstance(error, DownloadError):
+    except OSError as error:  # a pipe: command that failed
+        if local or isinstance(error, RemoteError):
             raise
         raise download_error(shard.url, error) from None
     finally:

@@ -8,15 +8,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..errors import ShardError
+from ..errors import RemoteError, ShardError
 from ..runtime.lock import holder
 from . import schema
 from .croissant import CROISSANT, build_croissant
 from .generation import reconverted
-from .manifest import conversion_unfinished, read_manifest
-from .model import Manifest
+from .manifest import conversion_unfinished
+from .model import Manifest, is_remote
 from .reader import decode_image, sample_meta
-from .resolve import Shard, Split, resolve_splits
+from .resolve import Shard, Split, dataset_folder, read_dataset_manifest, resolve_splits
 from .tario import TMP_PREFIX, sha256_file
 from .tarread import read_shard
 from .wids_index import wids_index
@@ -33,16 +33,19 @@ class Problem:
         return f"{self.where}: {self.what}"
 
 
-def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Problem]:
-    """Every problem found in ``dataset_dir`` (OUT/<dataset>); an empty list means valid. A
-    folder that a writer holds is not validated: it is about to change."""
-    dataset_dir = Path(dataset_dir)
-    writer = holder(dataset_dir)
+def validate_dataset(dataset_dir: Path | str, *, progress: bool = True) -> list[Problem]:
+    """Every problem found in ``dataset_dir`` (OUT/<dataset>, or its URL); an empty list means
+    valid. A folder that a writer holds is not validated: it is about to change. At a URL every
+    listed shard is read and checked (size, sha256, samples); what cannot be listed there (files
+    the manifest does not name) and the derived files are not."""
+    dataset_dir = dataset_folder(dataset_dir)
+    remote = isinstance(dataset_dir, str)
+    writer = None if remote else holder(dataset_dir)
     if writer is not None:
         return [Problem(str(dataset_dir), f"{writer.describe()} is in progress: validate after "
                                           "it finishes")]
     try:
-        manifest = read_manifest(dataset_dir)  # checked: every name it holds lies inside
+        manifest = read_dataset_manifest(dataset_dir)  # checked: every name it holds lies inside
     except (FileNotFoundError, ValueError) as e:
         return [Problem(str(dataset_dir), str(e))]
     problems: list[Problem] = []
@@ -59,19 +62,28 @@ def validate_dataset(dataset_dir: Path, *, progress: bool = True) -> list[Proble
                 shown = ", ".join(sorted(leaked)[:10])
                 problems.append(Problem(f"{set_name}/{a} vs {b}",
                                         f"{len(leaked)} episodes in both splits: {shown}"))
+    bar.close()
+    if remote:
+        return problems
+    return problems + _unlisted(dataset_dir, manifest, splits) + _check_croissant(dataset_dir, manifest)
+
+
+def _unlisted(dataset_dir: Path, manifest: Manifest, splits: list[Split]) -> list[Problem]:
+    """Shards in the folder that the manifest does not list."""
+    problems = []
+    for set_name in manifest.split_sets:
         listed = {shard.path.name for split in splits if split.split_set == set_name
                   for shard in split.shards}
         for path in sorted(schema.shard_set_dir(dataset_dir, set_name).glob("*.tar")):
             if path.name not in listed and not path.name.startswith(TMP_PREFIX):
                 problems.append(Problem(str(path), "shard not listed in the manifest (left by a "
                                                    "killed conversion? rerun it)"))
-    bar.close()
     for folder in sorted(p for p in dataset_dir.iterdir() if p.is_dir()):
         if folder.name not in manifest.split_sets and not folder.name.startswith(".") \
                 and any(folder.glob("*.tar")):
             problems.append(Problem(str(folder), "shards of a split set the manifest does not "
                                                  "list (left by an earlier run?)"))
-    return problems + _check_croissant(dataset_dir, manifest)
+    return problems
 
 
 def _check_croissant(dataset_dir: Path, manifest: Manifest) -> list[Problem]:
@@ -92,7 +104,7 @@ def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[st
     info = manifest.split(split.split_set, split.split)
     seen_keys: set[str] = set()
     episodes: set[str] = set()
-    problems += _check_wids_index(split)
+    problems += [] if is_remote(split.dataset_dir) else _check_wids_index(split)
     read = [_check_shard(shard, manifest, seen_keys, episodes, problems) for shard in split.shards]
     bar.update(len(read))
     if not all(read):  # a shard missing or refused: what the split holds is unknown, and named
@@ -121,22 +133,25 @@ def _check_shard(shard: Shard, manifest, seen_keys: set[str], episodes: set[str]
                  problems: list[Problem]) -> bool:
     """Check one shard against its manifest entry (re-hashing it: that is what validate is for),
     reading it as every reader does (``tarread``); False when it is missing or refused."""
-    path = shard.path
-    if not path.is_file():
-        again = reconverted(path)
-        problems.append(Problem(str(path), "shard is missing" if again is None else
-                                f"{again} (validate again)"))
-        return False
-    if sha256_file(path) != shard.sha256:
-        problems.append(Problem(str(path), "sha256 differs from the manifest (modified or "
-                                           "corrupt)"))
+    path = shard.url
+    if not is_remote(path):
+        if not shard.path.is_file():
+            again = reconverted(shard.path)
+            problems.append(Problem(path, "shard is missing" if again is None else
+                                    f"{again} (validate again)"))
+            return False
+        if sha256_file(path) != shard.sha256:
+            problems.append(Problem(path, "sha256 differs from the manifest (modified or corrupt)"))
     local, read = [], True
     try:
         for raw in read_shard(shard):
             local += [Problem(f"{path}:{raw['__key__']}", what)
                       for what in _check_sample(raw, manifest, seen_keys, episodes)]
     except ShardError as e:  # what every reader refuses: name the shard, keep going
-        local.append(Problem(str(path), f"every reader refuses it: {e}"))
+        local.append(Problem(path, f"every reader refuses it: {e}"))
+        read = False
+    except RemoteError as e:  # at a URL: missing, or the server does not answer
+        local.append(Problem(path, str(e)))
         read = False
     problems += local[:MAX_PER_SHARD]
     if len(local) > MAX_PER_SHARD:
