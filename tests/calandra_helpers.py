@@ -13,6 +13,7 @@ import numpy as np
 from click.testing import CliRunner
 
 from mvitac.cli.convert_calandra import calandra_command
+from mvitac.shards import schema
 from shard_helpers import shard_hashes, tar_fields  # noqa: F401  (shard_hashes: for the tests)
 
 SPLITS_DIR = Path(__file__).resolve().parents[1] / "splits" / "calandra"
@@ -65,5 +66,6 @@ def shard_samples(folder: Path) -> dict[str, dict[str, dict]]:
     """``{split: {key: {field: bytes}}}`` of every shard in a split-set folder, via tarfile."""
     out: dict[str, dict[str, dict]] = {}
     for tar_path in sorted(folder.glob("*.tar")):
-        out.setdefault(tar_path.name.rsplit("-", 1)[0], {}).update(tar_fields([tar_path]))
+        out.setdefault(schema.SHARD_RE.match(tar_path.name)["split"], {}).update(
+            tar_fields([tar_path]))
     return out

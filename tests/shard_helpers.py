@@ -36,10 +36,21 @@ from mvitac.shards import (
     write_card,
     write_manifest,
 )
+from mvitac.shards.croissant import CROISSANT, write_croissant
+from mvitac.shards.manifest import read_manifest
 from mvitac.shards.model import Manifest
 from mvitac.shards.tario import Sample
 
 # --- readers (plain tarfile and json) ----------------------------------------------------------
+
+
+def shard_file(directory, stem: str) -> Path:
+    """The one shard at place ``stem`` (``train-000000``) in ``directory``: format 2 names carry
+    the shard's digest after it (``train-000000-<sha256[:12]>.tar``)."""
+    found = [p for p in sorted(Path(directory).glob(f"{stem}-*.tar"))
+             if schema.stem_of(p.name) == stem]
+    assert len(found) == 1, (stem, found)
+    return found[0]
 
 
 def read_tar(path) -> list[tuple[str, bytes]]:
@@ -114,6 +125,8 @@ def match_manifest(folder, shard: Path, **values) -> None:
                               "sha256": hashlib.sha256(shard.read_bytes()).hexdigest(), **values})
                 info["count"] = sum(s["count"] for s in info["shards"])
     (Path(folder) / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
+    if (Path(folder) / CROISSANT).is_file():  # derived from the manifest: the new sha256 too
+        write_croissant(Path(folder), read_manifest(Path(folder)))
 
 
 def rewrite_shard(folder, shard: Path, change: Callable[[list], list], mode: str = "w") -> Path:

@@ -22,7 +22,7 @@ import pytest
 from shard_helpers import convert_calandra, convert_tag, count_of, manifest_paths, tar_samples
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "use-the-shards.md"
-WITHOUT_MVITAC = ("use-webdataset", "use-hf", "use-wids")
+WITHOUT_MVITAC = ("use-webdataset", "use-hf", "use-wids", "use-croissant")
 
 
 def snippets() -> dict[str, tuple[str, str]]:
@@ -64,7 +64,7 @@ def run_python(name, out, tmp_path, monkeypatch, workers: int = 2) -> list[str]:
 
 def test_the_page_has_every_way(out):
     assert set(snippets()) == {"use-pytorch", "use-pytorch-map", "use-webdataset", "use-hf",
-                               "use-wids", "use-tar"}
+                               "use-wids", "use-croissant", "use-tar"}
 
 
 @pytest.mark.parametrize("workers", [0, 2])
@@ -115,3 +115,15 @@ def test_tar(out, tmp_path):
     key = next(iter(tar_samples([first])))
     assert lines[:3] == [f"{key}.json", f"{key}.tactile.jpg", f"{key}.vision.jpg"]
     assert lines[3] == str(len(tar_samples([first])))
+
+
+def test_croissant(out, tmp_path):
+    # in a process of its own: mlcroissant reads CROISSANT_CACHE when it is imported
+    lang, code = snippets()["use-croissant"]
+    assert lang == "python" and not re.search(r"^\s*(import|from) mvitac", code, flags=re.M)
+    program = f"from pathlib import Path\nOUT = Path({str(out)!r})\n{code}"
+    result = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                            env={**os.environ, "CROISSANT_CACHE": str(tmp_path / "croissant")})
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines() == [f"croissant {count(out, 'tag', 'by_video', 'test')} True "
+                                          "(32, 24)"]

@@ -120,9 +120,9 @@ class Manifest:
     @classmethod
     def from_json(cls, data: object, where: object) -> "Manifest":
         """The manifest in parsed json ``data`` (read from ``where``), checked."""
-        if isinstance(data, dict) and data.get("format_version") != schema.FORMAT_VERSION:
+        if isinstance(data, dict) and data.get("format_version") not in schema.READABLE_FORMATS:
             raise ManifestError(f"{where}: format_version {data.get('format_version')!r}, this "
-                                f"mvitac reads {schema.FORMAT_VERSION}")
+                                f"mvitac reads {' and '.join(map(str, schema.READABLE_FORMATS))}")
         try:
             manifest = _manifest(data)
         except _Bad as bad:
@@ -203,7 +203,7 @@ class Shard:
     bytes: int | None = None  # file size its manifest records (None: unlisted)
     sha256: str | None = None
     dataset: str | None = None  # the dataset of the manifest that lists it
-    dataset_dir: Path | None = None
+    dataset_dir: Path | str | None = None  # a URL (text) for a dataset folder at one
 
     @property
     def listed(self) -> bool:
@@ -245,7 +245,7 @@ class ShardSet:
 class Split(ShardSet):
     """One split as its manifest describes it; ``shards`` in manifest order."""
 
-    dataset_dir: Path = field(default=Path("."))
+    dataset_dir: Path | str = field(default=Path("."))  # a URL (text) for a remote folder
     dataset: str = ""  # "tag" or "calandra"
     split_set: str = ""  # the on-disk name, e.g. "by_video"
     split: str = ""

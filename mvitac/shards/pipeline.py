@@ -8,6 +8,7 @@ the manifest, so ``len()`` is exact (a rank's does not depend on its workers).""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import random
@@ -18,11 +19,14 @@ from typing import Callable, Iterable, Iterator, Sequence
 
 from torch.utils.data import IterableDataset, get_worker_info
 
+from ..errors import RemoteError
 from ..runtime.distributed import rank_and_world
 from ..runtime.seeding import derive_seed
+from .generation import instead
+from .model import is_remote
 from .reader import decode_sample
 from .resolve import ShardSet, resolve_shards, resolve_split
-from .tarread import check_images, check_size, open_shard, read_shard, scan_shard
+from .tarread import check_images, check_size, open_shard, opened_local, read_shard, scan_shard
 
 Piece = tuple[int, int, int]  # (shard index, stride, offset): positions offset, offset + stride, ...
 
@@ -49,8 +53,10 @@ def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Itera
         try:
             return dict(shard, stream=open_url(shard["url"]))
         except Exception as error:  # raised again in this shard's turn
-            error.args = (*error.args, shard["url"])
-            return dict(shard, error=error)
+            replaced = instead(shard["url"], error)  # gone: the folder was converted again?
+            if replaced is error:
+                error.args = (*error.args, shard["url"])
+            return dict(shard, error=replaced)
 
     pending = None
     try:
@@ -62,7 +68,8 @@ def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Itera
                 yield current
     finally:
         if pending is not None and "stream" in pending:
-            pending["stream"].close()
+            with contextlib.suppress(OSError):  # a failed download says so when it is read
+                pending["stream"].close()
 
 
 def _decoded(fields: Sequence[str] | None, map_fn: Callable | None, raw: dict):
@@ -152,7 +159,9 @@ class SampleStream(IterableDataset):
 
     def _read(self, pieces: list[Piece]) -> Iterator[dict]:
         shards = self.shards.shards
-        for opened in open_ahead({"url": shards[j].url, "piece": (j, s, o)} for j, s, o in pieces):
+        by_url = {shard.url: shard for shard in shards}  # opened with what its manifest vouches for
+        for opened in open_ahead(({"url": shards[j].url, "piece": (j, s, o)} for j, s, o in pieces),
+                                 open_url=lambda url: open_shard(by_url[url])):
             j, stride, offset = opened["piece"]
             kept = None if self.kept is None else set(self.kept[j])
             yield from read_shard(shards[j], stream=opened["stream"], take=lambda p: _in_piece(
@@ -208,6 +217,9 @@ class SampleIndex:
 
     def __init__(self, shards: ShardSet):
         for shard in shards.shards:
+            if is_remote(shard.url):
+                raise RemoteError(f"{shard.url}: random access (access='map') reads local shards; "
+                                  "stream it (access='stream') or copy the folder first")
             check_size(shard)
         self.shards, self._scanned = shards, {}
         self.starts = list(itertools.accumulate((s.count for s in shards.shards), initial=0))
@@ -222,7 +234,7 @@ class SampleIndex:
             self._scanned[j] = scan_shard(shard)
         key, members = self._scanned[j][position - self.starts[j]]
         raw = {"__key__": key, "__url__": shard.url}
-        with open(shard.url, "rb") as f:  # its size was checked: every member the scan saw is there
+        with opened_local(shard) as f:  # its size was checked: every member the scan saw is there
             for field, member in members.items():
                 f.seek(member.offset)
                 raw[field] = f.read(member.size)
