@@ -122,3 +122,14 @@ def test_functions_and_files_stay_readable():
                 if lines > MAX_FUNCTION_LINES:
                     long_functions.append(f"{name}.{node.name}: {lines} lines")
     assert long_files == [] and long_functions == []
+
+
+def test_tests_mirror_the_package():
+    """tests/<sub>/ holds the tests of mvitac/<sub>/ (the converters: converters/); tests of the
+    project as a whole (docs, packaging, the public data API) stay at tests/."""
+    packages = {p.name for p in (ROOT / "mvitac").iterdir() if (p / "__init__.py").is_file()}
+    packages.add("converters")
+    folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and list(p.glob("test_*.py"))}
+    assert folders and folders <= packages, sorted(folders - packages)
+    assert len({p.name for p in (ROOT / "tests").rglob("test_*.py")}) == \
+        len(list((ROOT / "tests").rglob("test_*.py")))  # pytest imports them by their names

@@ -9,11 +9,11 @@ from __future__ import annotations
 import pytest
 
 import mvitac.shards.writer as writer
+from engine_helpers import JOBS, convert, hashes
 from mvitac.converters.options import ConvertOptions
 from mvitac.errors import UnlistedShardError
 from mvitac.shards import read_manifest, read_split, schema
 from mvitac.shards.validate import validate_dataset
-from test_engine import JOBS, convert, hashes
 
 
 class Crash(Exception):
@@ -105,11 +105,11 @@ def test_crash_before_packing_keeps_the_old_dataset_readable(tmp_path, monkeypat
     """Staging never touches the shards: the old manifest still describes every byte."""
     out = tmp_path / "out"
     old = hashes(convert(out, ConvertOptions(max_count=3, seed=0)))
-    import test_engine
+    import engine_helpers
 
     def dies(*args, **kwargs):
         raise Crash("killed after staging")
-    monkeypatch.setattr(test_engine, "write_dataset", dies)  # the helper's packing step
+    monkeypatch.setattr(engine_helpers, "write_dataset", dies)  # the helper's packing step
     with pytest.raises(Crash):
         convert(out, ConvertOptions(max_count=3, seed=1, quality=80))
     assert (out / "tag" / ".staging").is_dir()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from mvitac.shards.published_splits import load_split
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # MViTac's 40-object split as the design notes list it (spellings as in the data).
 MVITAC_40_TRAIN = [
     "cinnamon", "potato", "aspirin", "red_turtle", "happy_fall_stone", "monster_truck",

@@ -6,7 +6,7 @@ import pytest
 
 from mvitac.report.seeds import mean_ci, paired, seed_cell, t975, verdict
 from mvitac.report.tables import build_report, collect_results, render_markdown
-from test_report import pretrained, result, write_runs
+from report_helpers import pretrained, result, write_runs
 
 
 def entry(seed, mean, constant=0):

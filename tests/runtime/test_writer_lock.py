@@ -12,13 +12,13 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from engine_helpers import convert
 from lock_helpers import holding_process
 from mvitac.cli.main import main as mvitac_main
 from mvitac.converters.merge import merge_parts
 from mvitac.converters.options import ConvertOptions
 from mvitac.errors import FolderBusyError
 from mvitac.runtime.lock import hold, holder
-from test_engine import convert
 
 CONVERSION = "a conversion by mvitac-convert tag"
 CONVERT = Path(sys.executable).parent / "mvitac-convert"

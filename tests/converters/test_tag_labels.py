@@ -129,7 +129,7 @@ def test_shipped_official_split_files():
 
 def test_published_by_video_split_is_reproducible_and_leakage_free():
     import importlib.util
-    script = Path(__file__).resolve().parents[1] / "splits" / "tag" / "make_by_video.py"
+    script = Path(__file__).resolve().parents[2] / "splits" / "tag" / "make_by_video.py"
     spec = importlib.util.spec_from_file_location("make_by_video", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

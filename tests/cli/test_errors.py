@@ -16,7 +16,7 @@ from mvitac import errors
 from mvitac.cli.errors import one_line_errors
 from mvitac.errors import ConfigError, MvitacError, OptionError, ProbeError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # Control flow inside one module: caught where raised, never shown to a user.
 INTERNAL = {"BadGrasp", "IndexUnavailable"}
 
