@@ -221,3 +221,22 @@ def test_train_by_url_counts_epochs_from_the_remote_manifest(folder, tmp_path, c
                      "cpu"]) == 0
     samples = len(_local_keys(folder))
     assert f"{samples} samples (tag), {-(-samples // 8)} steps" in (run / "train.log").read_text()
+
+
+def test_probe_by_url_reads_the_same_samples_as_the_local_folder(folder, tmp_path):
+    from mvitac.probe import ProbeConfig, probe
+
+    def run(root: str, out: str) -> dict:
+        return probe(ProbeConfig(
+            encoders="random", arch="tiny", train=[f"{root}/official/material_train-*.tar"],
+            test=[f"{root}/official/material_test-*.tar"], task="material", modality="tactile",
+            out=str(tmp_path / out), image_size=32, seeds=[0], epochs=2, workers=0,
+            progress=False, cache_dir=str(tmp_path / f"cache-{out}")))
+
+    local = run(str(folder), "local")
+    with http_server(folder.parent) as (base, _):
+        remote = run(f"{base}/tag", "remote")
+    assert remote["test"]["count"] == local["test"]["count"] > 0
+    assert remote["accuracy"]["per_seed"] == local["accuracy"]["per_seed"]
+    assert [s["sha256"] for s in remote["test"]["shards"]] == \
+        [s["sha256"] for s in local["test"]["shards"]]
