@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import ast
+import importlib.metadata
 import os
+import re
 import shutil
 import subprocess
 import sys
 import sysconfig
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -96,3 +100,45 @@ def test_splits_readme_repeats_the_generated_readmes():
         shifted = "\n".join(("#" + line) if line.startswith("#") else line
                             for line in generated.splitlines())
         assert shifted in index, f"splits/README.md is out of date with splits/{folder}/README.md"
+
+
+def _imports(tree: ast.AST) -> list[tuple[str, bool]]:
+    """(top-level module, imported inside a function) for every absolute import of a module."""
+    found = []
+
+    def visit(node, in_function):
+        for child in ast.iter_child_nodes(node):
+            inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef))
+            if isinstance(child, ast.Import):
+                found.extend((alias.name.split(".")[0], inner) for alias in child.names)
+            elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
+                found.append((child.module.split(".")[0], inner))
+            visit(child, inner)
+
+    visit(tree, False)
+    return found
+
+
+def _requirement_name(spec: str) -> str:
+    return re.split(r"[\[<>=!~; ]", spec, maxsplit=1)[0].lower().replace("_", "-")
+
+
+def test_every_import_of_the_package_is_a_declared_dependency():
+    """`pip install mvitac` alone must run every command: a module-level import of the package
+    is a runtime dependency; a lazy one (inside a function) may be an optional extra, never a
+    test tool from [dev]."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    runtime = {_requirement_name(spec) for spec in project["dependencies"]}
+    extras = {_requirement_name(spec) for name, specs in project["optional-dependencies"].items()
+              if name != "dev" for spec in specs}
+    distributions = importlib.metadata.packages_distributions()
+    undeclared = []
+    for path in [*(ROOT / "mvitac").rglob("*.py"), *(ROOT / "converters").rglob("*.py")]:
+        for module, lazy in _imports(ast.parse(path.read_text(), str(path))):
+            if module in sys.stdlib_module_names or module in ("mvitac", "converters", "bench"):
+                continue
+            names = {d.lower().replace("_", "-") for d in distributions.get(module, [module])}
+            allowed = runtime | extras if lazy else runtime
+            if not names & allowed:
+                undeclared.append(f"{path.relative_to(ROOT)}: {module} ({', '.join(sorted(names))})")
+    assert not undeclared, "imports not declared in pyproject.toml:\n" + "\n".join(undeclared)
