@@ -40,12 +40,38 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def other_load(cores: int) -> float:
-    """Runnable processes besides ours, from the 1-minute load average (0 where unknown)."""
+def _procs_running() -> int | None:
+    """Runnable tasks on the machine now, this one included (Linux /proc/stat), else None."""
     try:
-        return min(max(os.getloadavg()[0], 0.0), 4.0 * cores)
-    except (AttributeError, OSError):
-        return 0.0
+        with open("/proc/stat") as stat:
+            for line in stat:
+                if line.startswith("procs_running "):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def other_load(cores: int, samples: int = 10, interval_s: float = 0.05) -> float:
+    """Runnable processes besides this one: the mean of the kernel's runnable count over half a
+    second, less this process. Not the 1-minute load average, which lags: just after `make demo`
+    installed mvitac it still counts pip. Where the count is unknown, the load average."""
+    counts = []
+    for i in range(samples):
+        count = _procs_running()
+        if count is None:
+            break
+        counts.append(count - 1)
+        if i + 1 < samples:
+            time.sleep(interval_s)
+    if counts:
+        load = sum(counts) / len(counts)
+    else:
+        try:
+            load = os.getloadavg()[0]
+        except (AttributeError, OSError):
+            load = 0.0
+    return min(max(load, 0.0), 4.0 * cores)
 
 
 @dataclass

@@ -87,7 +87,7 @@ class Plan:
                 f"probed ({probes} probes: {' and '.join(size.protocols)} protocols), "
                 f"{sum(self.work.get(k, 0) for k in ('pretrain_total', 'probe_total')) / 60:.1f} "
                 f"CPU-minutes of jobs on {self.workers} single-threaded worker processes "
-                f"({self.cores} usable cores, load average {self.load:.1f}): estimated "
+                f"({self.cores} usable cores, {self.load:.1f} other runnable processes): estimated "
                 f"{self.estimate_s / 60:.1f} min")
 
 

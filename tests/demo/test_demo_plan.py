@@ -4,6 +4,9 @@ the time estimate's arithmetic."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -68,3 +71,25 @@ def test_pool_runs_jobs_single_threaded_in_dependency_order():
         done = pool.run(jobs, lambda *args: None)
     assert done["a"] == ("t", 1, "1")
     assert done["b"] == ("x", "t", 1, "1")  # "a"'s result appended to "b"'s arguments
+
+
+def test_other_load_is_the_runnable_count_less_this_process(monkeypatch):
+    counts = iter([3, 1, 2, 2])
+    monkeypatch.setattr(demo_jobs, "_procs_running", lambda: next(counts))
+    assert demo_jobs.other_load(2, samples=4, interval_s=0) == pytest.approx((2 + 0 + 1 + 1) / 4)
+    monkeypatch.setattr(demo_jobs, "_procs_running", lambda: None)  # no /proc: the load average
+    monkeypatch.setattr(demo_jobs.os, "getloadavg", lambda: (1.5, 0.0, 0.0))
+    assert demo_jobs.other_load(2, samples=4, interval_s=0) == 1.5
+
+
+@pytest.mark.skipif(demo_jobs._procs_running() is None, reason="needs Linux /proc/stat")
+def test_other_load_counts_two_busy_processes():
+    """Two spinning processes are runnable at every sample, whatever else the machine runs."""
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        time.sleep(0.3)
+        assert demo_jobs.other_load(2) >= 1.9
+    finally:
+        for spinner in spinners:
+            spinner.kill()
+            spinner.wait()
