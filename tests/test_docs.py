@@ -49,3 +49,14 @@ def test_performance_summary_states_only_figures_of_the_run_report():
     numbers = re.findall(r"(?<![\w.])\d[\d,.:-]*\d|(?<![\w.])\d(?![\w])", summary)
     assert len(numbers) > 20
     assert [n for n in numbers if n not in report] == []
+
+
+def test_readme_demo_durations_are_those_of_the_demo_guide():
+    """The demo's durations the README gives ("318 s") are measurements docs/demo.md records."""
+    readme = (ROOT / "README.md").read_text()
+    demo_item = readme[readme.index("- `make demo` writes"):readme.index("- `make test` prints")]
+    durations = re.findall(r"(\d+) s\b", demo_item)
+    assert len(durations) >= 3
+    guide = (ROOT / "docs" / "demo.md").read_text()
+    table = guide[guide.index("| machine |"):guide.index("`--ablation` (18")]
+    assert [d for d in durations if f"| {d} s |" not in table] == []
