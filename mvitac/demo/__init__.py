@@ -63,7 +63,7 @@ NOTES = [
     "information on the outcome (docs/synthetic-calandra.md), so tactile+vision is not expected "
     "to beat tactile on grasp: 512 uninformative dimensions can only cost the probe accuracy.",
     "TAG: the camera's colours are drawn per touch, independently of the material "
-    "(docs/synthetic-tag.md): vision and touch share structure (orientation, frequency, grain), "
+    "(docs/synthetic-tag.md): vision and touch share structure (layout, profile, grain), "
     "never colour, so tactile+vision rows do not measure a colour shortcut.",
 ]
 

@@ -1,20 +1,21 @@
 """Pixels of the synthetic Touch-and-Go frames: what a camera and a GelSight sensor would see.
 
-The generative rule (documented in ``docs/synthetic-tag.md``): a material is a grating with its own
-orientation and spatial frequency. The camera sees the grating over the whole scene, painted in a
-two-colour palette drawn per touch independently of the material, at a contrast fixed by the palette
-alone (the pattern is standardised per frame), so that the image's colour statistics carry no label;
-what the camera shares with touch is structure: orientation, frequency and (rough) grain. The
-GelSight sees no colour, only the grating's relief inside a contact blob, lit by three coloured
-lights from different sides (as a real GelSight). Softness widens and blurs the blob, roughness
-raises the relief and adds grain.
+The generative rule (documented in ``docs/synthetic-tag.md``): a material is a structure (a layout
+of gratings and a profile) that a mirror image or a change of scale leaves as it is; its scale is
+drawn per touch. The camera sees the texture over the whole scene, painted in a two-colour palette
+drawn per touch independently of the material, at a contrast fixed by the palette alone (the
+pattern is standardised per frame), so that the image's colour statistics carry no label; what the
+camera shares with touch is structure: layout, profile and (rough) grain. The GelSight sees no
+colour, only the texture's relief inside a contact blob, lit by three coloured lights from
+different sides (as a real GelSight). Softness widens and blurs the blob, roughness raises the
+relief and adds grain.
 
 Nuisances like those of real captures, independent between the two sensors so that only the
 material links them: per video (``Session``) the room lighting (gain, colour cast, a light
 gradient), the gel's wear (tint drift, missing markers, a worn patch) and each sensor's noise level;
 per touch (``Pose``) the camera's angle and distance to the surface, the sensor's angle and where
-it presses, and the pressing depth. Patterns are large (a few cycles per frame) so they survive mp4
-compression.
+it presses, the pressing depth and the surface's texture scale. Patterns are large (a few cycles
+per frame) so they survive mp4 compression.
 """
 
 from __future__ import annotations
@@ -34,19 +35,27 @@ GEL_RGB = np.array([118, 140, 124], dtype=np.float32)  # the grey-green of an un
 GEL_LIGHTS = np.array([[1.0, 0.0], [-0.5, 0.87], [-0.5, -0.87]], dtype=np.float32)
 RENDER_WIDTH = 160  # larger frames are drawn at this width and scaled up (the patterns are coarse)
 MARKER_GRID = 8  # markers every 1/8 of the width
+GEL_ZOOM = 2.0  # the gel sees the surface closer than the camera: twice the cycles per width
 
 
 @dataclass(frozen=True)
 class Texture:
-    """What a material looks like, in both modalities: its structure, never its colour."""
+    """What a material looks like, in both modalities: its structure, never its colour nor its
+    scale. ``angles``: the orientations of its gratings (one: stripes; two: a weave), each
+    symmetric under a mirror image; ``ridged``: thin raised lines instead of a smooth wave."""
 
-    angle: float  # grating orientation, radians
-    cycles: float  # grating cycles across the frame width
+    angles: tuple[float, ...]
+    ridged: bool = False
+    cycles: float = 3.5  # gratings' cycles across the frame width before the touch's scale
+
+
+LAYOUTS = ((0.0,), (math.pi / 2,), (0.0, math.pi / 2), (math.pi / 4, 3 * math.pi / 4))
+RIDGE_POWER = 6  # ridges: the wave raised to this power, narrow bright lines
 
 
 @dataclass(frozen=True)
 class Palette:
-    """The two colours the camera sees a touch's grating in, drawn per touch independently of
+    """The two colours the camera sees a touch's texture in, drawn per touch independently of
     the material (RGB, 0..255): colour statistics tell nothing about the label."""
 
     colour_a: tuple[float, float, float] = (150.0, 150.0, 150.0)
@@ -74,11 +83,12 @@ class Session:
 class Pose:
     """One touch's geometry (the defaults: frontal camera, centred press, full depth)."""
 
-    camera_angle: float = 0.0  # radians added to the grating's orientation in the camera
+    camera_angle: float = 0.0  # radians added to the texture's orientation in the camera
     camera_zoom: float = 1.0  # >1: the camera is farther away, more cycles in view
     sensor_angle: float = 0.0  # radians added in the gel
     sensor_offset: tuple[float, float] = (0.0, 0.0)  # press point, fraction of the frame
     depth: float = 1.0  # pressing depth: scales the contact's size and strength
+    scale: float = 1.0  # the touched surface's texture scale (cycles), seen by camera and sensor
 
 
 IDEAL_SESSION, FRONTAL_POSE = Session(), Pose()
@@ -105,7 +115,8 @@ def draw_pose(rng: np.random.Generator) -> Pose:
                 camera_zoom=float(rng.uniform(0.8, 1.25)),
                 sensor_angle=float(rng.uniform(-0.2, 0.2)),
                 sensor_offset=tuple(float(o) for o in rng.uniform(-0.15, 0.15, 2)),
-                depth=float(rng.uniform(0.5, 1.3)))
+                depth=float(rng.uniform(0.5, 1.3)),
+                scale=float(rng.uniform(0.7, 1.5)))
 
 
 def draw_palette(rng: np.random.Generator) -> Palette:
@@ -116,12 +127,18 @@ def draw_palette(rng: np.random.Generator) -> Palette:
     return Palette(tuple(255 * c for c in colour_a), tuple(255 * c for c in colour_b))
 
 
-def material_texture(material: int, num_materials: int = 20) -> Texture:
-    """The texture of material ``material``: orientation spread over half a turn and four
-    spatial frequencies, so that any two classes of a pool differ in at least one of them."""
-    angle = math.pi * (material * 7 % num_materials) / num_materials
-    cycles = (2.5, 3.5, 6.5, 5.0)[material % 4]
-    return Texture(angle, cycles)
+# The default pool's eight materials get the eight structures (layout + 4 if ridged), so that
+# each layout holds one hard and one soft material and the ridged ones are half hard, half soft,
+# half rough: a structure's parts give no other label away. Other materials reuse them.
+STRUCTURE_OF = {0: 4, 7: 0, 1: 5, 8: 1, 3: 2, 11: 6, 4: 3, 13: 7}
+
+
+def material_texture(material: int) -> Texture:
+    """The texture of material ``material``: a layout (vertical or horizontal stripes, a square or
+    a diagonal weave) and a profile (smooth or ridged). Both survive a mirror image and a change of
+    scale, as a real material's look does, so that a crop or a flip of the image keeps its class."""
+    structure = STRUCTURE_OF.get(material, material % 8)
+    return Texture(LAYOUTS[structure % 4], ridged=structure >= 4)
 
 
 def is_soft(material: int) -> bool:
@@ -142,9 +159,26 @@ def _phase(width: int, height: int, angle: float, cycles: float, phase: float) -
 
 def _grating(width: int, height: int, texture: Texture, phase: float, angle: float = 0.0,
              zoom: float = 1.0) -> np.ndarray:
-    """A sinusoidal grating in [0, 1], HxW float32."""
-    theta = _phase(width, height, texture.angle + angle, texture.cycles * zoom, phase)
-    return 0.5 + 0.5 * np.sin(theta)
+    """The texture's height map in [0, 1], HxW float32: the mean of its gratings."""
+    total = 0.0
+    for k, own in enumerate(texture.angles):
+        wave = 0.5 + 0.5 * np.sin(_phase(width, height, own + angle, texture.cycles * zoom,
+                                         phase + 1.3 * k))
+        total = total + (wave ** RIDGE_POWER if texture.ridged else wave)
+    return total / len(texture.angles)
+
+
+def _relief_shading(width: int, height: int, texture: Texture, phase: float, angle: float,
+                    zoom: float) -> np.ndarray:
+    """HxWx3: the height map's slope seen under the three coloured lights (GelSight
+    photometric shading), scaled so that a smooth stripe's slope has amplitude 1."""
+    height_map = _grating(width, height, texture, phase, angle, zoom)
+    dy, dx = np.gradient(height_map.astype(np.float32))
+    period = width / (texture.cycles * zoom)  # pixels per cycle
+    scale = period / math.pi  # a 0.5 + 0.5 sin wave has slope amplitude pi / period
+    if texture.ridged:
+        scale /= 1.6  # ridges are steeper: keep their shading in the smooth one's range
+    return scale * (dx[..., None] * GEL_LIGHTS[:, 0] + dy[..., None] * GEL_LIGHTS[:, 1])
 
 
 def _paint(pattern: np.ndarray, palette: Palette) -> np.ndarray:
@@ -191,18 +225,18 @@ def vision_frame(width: int, height: int, material: int | None, *, rough: bool, 
                  rng: np.random.Generator, session: Session = IDEAL_SESSION,
                  pose: Pose = FRONTAL_POSE, palette: Palette = NEUTRAL_PALETTE) -> np.ndarray:
     """RGB uint8 HxWx3 of the camera. ``material`` None = the camera is between surfaces (a neutral
-    grey scene); ``t`` is time in the segment, which drifts the grating (camera motion); the
-    grating is painted in the touch's ``palette``."""
+    grey scene); ``t`` is time in the segment, which drifts the texture (camera motion); the
+    texture is painted in the touch's ``palette``."""
     size, (w, h) = (width, height), render_size(width, height)
     if material is None:
         base = np.full((h, w, 3), 96.0, dtype=np.float32)
-        image = base + 20 * _grating(w, h, Texture(0.3, 1.5), t)[..., None]
+        image = base + 20 * _grating(w, h, Texture((0.3,), cycles=1.5), t)[..., None]
         return _finish(_lighting(image, session), size, rng, session.vision_noise)
     texture = material_texture(material)
     wave = _grating(w, h, texture, phase=0.8 * t + rng.uniform(-0.3, 0.3),
-                    angle=pose.camera_angle, zoom=pose.camera_zoom)
+                    angle=pose.camera_angle, zoom=pose.camera_zoom * pose.scale)
     pattern = wave - 0.5
-    if rough:  # coarse grain on the grating; the standardisation in _paint keeps the contrast
+    if rough:  # coarse grain on the texture; the standardisation in _paint keeps the contrast
         pattern = pattern + _grain(w, h, rng, 0.18)
     image = _paint(pattern, palette) * rng.uniform(0.9, 1.1)  # exposure flicker
     return _finish(_lighting(image, session), size, rng, session.vision_noise)
@@ -239,14 +273,10 @@ def tactile_frame(width: int, height: int, material: int | None, *, rough: bool,
         y, x = _grid(width, height)
         distance = np.sqrt((x - cx) ** 2 + (y - cy) ** 2)
         mask = 1.0 / (1.0 + np.exp((distance - radius) / max(blur, 0.5)))  # soft-edged disc
-        # The gel sees relief, not colour: the grating as a height map, lit from three sides.
+        # The gel sees relief, not colour: the texture as a height map, lit from three sides.
         amplitude = 1.0 if rough else 0.6
-        theta = _phase(width, height, texture.angle + pose.sensor_angle, texture.cycles,
-                       rng.uniform(-0.3, 0.3))
-        angle = texture.angle + pose.sensor_angle
-        slope = amplitude * np.cos(theta)  # derivative of the height along the grating
-        shading = slope[..., None] * (GEL_LIGHTS @ np.array([math.cos(angle), math.sin(angle)],
-                                                            np.float32))
+        shading = amplitude * _relief_shading(width, height, texture, rng.uniform(-0.3, 0.3),
+                                              pose.sensor_angle, GEL_ZOOM * pose.scale)
         if rough:
             shading += _grain(width, height, rng, 0.5)[..., None]
         if soft:  # a soft surface yields: a shallow, smoothed imprint instead of crisp relief

@@ -157,7 +157,7 @@ def _features(raw, lines, stream):
 
 def _spectra(raw, lines, stream):
     """Phase-free features: log magnitude of the low spatial frequencies of each colour channel
-    (a grating's orientation and frequency, wherever its stripes fall)."""
+    (a texture's layout and profile, wherever its stripes fall)."""
     x, y = [], []
     for frame, c in _listed_images(raw, lines, stream):
         small = cv2.resize(frame, (32, 24), interpolation=cv2.INTER_AREA).astype(float)
@@ -223,3 +223,48 @@ def test_nuisances_vary_between_videos_and_labels_are_sometimes_wrong(tree, idea
     assert noisy.keys() == truth.keys()
     wrong = sum(noisy[k] != truth[k] for k in truth) / len(truth)
     assert 0.4 * LABEL_NOISE < wrong < 2 * LABEL_NOISE
+
+
+def _structure_key(texture):
+    """A texture up to a mirror image: its set of orientations mod pi, and its profile."""
+    return frozenset(round(a % np.pi, 6) for a in texture.angles), texture.ridged
+
+
+def test_a_mirror_image_or_a_rescale_keeps_every_material_structure():
+    """The paper's views flip and crop (rescale) the image: the label must survive both. Each
+    material's orientations are closed under the mirror (theta -> pi - theta), no material's scale
+    is its own (all share the base cycles), and the default pool's eight structures differ."""
+    from mvitac.synthetic.tag_plan import DEFAULT_MATERIALS, ROUGH_MATERIALS
+    from mvitac.synthetic.tag_render import is_soft, material_texture
+
+    textures = {m: material_texture(m) for m in range(20)}
+    for m, texture in textures.items():
+        mirrored = frozenset(round((np.pi - a) % np.pi, 6) for a in texture.angles)
+        assert mirrored == _structure_key(texture)[0], m
+    assert len({t.cycles for t in textures.values()}) == 1
+    default = [textures[m] for m in DEFAULT_MATERIALS]
+    assert len({_structure_key(t) for t in default}) == len(DEFAULT_MATERIALS)
+    # no part of a structure gives another label away in the default pool
+    ridged = [m for m in DEFAULT_MATERIALS if textures[m].ridged]
+    assert sum(is_soft(m) for m in ridged) == len(ridged) // 2
+    assert sum(m in ROUGH_MATERIALS for m in ridged) == len(ridged) // 2
+    for layout in {textures[m].angles for m in DEFAULT_MATERIALS}:
+        members = [m for m in DEFAULT_MATERIALS if textures[m].angles == layout]
+        assert sorted(is_soft(m) for m in members) == [False, True]
+
+
+def test_a_flipped_frame_shows_the_same_structure():
+    """Rendered, not only declared: the amplitude spectrum (blind to where the stripes fall) of
+    every default material's height map, mirrored, is closest to its own, not another's."""
+    from mvitac.synthetic.tag_plan import DEFAULT_MATERIALS
+    from mvitac.synthetic.tag_render import _grating, material_texture
+
+    def spectrum(height_map):
+        return np.abs(np.fft.fft2(height_map - height_map.mean()))
+
+    own = {m: spectrum(_grating(64, 64, material_texture(m), phase=0.4))
+           for m in DEFAULT_MATERIALS}
+    for m in DEFAULT_MATERIALS:
+        flipped = spectrum(_grating(64, 64, material_texture(m), phase=1.9)[:, ::-1])
+        distances = {o: float(np.abs(flipped - own[o]).mean()) for o in DEFAULT_MATERIALS}
+        assert min(distances, key=distances.get) == m, (m, distances)
