@@ -19,6 +19,16 @@ SIZE = 32
 MATERIALS = (0, 7, 3, 11)  # hard, soft, hard, soft
 
 
+def gaussian_blobs(n_per_class, num_classes, dim=16, seed=0, *, spread, centre_scale):
+    """Features of ``num_classes`` Gaussian clusters (centres ~ N(0, centre_scale), points
+    ~ N(centre, spread)), ``n_per_class`` each, and their labels."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(0, centre_scale, (num_classes, dim))
+    y = np.repeat(np.arange(num_classes), n_per_class)
+    x = centres[y] + rng.normal(0, spread, (len(y), dim))
+    return x.astype(np.float32), y
+
+
 def noisy_jpeg(rgb, seed: int, size: int = SIZE) -> bytes:
     """A flat colour with mild noise (so images of one class are not identical)."""
     rng = np.random.default_rng(seed)

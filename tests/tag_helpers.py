@@ -20,6 +20,10 @@ SHIPPED = Path(__file__).resolve().parents[1] / "splits" / "tag" / "official"
 SPLIT_OF_FILE = {"train.txt": "material_train", "test.txt": "material_test",
                  "train_rough.txt": "rough_train", "test_rough.txt": "rough_test"}
 SOFT = {7, 8, 9, 11, 13}  # the authors' rule, written out again on purpose
+# The 20 class names of the authors' category file, cleaned, written out again on purpose.
+SHIPPED_NAMES = ["concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
+                 "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",
+                 "rock", "gravel", "sand", "plants", "others"]
 
 # Small and fast: 6 videos x 60 frames at 64x48, four materials (two soft, two rough).
 SMALL = dict(videos=6, frames=60, width=64, height=48, materials=(0, 1, 7, 8))

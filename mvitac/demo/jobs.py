@@ -48,7 +48,7 @@ def _procs_running() -> int | None:
                 if line.startswith("procs_running "):
                     return int(line.split()[1])
     except (OSError, ValueError):
-        pass
+        return None
     return None
 
 

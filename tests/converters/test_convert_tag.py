@@ -21,6 +21,7 @@ from mvitac.shards.published_splits import load_split
 from mvitac.shards.validate import validate_dataset
 from mvitac.synthetic.tag import generate_tag
 from tag_helpers import (
+    SHIPPED_NAMES,
     SMALL,
     SOFT,
     SPLIT_OF_FILE,
@@ -34,10 +35,6 @@ from tag_helpers import (
     read_shards,
     rename_videos,
 )
-
-NAMES = ["concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
-         "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",
-         "rock", "gravel", "sand", "plants", "others"]
 
 
 def convert(raw, split_dir, out, *args):
@@ -125,7 +122,7 @@ def test_labels_and_provenance(from_video, lists):
             assert meta["dataset"] == "tag" and meta["episode"] == meta["video_id"]
             assert meta["key"] == key
             assert meta["material"] == material[frame]  # synthetic: every frame has a material
-            assert meta["material_name"] == NAMES[material[frame]]
+            assert meta["material_name"] == SHIPPED_NAMES[material[frame]]
             assert meta["hard_soft"] == int(material[frame] in SOFT)
             assert meta["rough_smooth"] == rough.get(frame)
             assert sorted(meta["sources"], key=str) == sorted(sources[frame], key=str)

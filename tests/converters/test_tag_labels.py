@@ -20,11 +20,7 @@ from mvitac.converters.tag.labels import (
     read_lines,
 )
 from mvitac.synthetic.tag import CATEGORY_REFERENCE
-from tag_helpers import SHIPPED, SOFT
-
-SHIPPED_NAMES = ["concrete", "plastic", "glass", "wood", "metal", "brick", "tile", "leather",
-                 "synthetic fabric", "natural fabric", "rubber", "paper", "tree", "grass", "soil",
-                 "rock", "gravel", "sand", "plants", "others"]
+from tag_helpers import SHIPPED, SHIPPED_NAMES, SOFT
 
 
 def test_categories_with_shipped_typos():

@@ -1,6 +1,8 @@
 """The fair probe: standardised with training statistics, (L2, epochs) chosen on validation, refit
 on all of train; what it ends on (training loss, constant classifier) is reported."""
 
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -8,16 +10,11 @@ import torch
 from mvitac.probe import evaluate, fair
 from mvitac.probe.config import ProbeConfig
 from mvitac.probe.linear import LinearOptions, predict, train_linear
+from probe_helpers import gaussian_blobs
 
 OPTIONS = fair.FairOptions(epochs=20, lr=1e-2, batch_size=32, l2_grid=(1e-3, 1e-1))
 
-
-def blobs(n_per_class, num_classes, dim=16, seed=0, spread=1.0):
-    rng = np.random.default_rng(seed)
-    centres = rng.normal(0, 1, (num_classes, dim))
-    y = np.repeat(np.arange(num_classes), n_per_class)
-    x = centres[y] + rng.normal(0, spread, (len(y), dim))
-    return x.astype(np.float32), y
+blobs = functools.partial(gaussian_blobs, spread=1.0, centre_scale=1)
 
 
 def episodes_mask(n, every=4):

@@ -1,5 +1,7 @@
 """The linear classifier, the metrics and the validation split, on synthetic features."""
 
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -7,14 +9,9 @@ import torch
 from mvitac.probe import evaluate
 from mvitac.probe.linear import BEST_VALIDATION, FINAL_EPOCH, LinearOptions, fit_epochs, predict, train_linear
 from mvitac.probe.validation import carve_validation
+from probe_helpers import gaussian_blobs
 
-
-def blobs(n_per_class, num_classes, dim=16, seed=0, spread=0.3):
-    rng = np.random.default_rng(seed)
-    centres = rng.normal(0, 3, (num_classes, dim))
-    y = np.repeat(np.arange(num_classes), n_per_class)
-    x = centres[y] + rng.normal(0, spread, (len(y), dim))
-    return x.astype(np.float32), y
+blobs = functools.partial(gaussian_blobs, spread=0.3, centre_scale=3)
 
 
 def numpy_predict(model, x):
