@@ -13,7 +13,9 @@ from pathlib import Path
 
 from mvitac.errors import ConverterError, InputLayoutError
 from mvitac.shards import SkipLog
+from mvitac.shards.tario import sha256_file
 
+from .frames import TACTILE_FRAMES, TACTILE_VIDEO, VISION_FRAMES, VISION_VIDEO, frame_file
 from .labels import (
     INCONCLUSIVE,
     OFFICIAL_FILES,
@@ -59,14 +61,6 @@ class TagInputs:
         return {v: sorted(fs, key=lambda f: f.frame) for v, fs in sorted(grouped.items())}
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-VIDEO_FILES = ("video.mp4", "gelsight.mp4")
-FRAME_FOLDERS = ("video_frame", "gelsight_frame")
-
-
 def _stat(path: Path) -> str:
     try:
         st = path.stat()
@@ -82,15 +76,14 @@ def video_fingerprint(video_dir: Path, frames: list[int]) -> str:
     does) changes it; a rewrite of the same size whose mtime is then set back does not (hashing
     every frame and gigabytes of video on each run would)."""
     sha = hashlib.sha256()
-    for name in VIDEO_FILES:
+    for name in (VISION_VIDEO, TACTILE_VIDEO):
         sha.update(f"{name}:{_stat(video_dir / name)}\n".encode())
-    for folder in FRAME_FOLDERS:
+    for folder in (VISION_FRAMES, TACTILE_FRAMES):
         if not (video_dir / folder).is_dir():
             sha.update(f"{folder}:absent\n".encode())
             continue
         for frame in frames:
-            sha.update(f"{folder}/{frame}:{_stat(video_dir / folder / f'{frame:010d}.jpg')}\n"
-                       .encode())
+            sha.update(f"{folder}/{frame}:{_stat(video_dir / folder / frame_file(frame))}\n".encode())
     return sha.hexdigest()
 
 
@@ -147,7 +140,7 @@ def read_inputs(raw_root: Path, split_dir: Path | None, skips: SkipLog) -> TagIn
         path = split_paths[spec.split]
         good, bad = read_lines(path)
         stats = files[path.name] = {"split": spec.split, "lines": len(good) + len(bad),
-                                    "sha256": _sha256(path), "skipped": Counter()}
+                                    "sha256": sha256_file(path), "skipped": Counter()}
         sources.append({"file": path.name, "split": spec.split, "sha256": stats["sha256"],
                         "lines": stats["lines"]})
 
@@ -179,10 +172,23 @@ def read_inputs(raw_root: Path, split_dir: Path | None, skips: SkipLog) -> TagIn
     overlap = _drop_train_test_overlap(frames, official, lines, files, skips)
     _set_labels(frames, lines, official, files, skips)
     label_txt = _labels_from_label_txt(raw_root / LABELS_FILE, frames, len(names), skips)
-    sources.append({"file": LABELS_FILE, "sha256": _sha256(raw_root / LABELS_FILE),
+    sources.append({"file": LABELS_FILE, "sha256": sha256_file(raw_root / LABELS_FILE),
                     "lines": label_txt["lines"]})
-    sources.append({"file": CATEGORY_FILE, "sha256": _sha256(raw_root / CATEGORY_FILE)})
+    sources.append({"file": CATEGORY_FILE, "sha256": sha256_file(raw_root / CATEGORY_FILE)})
     return TagInputs(raw_root, names, frames, official, lines, files, sources, label_txt, overlap)
+
+
+def _drop_lines(split, refs, reason, lines, official, files, skips) -> list[SplitLine]:
+    """Drop the lines of ``split`` that name a frame of ``refs``, each a ``reason`` skip counted
+    for its split file; returns the dropped lines."""
+    file = next(name for name, st in files.items() if st["split"] == split)
+    dropped = [ln for ln in lines[split] if ln.frame_ref in refs]
+    for line in dropped:
+        skips.add(reason, f"{line.file}:{line.line}: {line.frame_ref}")
+        files[file]["skipped"][reason] += 1
+    lines[split] = [ln for ln in lines[split] if ln.frame_ref not in refs]
+    official[split] = [r for r in official[split] if r not in refs]
+    return dropped
 
 
 def _drop_train_test_overlap(frames, official, lines, files, skips) -> int:
@@ -192,16 +198,8 @@ def _drop_train_test_overlap(frames, official, lines, files, skips) -> int:
     dropped = 0
     for train, test in (("material_train", "material_test"), ("rough_train", "rough_test")):
         both = set(official[train]) & set(official[test])
-        if not both:
-            continue
-        file = next(name for name, st in files.items() if st["split"] == train)
-        for line in lines[train]:
-            if line.frame_ref in both:
-                skips.add("train_test_overlap", f"{line.file}:{line.line}: {line.frame_ref}")
-                files[file]["skipped"]["train_test_overlap"] += 1
-                frames[line.frame_ref].sources.remove({"file": line.file, "line": line.line})
-        lines[train] = [ln for ln in lines[train] if ln.frame_ref not in both]
-        official[train] = [r for r in official[train] if r not in both]
+        for line in _drop_lines(train, both, "train_test_overlap", lines, official, files, skips):
+            frames[line.frame_ref].sources.remove({"file": line.file, "line": line.line})
         dropped += len(both)
     return dropped
 
@@ -219,16 +217,8 @@ def _set_labels(frames, lines, official, files, skips) -> None:
         if ref not in contradicted:
             frames[ref].material = next(iter(tasks["material"]), None)
             frames[ref].rough = next(iter(tasks["rough"]), None)
-    if not contradicted:
-        return
-    for split, split_lines in lines.items():
-        file = next(name for name, st in files.items() if st["split"] == split)
-        for line in split_lines:
-            if line.frame_ref in contradicted:
-                skips.add("conflicting_labels", f"{line.file}:{line.line}: {line.frame_ref}")
-                files[file]["skipped"]["conflicting_labels"] += 1
-        lines[split] = [ln for ln in split_lines if ln.frame_ref not in contradicted]
-        official[split] = [r for r in official[split] if r not in contradicted]
+    for split in lines:
+        _drop_lines(split, contradicted, "conflicting_labels", lines, official, files, skips)
     for ref in contradicted:
         del frames[ref]
 
