@@ -15,7 +15,7 @@ import stat
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Iterable, Iterator, Sequence
 
 import h5py
 
@@ -150,10 +150,7 @@ def entry_kind(path: Path) -> str | None:
         return None
     kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
              (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"))
-    for test, name in kinds:
-        if test(mode):
-            return name
-    return "not a file"
+    return next((name for test, name in kinds if test(mode)), "not a file")
 
 
 def find_files(raw_dir: Path, skips: SkipLog | None = None) -> list[Path]:
@@ -225,22 +222,18 @@ def check_output(dataset_dir: Path, split: str, opts: ConvertOptions) -> None:
             f"--split {split} into another OUT (or remove {dataset_dir})")
 
 
-def excluded_summary(split: str, extras: dict[str, dict]) -> dict:
+def excluded_summary(entry: dict, counts: Iterable[dict]) -> dict:
+    """``entry`` (its reason) with the grasps excluded per object, summed over ``counts``."""
     by_object = Counter()
-    for facts in extras.values():
-        by_object.update(facts.get("excluded", {}))
-    return {"reason": f"object not in split {split}", "grasps": sum(by_object.values()),
-            "objects": dict(sorted(by_object.items()))}
+    for c in counts:
+        by_object.update(c)
+    return {**entry, "grasps": sum(by_object.values()), "objects": dict(sorted(by_object.items()))}
 
 
 def merge_extras(parts: list[Manifest]) -> dict:
     """``excluded`` and ``completeness`` of job-array parts (disjoint sets of files), merged."""
-    by_object = Counter()
-    for part in parts:
-        by_object.update(part.extras["excluded"]["objects"])
-    excluded = {**parts[0].extras["excluded"], "grasps": sum(by_object.values()),
-                "objects": dict(sorted(by_object.items()))}
-    return {"excluded": excluded,
+    excluded = [p.extras["excluded"] for p in parts]
+    return {"excluded": excluded_summary(excluded[0], (e["objects"] for e in excluded)),
             "completeness": merge_completeness([p.extras["completeness"] for p in parts],
                                                published_objects())}
 
@@ -252,7 +245,8 @@ def calandra_manifest(chosen: CalandraSplit, phases: Sequence[str], options_json
     manifest = new_manifest(DATASET, options=options_json, fields=FIELDS, sources=sources,
                             labels={"success": list(schema.GRASP_NAMES), "phase": list(phases)})
     manifest["skipped"] = skips.to_json()
-    manifest["excluded"] = excluded_summary(chosen.name, extras)
+    manifest["excluded"] = excluded_summary({"reason": f"object not in split {chosen.name}"},
+                                            (f.get("excluded", {}) for f in extras.values()))
     manifest["completeness"] = completeness(extras, published, published_totals())
     manifest["notes"] = [
         f"split set {chosen.name!r}: object-wise {' / '.join(chosen.splits)}; one split per phase "

@@ -8,39 +8,35 @@ def completeness(extras: dict[str, dict], published: dict[str, dict], totals: di
 
     ``extras``: each file's facts from the conversion (``readable``, ``objects`` = {name:
     [grasps, successes]}); ``published``: per-object counts; ``totals``: the published totals."""
-    per_object: dict[str, dict] = {}
-    for facts in extras.values():
-        for name, (g, s) in facts.get("objects", {}).items():
-            c = per_object.setdefault(name, {"grasps": 0, "successes": 0})
-            c["grasps"] += g
-            c["successes"] += s
+    counts = [(name, g, s) for facts in extras.values()
+              for name, (g, s) in facts.get("objects", {}).items()]
     files = sum(bool(f.get("readable")) for f in extras.values())
-    return _verdict(files, per_object, published, totals)
+    return _verdict(files, counts, published, totals)
 
 
 def merge_completeness(reports: list[dict], published: dict[str, dict]) -> dict:
     """One completeness report from those of job-array parts (disjoint sets of files)."""
-    per_object: dict[str, dict] = {}
-    for report in reports:
-        for name, c in report["per_object"].items():
-            t = per_object.setdefault(name, {"grasps": 0, "successes": 0})
-            t["grasps"] += c["grasps"]
-            t["successes"] += c["successes"]
+    counts = [(name, c["grasps"], c["successes"]) for r in reports
+              for name, c in r["per_object"].items()]
     files = sum(r["found"]["files"] for r in reports)
-    return _verdict(files, per_object, published, reports[0]["published"])
+    return _verdict(files, counts, published, reports[0]["published"])
 
 
-def _verdict(files: int, per_object: dict[str, dict], published: dict[str, dict],
+def _verdict(files: int, counts: list[tuple[str, int, int]], published: dict[str, dict],
              totals: dict[str, int]) -> dict:
-    per_object = {name: per_object[name] for name in sorted(per_object)}
+    """The report from ``(object, grasps, successes)`` counts, summed per object."""
+    per_object: dict[str, dict] = {}
+    for name, g, s in counts:
+        c = per_object.setdefault(name, {"grasps": 0, "successes": 0})
+        c["grasps"] += g
+        c["successes"] += s
+    per_object = dict(sorted(per_object.items()))
     found = {"files": files, "grasps": sum(c["grasps"] for c in per_object.values()),
              "successes": sum(c["successes"] for c in per_object.values()),
              "objects": len(per_object)}
-    zero = {"grasps": 0, "successes": 0}
     differs = sorted(name for name in set(published) | set(per_object)
-                     if (per_object.get(name, zero)["grasps"], per_object.get(name, zero)["successes"])
-                     != (published.get(name, {}).get("grasps", 0),
-                         published.get(name, {}).get("successes", 0)))
+                     if [per_object.get(name, {}).get(k, 0) for k in ("grasps", "successes")]
+                     != [published.get(name, {}).get(k, 0) for k in ("grasps", "successes")])
     return {"found": found, "published": dict(totals), "per_object": per_object,
             "objects_differing": differs,
             "looks_complete": all(found[k] >= totals[k] for k in totals) and not differs}
