@@ -53,7 +53,4 @@ class ConvertOptions:
     def output_options(self) -> dict:
         """Options that change the shards' bytes (recorded in the manifest, compared on rerun);
         workers, staging and strictness only change how the work is done."""
-        d = asdict(self)
-        for name in PROCESS_ONLY:
-            d.pop(name)
-        return d
+        return {k: v for k, v in asdict(self).items() if k not in PROCESS_ONLY}

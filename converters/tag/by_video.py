@@ -110,11 +110,8 @@ def per_class_counts(profiles: Mapping[str, VideoProfile], side: Mapping[str, st
                                          "train_frames": 0, "test_frames": 0})
             row[f"{side[video]}_videos"] += 1
             row[f"{side[video]}_frames"] += frames
-    out = {}
-    for cls in sorted(table):
-        name = names[cls] if names and 0 <= cls < len(names) else None
-        out[str(cls)] = {"name": name, **table[cls]}
-    return out
+    return {str(cls): {"name": names[cls] if names and 0 <= cls < len(names) else None, **table[cls]}
+            for cls in sorted(table)}
 
 
 def split_document(profiles: Mapping[str, VideoProfile], side: Mapping[str, str], *,
