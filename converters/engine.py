@@ -99,15 +99,12 @@ PARENT_POLL_S = 0.5
 
 
 def _init_worker(progress_queue, parent: int) -> None:
+    """A worker's progress queue, and its exit as soon as it is re-parented: it must not outlive
+    the run that started it (SIGKILL of the parent included, which no cleanup code sees). The
+    parent's pid comes from the parent itself: it may already be gone when a spawned worker
+    gets here."""
     global _progress_queue
     _progress_queue = progress_queue
-    _die_with_parent(parent)
-
-
-def _die_with_parent(parent: int) -> None:
-    """A worker must not outlive the run that started it (SIGKILL of the parent included, which
-    no cleanup code sees): exit as soon as this process is re-parented. The parent's pid comes
-    from the parent itself: it may already be gone by the time a spawned worker gets here."""
 
     def watch() -> None:
         while os.getppid() == parent:

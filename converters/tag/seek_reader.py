@@ -82,19 +82,14 @@ def _decode(ctx, packet) -> list:
         return []
 
 
-def frame_threads(cores: int) -> int:
-    """FFmpeg frame threads for one of a worker's two stream decoders, given the worker's cores.
-    Frame threads refill after every seek, so on a segment of a few dozen frames they cost more
-    than they give where the cores are few: with one worker on 2 cores, single-threaded decoders
-    (the encoder pool using the cores) converted 9–20 % faster than 2 frame threads per stream
-    (interleaved A/B, MPEG-4 GOP 12, H.264 GOP 30 and 250). Beyond 2 cores, not measured, each
-    stream gets half of them."""
-    return 1 if cores <= 2 else cores // 2
-
-
 def set_decoder_threads(ctx, cores: int) -> None:
-    """Give a stream's codec context the frame threads ``frame_threads(cores)`` says."""
-    ctx.thread_count = frame_threads(cores)
+    """Give one of a worker's two stream decoders its FFmpeg frame threads, from the worker's
+    cores. Frame threads refill after every seek, so on a segment of a few dozen frames they cost
+    more than they give where the cores are few: with one worker on 2 cores, single-threaded
+    decoders (the encoder pool using the cores) converted 9–20 % faster than 2 frame threads per
+    stream (interleaved A/B, MPEG-4 GOP 12, H.264 GOP 30 and 250). Beyond 2 cores, not measured,
+    each stream gets half of them."""
+    ctx.thread_count = 1 if cores <= 2 else cores // 2
     if ctx.thread_count > 1:
         ctx.thread_type = "AUTO"
 
