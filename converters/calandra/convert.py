@@ -316,7 +316,7 @@ def _report(manifest: Manifest, published: dict, part_label: str | None, echo) -
     excluded = manifest.extras["excluded"]
     if excluded["grasps"]:
         echo(f"excluded {excluded['grasps']:,} grasps of {len(excluded['objects'])} objects "
-                   f"outside the split (manifest.json 'excluded')")
+             f"outside the split (manifest.json 'excluded')")
     for line in report_lines(manifest.extras["completeness"], published, part_label):
         echo(line)
 

@@ -108,8 +108,7 @@ def convert_video(payload: dict, skips: SkipLog, tick) -> Iterator:
             yield from _frames_from_video(video_id, video_dir, lacking, metas, skip, skips.extra,
                                           encoder, payload.get("cores", 1))
     else:
-        facts: dict = {}
-        skips.extra["streams"] = facts
+        facts = skips.extra["streams"] = {}
         for frame, vision, tactile in read_pairs(video_dir, wanted, skip, count, facts, encoder,
                                                  payload.get("cores", 1)):
             yield _sample(video_id, frame, vision, tactile, metas[frame])
@@ -129,8 +128,7 @@ def _frames_from_video(video_id: str, video_dir: Path, lacking: dict[int, str], 
         for frame, reason in sorted(lacking.items()):
             skip(frame, reason)
         return
-    facts: dict = {}
-    extra["streams"] = facts
+    facts = extra["streams"] = {}
     from_video = []
     for frame, vision, tactile in read_pairs(video_dir, sorted(lacking),
                                              lambda f, _: skip(f, lacking[f]), lambda n: None,
@@ -275,10 +273,10 @@ def _convert(inputs: TagInputs, dataset_dir: Path, line_skips: SkipLog, source: 
         report["videos"][v]["reader"] = (extras[v].get("streams") or {}).get("reader")
 
     manifest = new_manifest(DATASET, options=options, sources=inputs.sources,
-                                   fields=[schema.VISION, schema.TACTILE, schema.META],
-                                   labels={"material": inputs.names,
-                                           "hard_soft": list(schema.HARD_SOFT_NAMES),
-                                           "rough_smooth": list(schema.ROUGH_SMOOTH_NAMES)})
+                            fields=[schema.VISION, schema.TACTILE, schema.META],
+                            labels={"material": inputs.names,
+                                    "hard_soft": list(schema.HARD_SOFT_NAMES),
+                                    "rough_smooth": list(schema.ROUGH_SMOOTH_NAMES)})
     manifest["skipped"] = skips.to_json()
     manifest["notes"] = _notes(inputs, split_sets, report)
     manifest["tag"] = report

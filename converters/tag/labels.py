@@ -101,9 +101,7 @@ def read_lines(path: Path) -> tuple[list[SplitLine], list[BadLine]]:
 
 def hard_soft(material: int | None) -> int | None:
     """The authors' rule: materials {7, 8, 9, 11, 13} are soft (1), every other one hard (0)."""
-    if material is None:
-        return None
-    return int(material in TAG_SOFT_MATERIALS)
+    return None if material is None else int(material in TAG_SOFT_MATERIALS)
 
 
 # --- the official split files --------------------------------------------------------------
@@ -165,6 +163,4 @@ def split_files_record(split_dir: Path | None, sha256: dict[str, str]) -> dict:
 
 
 def valid_label(task: str, label: int, num_materials: int) -> bool:
-    if task == "material":
-        return 0 <= label < num_materials
-    return label in (0, 1)
+    return 0 <= label < num_materials if task == "material" else label in (0, 1)
