@@ -153,7 +153,7 @@ def entry_kind(path: Path) -> str | None:
     return next((name for test, name in kinds if test(mode)), "not a file")
 
 
-def find_files(raw_dir: Path, skips: SkipLog | None = None) -> list[Path]:
+def find_files(raw_dir: Path, skips: SkipLog) -> list[Path]:
     """The regular ``*.h5`` files of ``raw_dir``; every other ``*.h5`` entry is a skip in
     ``skips`` (``NOT_A_FILE``, the example naming what it is)."""
     files = []
@@ -161,7 +161,7 @@ def find_files(raw_dir: Path, skips: SkipLog | None = None) -> list[Path]:
         kind = entry_kind(p)
         if kind is None:
             files.append(p)
-        elif skips is not None:
+        else:
             skips.add(NOT_A_FILE, f"{p.name}: {kind}")
     if not files:
         raise ConverterError(f"no .h5 files in {raw_dir} (expected calandra_corl2017_NNN.h5)")
@@ -294,12 +294,11 @@ def _convert(files: list[Path], entry_skips: SkipLog, chosen: CalandraSplit, dat
 
     shaping = {k: options_json[k] for k in ("split", "phases", "resize", "quality")}
     by_unit = {unit_name(p, shaping): p for p in mine}
-    units = list(by_unit)
-    jobs = [(u, FileJob(str(by_unit[u]), split, chosen.split_of, frozenset(published), phases,
-                        opts.resize, opts.quality)) for u in units]
+    jobs = [(u, FileJob(str(p), split, chosen.split_of, frozenset(published), phases, opts.resize,
+                        opts.quality)) for u, p in by_unit.items()]
     store = stage(dataset_dir, jobs, convert_file, opts=opts, desc="calandra", unit="grasps",
-                  total=sum(count_grasps(by_unit[u]) for u in units), reporter=reporter)
-    skips, extras = unit_reports(store, units, opts.strict)
+                  total=sum(count_grasps(p) for p in by_unit.values()), reporter=reporter)
+    skips, extras = unit_reports(store, list(by_unit), opts.strict)
     if opts.part == 0:  # entries of the folder are counted once, in part 0
         skips.merge(entry_skips)
 
