@@ -150,12 +150,6 @@ def _sample(video_id: str, frame: int, vision: bytes, tactile: bytes, meta: dict
 # --- the whole conversion ----------------------------------------------------------------------
 
 
-def worker_cores(workers: int) -> int:
-    """Each worker process's share of the usable cores (at least 1): its threads (decoders,
-    encoder pool) are sized to it, so workers x share fill the cores, no more."""
-    return max(1, usable_cores() // workers)
-
-
 def video_jobs(inputs: TagInputs, videos: list[str], fingerprints: dict[str, str], *,
                source: str, opts: ConvertOptions) -> list[tuple[str, dict]]:
     """``(unit, payload)`` per video. The unit (its staged fragment's name) is the video id and a
@@ -163,7 +157,9 @@ def video_jobs(inputs: TagInputs, videos: list[str], fingerprints: dict[str, str
     split lines give, the pixel options and the reader; so a rerun reuses a fragment only if it
     would be made the same, and never stages into another run's fragment."""
     by_video = inputs.frames_by_video()
-    cores = worker_cores(opts.workers)
+    # each worker process's share of the usable cores (at least 1): its threads (decoders,
+    # encoder pool) are sized to it, so workers x share fill the cores, no more
+    cores = max(1, usable_cores() // opts.workers)
     jobs = []
     for v in videos:
         payload = {"video_id": v, "dir": str(inputs.raw_root / DATASET_DIR / v), "source": source,
