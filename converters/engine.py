@@ -225,12 +225,10 @@ def manifest_name(opts: ConvertOptions) -> str:
 def write_dataset(dataset_dir: Path, store: FragmentStore, *, manifest: dict, split_sets: dict,
                   opts: ConvertOptions, reporter: Reporter = SILENT) -> Manifest:
     """Pack every split and write the manifest (and the card, for a whole dataset); returns it
-    as readers will read it.
-
-    ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split: [(unit, key, episode)]}}}``.
-    The shards are written beside the published ones (names carry their content); the manifest
-    then publishes them, and a whole run drops what no manifest lists any more (``publish``).
-    """
+    as readers will read it. ``split_sets = {set: {"disjoint": [[a, b], ...], "splits": {split:
+    [(unit, key, episode)]}}}``. The shards are written beside the published ones (names carry
+    their content); the manifest then publishes them, and a whole run drops what no manifest
+    lists any more (``publish``)."""
     dataset_dir = Path(dataset_dir)
     if opts.num_parts == 1:  # a part may lack a split that other parts fill: checked at merge
         check_not_empty({n: {k: len(v) for k, v in spec["splits"].items()}

@@ -66,8 +66,7 @@ def _reason_past_stream(frame: int, lengths: list[int | None], grabbed: list[boo
 
 def read_video_pairs(video_dir: Path, wanted: Sequence[int], skip: Skip, tick: Tick,
                      facts: dict) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
-    """Yield ``(frame, vision BGR, tactile BGR)`` for the ``wanted`` frames (sorted, distinct).
-
+    """Yield ``(frame, vision BGR, tactile BGR)`` for the ``wanted`` frames (sorted, distinct);
     ``facts`` receives the streams' header lengths and how far decoding got."""
     paths = [video_dir / VISION_VIDEO, video_dir / TACTILE_VIDEO]
     missing = [p.name for p in paths if not p.is_file()]
