@@ -63,17 +63,13 @@ def _q(value) -> str:
 
 
 def _feature_lines(name: str, kind, indent: str) -> list[str]:
-    if isinstance(kind, dict):
-        lines = [f"{indent}- name: {_q(name)}", f"{indent}  struct:"]
-        for key, sub in kind.items():
-            lines += _feature_lines(key, sub, indent + "  ")
-        return lines
-    if isinstance(kind, list):  # a list of records
-        lines = [f"{indent}- name: {_q(name)}", f"{indent}  list:"]
-        for key, sub in kind[0].items():
-            lines += _feature_lines(key, sub, indent + "  ")
-        return lines
-    return [f"{indent}- name: {_q(name)}", f"{indent}  dtype: {kind}"]
+    if not isinstance(kind, (dict, list)):
+        return [f"{indent}- name: {_q(name)}", f"{indent}  dtype: {kind}"]
+    record = kind if isinstance(kind, dict) else kind[0]  # a struct, or a list of records
+    lines = [f"{indent}- name: {_q(name)}", f"{indent}  {'struct' if record is kind else 'list'}:"]
+    for key, sub in record.items():
+        lines += _feature_lines(key, sub, indent + "  ")
+    return lines
 
 
 def features(manifest: Manifest) -> dict:

@@ -62,12 +62,14 @@ def _ref(node_id: str) -> dict:
     return {"@id": node_id}
 
 
-def _field(node_id: str, name: str, data_type: str, source: dict, description: str = "",
-           **extra) -> dict:
-    node = {"@type": "cr:Field", "@id": node_id, "name": name, "dataType": data_type}
-    if description:
-        node["description"] = description
-    return {**node, "source": source, **extra}
+def _node(kind: str, node_id: str, **rest) -> dict:
+    """A ``cr:<kind>`` node, named by its id."""
+    return {"@type": f"cr:{kind}", "@id": node_id, "name": node_id, **rest}
+
+
+def _field(node_id: str, data_type: str, source: dict, description: str = "", **extra) -> dict:
+    described = {"description": description} if description else {}
+    return _node("Field", node_id, dataType=data_type, **described, source=source, **extra)
 
 
 def _from_member(file_set: str, prop: str) -> dict:
@@ -78,17 +80,16 @@ def _from_member(file_set: str, prop: str) -> dict:
 
 
 def _file_objects(split_set: str, info: SplitInfo) -> list[dict]:
-    return [{"@type": "cr:FileObject", "@id": f"{split_set}/{s.name}",
-             "name": f"{split_set}/{s.name}", "contentUrl": f"{split_set}/{s.name}",
-             "encodingFormat": TAR, "sha256": s.sha256, "contentSize": f"{s.bytes} B",
-             "description": f"{s.count} samples"} for s in info.shards]
+    return [_node("FileObject", f"{split_set}/{s.name}", contentUrl=f"{split_set}/{s.name}",
+                  encodingFormat=TAR, sha256=s.sha256, contentSize=f"{s.bytes} B",
+                  description=f"{s.count} samples") for s in info.shards]
 
 
 def _file_sets(base: str, fields: list[str], shard_ids: list[str]) -> list[dict]:
-    return [{"@type": "cr:FileSet", "@id": f"{base}/files/{field}", "name": f"{base}/files/{field}",
-             "description": f"the {field} member of every sample of {base}",
-             "containedIn": [_ref(i) for i in shard_ids],
-             "encodingFormat": FORMATS[field.rsplit(".", 1)[-1]], "includes": f"*.{field}"}
+    return [_node("FileSet", f"{base}/files/{field}",
+                  description=f"the {field} member of every sample of {base}",
+                  containedIn=[_ref(i) for i in shard_ids],
+                  encodingFormat=FORMATS[field.rsplit(".", 1)[-1]], includes=f"*.{field}")
             for field in fields]
 
 
@@ -96,15 +97,13 @@ def _joined(node: str, left: dict, right: dict, description: str) -> dict:
     """A record set of ``left``'s fields and ``right``'s, joined on their keys: mlcroissant joins
     two sources per record set, so several members are joined one at a time."""
     left_key, right_key = left["key"]["@id"], right["key"]["@id"]
-    fields = [_field(f"{node}/key", f"{node}/key", "sc:Text", {"field": _ref(left_key)},
-                     "the sample key", references={"field": _ref(right_key)})]
+    fields = [_field(f"{node}/key", "sc:Text", {"field": _ref(left_key)}, "the sample key",
+                     references={"field": _ref(right_key)})]
     for side in (left, right):
-        fields += [_field(f"{node}/{f['@id'].rsplit('/', 1)[-1]}",
-                          f"{node}/{f['@id'].rsplit('/', 1)[-1]}", f["dataType"],
+        fields += [_field(f"{node}/{f['@id'].rsplit('/', 1)[-1]}", f["dataType"],
                           {"field": _ref(f["@id"])}, f.get("description", ""))
                    for f in side["field"] if f["@id"] not in (left_key, right_key)]
-    return {"@type": "cr:RecordSet", "@id": node, "name": node, "key": _ref(f"{node}/key"),
-            "description": description, "field": fields}
+    return _node("RecordSet", node, key=_ref(f"{node}/key"), description=description, field=fields)
 
 
 def _member_record_set(base: str, field: str) -> dict:
@@ -114,13 +113,12 @@ def _member_record_set(base: str, field: str) -> dict:
     data_type = "sc:Text" if field == schema.META else "sc:ImageObject"
     what = ("its json: every label and the provenance (the labels as columns: "
             f"{base}/labels)") if field == schema.META else f"its {field} member"
-    return {"@type": "cr:RecordSet", "@id": node, "name": node, "key": _ref(f"{node}/key"),
-            "description": f"the {field} member of every sample of {base}, by key",
-            "field": [_field(f"{node}/key", f"{node}/key", "sc:Text",
-                             _from_member(file_set, "filename"),
-                             "the sample key (the member's name up to its first dot)"),
-                      _field(f"{node}/{name}", f"{node}/{name}", data_type,
-                             _from_member(file_set, "content"), f"the sample's {what}")]}
+    return _node("RecordSet", node, key=_ref(f"{node}/key"),
+                 description=f"the {field} member of every sample of {base}, by key",
+                 field=[_field(f"{node}/key", "sc:Text", _from_member(file_set, "filename"),
+                               "the sample key (the member's name up to its first dot)"),
+                        _field(f"{node}/{name}", data_type, _from_member(file_set, "content"),
+                               f"the sample's {what}")])
 
 
 def _samples_record_sets(base: str, members: list[str], count: int) -> list[dict]:
@@ -150,13 +148,11 @@ def _labels_record_set(base: str, manifest: Manifest) -> dict:
                "boundary (TAG: the video, Calandra: the object)"}
     columns.update({name: _label_description(name, vocab, types.get(name, "int64"))
                     for name, vocab in sorted(manifest.labels.items())})
-    fields = [_field(f"{base}/labels/{name}", f"{base}/labels/{name}",
-                     CROISSANT_TYPES.get(types.get(name, "string"), "sc:Text"),
+    fields = [_field(f"{base}/labels/{name}", CROISSANT_TYPES.get(types.get(name, "string"), "sc:Text"),
                      {"fileSet": _ref(json_set), "extract": {"jsonPath": f"$.{name}"}}, text)
               for name, text in columns.items()]
-    return {"@type": "cr:RecordSet", "@id": f"{base}/labels", "name": f"{base}/labels",
-            "key": _ref(f"{base}/labels/key"), "field": fields,
-            "description": f"the key, episode and labels of every sample of {base}, from its json"}
+    return _node("RecordSet", f"{base}/labels", key=_ref(f"{base}/labels/key"), field=fields,
+                 description=f"the key, episode and labels of every sample of {base}, from its json")
 
 
 def _split_nodes(manifest: Manifest) -> tuple[list[dict], list[dict]]:

@@ -164,9 +164,3 @@ def read_remote_bytes(url: str, start: int | None = None, end: int | None = None
         return retried("reading", url, lambda: fs.cat_file(path, start=start, end=end))
     except FileNotFoundError:
         raise missing(url) from None
-
-
-def remote_exists(url: str) -> bool:
-    fs, path = filesystem(url)
-    fs.invalidate_cache(path)
-    return bool(retried("looking it up", url, lambda: fs.exists(path)))

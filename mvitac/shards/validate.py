@@ -65,7 +65,8 @@ def validate_dataset(dataset_dir: Path | str, *, progress: bool = True) -> list[
     bar.close()
     if remote:
         return problems
-    return problems + _unlisted(dataset_dir, manifest, splits) + _check_croissant(dataset_dir, manifest)
+    return problems + _unlisted(dataset_dir, manifest, splits) + _stale(
+        Path(dataset_dir) / CROISSANT, build_croissant(manifest), "croissant.json")
 
 
 def _unlisted(dataset_dir: Path, manifest: Manifest, splits: list[Split]) -> list[Problem]:
@@ -86,17 +87,15 @@ def _unlisted(dataset_dir: Path, manifest: Manifest, splits: list[Split]) -> lis
     return problems
 
 
-def _check_croissant(dataset_dir: Path, manifest: Manifest) -> list[Problem]:
-    """A croissant.json that no longer describes the manifest (none is fine: an older folder)."""
-    path = Path(dataset_dir) / CROISSANT
-    if not path.is_file():
-        return []
+def _stale(path: Path, expected: dict, what: str) -> list[Problem]:
+    """A derived file (croissant.json, a wids index) that no longer describes the manifest; none
+    is fine: a folder converted by an older mvitac has none, and ``mvitac index`` writes it."""
     try:
-        stale = json.loads(path.read_text()) != build_croissant(manifest)
+        if not path.is_file() or json.loads(path.read_text()) == expected:
+            return []
     except (json.JSONDecodeError, UnicodeDecodeError):
-        stale = True
-    return [Problem(str(path), "croissant.json differs from the manifest (run 'mvitac index')")] \
-        if stale else []
+        pass
+    return [Problem(str(path), f"{what} differs from the manifest (run 'mvitac index')")]
 
 
 def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[str]:
@@ -104,7 +103,8 @@ def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[st
     info = manifest.split(split.split_set, split.split)
     seen_keys: set[str] = set()
     episodes: set[str] = set()
-    problems += [] if is_remote(split.dataset_dir) else _check_wids_index(split)
+    if not is_remote(split.dataset_dir):
+        problems += _stale(split.wids_index, wids_index(split), "wids index")
     read = [_check_shard(shard, manifest, seen_keys, episodes, problems) for shard in split.shards]
     bar.update(len(read))
     if not all(read):  # a shard missing or refused: what the split holds is unknown, and named
@@ -116,17 +116,6 @@ def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[st
         problems.append(Problem(split.name, "episodes in the shards differ from the manifest's "
                                             "episode_ids"))
     return episodes
-
-
-def _check_wids_index(split) -> list[Problem]:
-    """A wids index that no longer matches the manifest (a folder converted by an older mvitac
-    has none, which is fine: ``mvitac index`` writes it)."""
-    try:
-        if not split.wids_index.is_file() or json.loads(split.wids_index.read_text()) == wids_index(split):
-            return []
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        pass
-    return [Problem(str(split.wids_index), "wids index differs from the manifest (run 'mvitac index')")]
 
 
 def _check_shard(shard: Shard, manifest, seen_keys: set[str], episodes: set[str],
