@@ -109,8 +109,7 @@ class IndexedSplit(Dataset):
 
     def __init__(self, split: Split, maker: SampleMaker, labelled: Labelled | None):
         self.split, self.maker, self.index = split, maker, SampleIndex(split)
-        starts = np.cumsum([0] + [s.count for s in split.shards])
-        self.indices = (np.concatenate([np.asarray(p, dtype=np.int64) + starts[i]
+        self.indices = (np.concatenate([np.asarray(p, dtype=np.int64) + self.index.starts[i]
                                         for i, p in enumerate(labelled.positions)])
                         if labelled else np.arange(split.count))
         self.dropped = labelled.dropped if labelled else {}

@@ -43,15 +43,14 @@ def _fit(image: np.ndarray, height: int) -> np.ndarray:
     return cv2.resize(image, (max(1, round(w * height / h)), height), interpolation=cv2.INTER_AREA)
 
 
-def _text(band: np.ndarray, text: str, x: int, width: int, scale: float = 0.4,
-          centre: bool = False, thickness: int = 1) -> None:
+def _text(band: np.ndarray, text: str, x: int, width: int, scale: float = 0.4, centre: bool = False) -> None:
     """Write ``text`` into ``band`` within ``width`` pixels from ``x`` (shrunk to fit)."""
-    size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)[0][0]
+    size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0]
     scale *= min(1.0, (width - 8) / max(size, 1))
-    size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)[0][0]
+    size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0]
     left = x + (width - size) // 2 if centre else x + 4
-    cv2.putText(band, text, (left, band.shape[0] - 7), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0),
-                thickness, cv2.LINE_AA)
+    cv2.putText(band, text, (left, band.shape[0] - 7), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1,
+                cv2.LINE_AA)
 
 
 def _fields(sample: dict) -> list[str]:
@@ -108,7 +107,7 @@ def contact_sheet(dataset_dir: Path, manifest: Manifest, split_set: str, split: 
             axis=1))
     title = np.full((TITLE_BAND, header.shape[1], 3), 255, np.uint8)
     _text(title, f"{manifest.dataset}: split set {split_set}, split {split} ({len(samples)} samples)", 0,
-          header.shape[1], scale=0.6, thickness=1)
+          header.shape[1], scale=0.6)
     sheet = np.concatenate([title] + rows, axis=0)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -59,7 +59,8 @@ def _derived_files(dataset_dir: Path, manifest: Manifest) -> dict[str, bytes]:
 def _check_derived(dataset_dir: Path, manifest: Manifest) -> list[str]:
     """The card, croissant.json and the wids indexes exist and match the manifest; their
     relative paths."""
-    for rel, wanted in _derived_files(dataset_dir, manifest).items():
+    derived = _derived_files(dataset_dir, manifest)
+    for rel, wanted in derived.items():
         path = dataset_dir / rel
         try:
             data = path.read_bytes()
@@ -69,7 +70,7 @@ def _check_derived(dataset_dir: Path, manifest: Manifest) -> list[str]:
         if not same:
             raise ManifestError(f"{path} is missing or differs from the manifest: run 'mvitac "
                                 f"index {dataset_dir}' first, which writes it from the manifest")
-    return list(_derived_files(dataset_dir, manifest))
+    return list(derived)
 
 
 def _plan(dataset_dir: Path, manifest: Manifest) -> list[tuple[str, dict | None]]:

@@ -49,7 +49,7 @@ class RemoteManifests:
     def expand(self, url: str) -> list[str] | None:
         """A glob (``…/official/material_train-*.tar``) or a split-set folder (``…/official/``)
         at a URL → the listed shards it names, sorted; None for a URL that names one shard."""
-        folder, set_name, pattern = _parts(url.rstrip("/") + ("/*.tar" if _is_folder(url) else ""))
+        folder, set_name, pattern = _parts(url.rstrip("/") + ("/*.tar" if url.endswith("/") else ""))
         if not any(c in pattern for c in GLOB):
             return None
         manifest = self.of(folder)
@@ -75,10 +75,6 @@ class RemoteManifests:
                 return Shard(url, s.count, s.bytes, s.sha256, manifest.dataset, folder)
         raise UnlistedShardError(f"{url} is not listed in {join_url(folder, schema.MANIFEST)}: "
                                  "it is no part of the dataset there; pass the shards it lists")
-
-
-def _is_folder(url: str) -> bool:
-    return url.endswith("/")
 
 
 def _parts(url: str) -> tuple[str, str, str]:

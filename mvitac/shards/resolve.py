@@ -20,7 +20,7 @@ from . import schema
 from .manifest import conversion_unfinished, read_manifest
 from .model import Manifest, Shard, ShardSet, Split, is_remote
 from .remote import is_dataset_url, join_url
-from .remote_dataset import RemoteManifests, read_remote_manifest
+from .remote_dataset import GLOB, RemoteManifests, read_remote_manifest
 from .tarread import scan_shard
 
 
@@ -133,7 +133,7 @@ def expand_urls(specs: str | os.PathLike | Iterable[str],
                 if hint:
                     raise FileNotFoundError(hint)
                 urls.extend(found)
-            elif any(c in item for c in "*?["):
+            elif any(c in item for c in GLOB):
                 urls.extend(sorted(glob.glob(item)))
             else:
                 urls.append(item)

@@ -162,19 +162,9 @@ def plan_shards(sizes: Sequence[int], max_count: int, max_bytes: int) -> list[ra
     return shards
 
 
-def pack_split(
-    store: FragmentStore,
-    selection: Iterable[tuple[str, str]],
-    directory: Path,
-    split: str,
-    *,
-    seed: int,
-    max_count: int,
-    max_bytes: int,
-    part: int | None = None,
-    previous: dict[str, ShardInfo] | None = None,
-    progress=None,
-) -> list[ShardInfo]:
+def pack_split(store: FragmentStore, selection: Iterable[tuple[str, str]], directory: Path, split: str,
+               *, seed: int, max_count: int, max_bytes: int, part: int | None = None,
+               previous: dict[str, ShardInfo] | None = None, progress=None) -> list[ShardInfo]:
     """Write the samples ``selection`` = [(unit, key), ...] as the shards of one split.
 
     Each shard is named by its place and its content (``schema.shard_name``), so it never replaces
