@@ -129,10 +129,8 @@ def body_lines(manifest: Manifest, configs) -> list[str]:
         lines += [paragraph, ""]
     lines += ["The mvitac code that wrote these shards is MIT-licensed; that licence does not "
               "cover the data.", "", "## Configs and splits", ""]
-    lines += _split_table(manifest, configs) + [""]
-    lines += _load_lines(manifest, configs) + ["", "## Fields", "",
-                                               "Per sample: " + ", ".join(
-                                                   f"`{f}`" for f in manifest.fields), ""]
+    lines += _split_table(manifest, configs) + [""] + _load_lines(manifest, configs)
+    lines += ["", "## Fields", "", "Per sample: " + ", ".join(f"`{f}`" for f in manifest.fields), ""]
     types = schema.JSON_TYPES.get(manifest.dataset, {})
     for name, vocab in sorted(manifest.labels.items()):
         if types.get(name) == "string":  # stored as its name, e.g. "during"

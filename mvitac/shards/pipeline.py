@@ -44,7 +44,7 @@ def share(pieces: Sequence[Piece], readers: int, reader: int) -> list[Piece]:
     return [(shard, stride * sharing, offset + stride * (reader // len(pieces)))]
 
 
-def open_ahead(shards: Iterable[dict], open_url: Callable = open_shard) -> Iterator[dict]:
+def open_ahead(shards: Iterable[dict], open_url: Callable) -> Iterator[dict]:
     """Shards (``{"url", ...}``) with their ``stream``, one opened ahead: while shard k is read
     the next one's request is under way (over HTTP its time to first byte passes meanwhile). An
     opening error is raised in its shard's turn, naming the URL; the shard opened ahead is

@@ -31,11 +31,10 @@ class Member(NamedTuple):
     data: bytes | None  # None: skipped unread
 
 
-def open_shard(shard: Shard | str) -> BinaryIO:
+def open_shard(shard: Shard) -> BinaryIO:
     """A local shard; one at a dataset URL as a stream that checks the size and sha256 its
     manifest records (``remote_stream``; unchecked when no manifest lists it); a ``pipe:``
     command through webdataset's opener."""
-    shard = shard if isinstance(shard, Shard) else Shard(str(shard))
     if is_dataset_url(shard.url):
         from .remote_stream import RemoteShardStream
 
