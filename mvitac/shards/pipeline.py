@@ -116,11 +116,10 @@ class SampleStream(IterableDataset):
 
     def count(self, pieces: Sequence[Piece]) -> int | None:
         """Items the pieces hold (before ``prepare`` drops any); None when a shard's is unknown."""
-        counts = [sum(_in_piece(p, s, o) for p in self.kept[j]) if self.kept is not None
-                  else self.shards.shards[j].count for j, s, o in pieces]
-        if self.kept is None and None not in counts:
-            counts = [len(range(o, n, s)) for (j, s, o), n in zip(pieces, counts)]
-        return None if None in counts else sum(counts)
+        if self.kept is not None:
+            return sum(_in_piece(p, s, o) for j, s, o in pieces for p in self.kept[j])
+        counts = [self.shards.shards[j].count for j, _, _ in pieces]
+        return None if None in counts else sum(len(range(o, n, s)) for (_, s, o), n in zip(pieces, counts))
 
     def __len__(self) -> int:
         n = self.count(self.pieces())
