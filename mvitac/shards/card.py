@@ -66,7 +66,7 @@ def _feature_lines(name: str, kind, indent: str) -> list[str]:
     if not isinstance(kind, (dict, list)):
         return [f"{indent}- name: {_q(name)}", f"{indent}  dtype: {kind}"]
     record = kind if isinstance(kind, dict) else kind[0]  # a struct, or a list of records
-    lines = [f"{indent}- name: {_q(name)}", f"{indent}  {'struct' if record is kind else 'list'}:"]
+    lines = [f"{indent}- name: {_q(name)}", f"{indent}  {'struct' if isinstance(kind, dict) else 'list'}:"]
     for key, sub in record.items():
         lines += _feature_lines(key, sub, indent + "  ")
     return lines
