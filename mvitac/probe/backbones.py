@@ -94,14 +94,10 @@ def snapshot(module: nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in module.state_dict().items()}
 
 
-def changed_keys(module: nn.Module, before: dict[str, torch.Tensor]) -> list[str]:
-    after = module.state_dict()
-    return sorted(k for k in before if not torch.equal(before[k], after[k].detach().to(before[k].device)))
-
-
 def assert_unchanged(module: nn.Module, before: dict[str, torch.Tensor], what: str) -> None:
     """Raise if probing changed a frozen backbone (the published probe's BatchNorm drift)."""
-    changed = changed_keys(module, before)
+    after = module.state_dict()
+    changed = sorted(k for k in before if not torch.equal(before[k], after[k].detach().to(before[k].device)))
     if changed:
         raise RuntimeError(f"the frozen {what} encoder changed during probing: {changed[:8]}")
 

@@ -4,21 +4,10 @@ classifier ended on (final training loss, a constant classifier flagged)."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from . import evaluate, fair
 from .config import ProbeConfig
 from .linear import LinearOptions, predict, train_linear
-from .validation import carve_validation
-
-
-def _validation(config: ProbeConfig, episodes) -> tuple[np.ndarray | None, dict | None]:
-    """The validation mask carved from train by episode, and its summary (None without one)."""
-    if not config.val_fraction:
-        return None, None
-    mask = carve_validation(episodes, config.val_fraction)
-    ids = sorted(set(np.asarray(episodes, object)[mask].tolist()))
-    return mask, {"fraction": config.val_fraction, "count": int(mask.sum()), "episode_ids": ids}
+from .validation import validation_split
 
 
 def _paper_seed(config, task, x_train, y_train, mask, seed, device):
@@ -39,7 +28,7 @@ def classify(config: ProbeConfig, task, train: tuple, test: tuple, device) -> di
     ``validation`` and the training part's counts (``fit``)."""
     x_train, y_train, episodes = train
     x_test, y_test = test
-    mask, validation = _validation(config, episodes)
+    mask, validation = validation_split(episodes, config.val_fraction)
     per_seed, rule, out = [], None, {"protocol": config.protocol}
     for seed in config.seeds:
         if config.protocol == "fair":

@@ -9,8 +9,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ..config_fields import option
-from ..errors import ProbeError
+from ..errors import DeviceError, ProbeError
 from ..model.backbones import BACKBONES
+from ..runtime import distributed
 from ..runtime.distributed import DEVICE_HELP, device_spec
 from ..shards.tasks import MODALITIES, TASKS
 
@@ -137,10 +138,7 @@ class ProbeConfig:
 
 def resolve_device(device: str):
     """``--device`` (auto, cpu, cuda or cuda:N) → a torch.device; a ProbeError when unusable."""
-    from ..errors import DeviceError
-    from ..runtime.distributed import resolve_device as resolve
-
     try:
-        return resolve(device)
+        return distributed.resolve_device(device)
     except DeviceError as exc:
         raise ProbeError(str(exc)) from None

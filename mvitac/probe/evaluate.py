@@ -64,6 +64,13 @@ def mean_per_class(per_seed: list[list[float | None]]) -> list[float | None]:
     return out
 
 
+def split_summary(fingerprints, labels, excluded, episodes, num_classes) -> dict:
+    """A split's entry of results.json: its shards, samples, exclusions, classes and episodes."""
+    return {"shards": fingerprints, "count": len(labels), "excluded": excluded,
+            "class_counts": class_counts(np.asarray(labels), num_classes),
+            "episodes": len(set(episodes))}
+
+
 def seed_result(seed: int, predicted: np.ndarray, labels: np.ndarray, num_classes: int,
                 selected_epoch: int, history: list[dict]) -> dict:
     """One classifier seed's entry of results.json: its test-set numbers and how it was chosen."""

@@ -51,12 +51,6 @@ def resolve(specs: list[str], what: str) -> ShardSet:
         raise ProbeError(f"--{what}: {exc}") from None
 
 
-def split_summary(fingerprints, labels, excluded, episodes, num_classes) -> dict:
-    return {"shards": fingerprints, "count": len(labels), "excluded": excluded,
-            "class_counts": evaluate.class_counts(np.asarray(labels), num_classes),
-            "episodes": len(set(episodes))}
-
-
 def labelled_features(fs, streams: list[str], task, name: str, fingerprints: list[dict]):
     """(features, labels, episodes, keys) of the samples with a label, and the split's summary."""
     try:
@@ -67,8 +61,8 @@ def labelled_features(fs, streams: list[str], task, name: str, fingerprints: lis
         raise ProbeError(f"--{name}: no sample has a {task.label} label")
     x = np.concatenate([fs.features[s][idx] for s in streams], axis=1)
     episodes = [fs.metas[i]["episode"] for i in idx]
-    summary = split_summary(fingerprints, labels, {**fs.excluded, **null}, episodes,
-                            task.num_classes)
+    summary = evaluate.split_summary(fingerprints, labels, {**fs.excluded, **null}, episodes,
+                                     task.num_classes)
     summary["feature_cache"] = fs.cache
     return (x, np.asarray(labels, np.int64), episodes, [fs.keys[i] for i in idx]), summary
 

@@ -33,7 +33,7 @@ from .backbones import resolve_encoders, resolve_image_size
 from .config import ProbeConfig
 from .features import check_phase, refuse_shared_samples
 from .linear import BEST_VALIDATION, FINAL_EPOCH, PAPER_ADAM, LinearClassifier, fit_epochs
-from .validation import carve_validation
+from .validation import validation_split
 
 
 class SupervisedNet(nn.Module):
@@ -174,23 +174,18 @@ def probe_supervised(config: ProbeConfig, task: Task, train_shards: ShardSet,
     for name, labels in (("train", train_labels), ("test", test_labels)):
         if not labels:
             raise ProbeError(f"--{name}: no sample has a {task.label} label")
-    summaries = {}
-    val_labels = {}
+    summaries, val_labels = {}, {}
     if config.val_fraction:
         keys = sorted(train_labels)
-        mask = carve_validation([train_episodes[k] for k in keys], config.val_fraction)
+        mask, summaries["validation"] = validation_split([train_episodes[k] for k in keys],
+                                                         config.val_fraction)
         val_labels = {k: train_labels[k] for k, m in zip(keys, mask) if m}
         train_labels = {k: v for k, v in train_labels.items() if k not in val_labels}
-        summaries["validation"] = {"fraction": config.val_fraction, "count": len(val_labels),
-                                   "episode_ids": sorted({train_episodes[k] for k in val_labels})}
     for name, labels, episodes, excluded in (
             ("train", train_labels, train_episodes, train_excluded),
             ("test", test_labels, test_episodes, test_excluded)):
-        summaries[name] = {"shards": fingerprints[name], "count": len(labels),
-                           "excluded": excluded,
-                           "class_counts": evaluate.class_counts(np.array(list(labels.values())),
-                                                                 task.num_classes),
-                           "episodes": len({episodes[k] for k in labels})}
+        summaries[name] = evaluate.split_summary(fingerprints[name], list(labels.values()), excluded,
+                                                 [episodes[k] for k in labels], task.num_classes)
     per_seed = [train_supervised(config, task, initial, train_labels, val_labels, test_labels,
                                  train_shards, test_shards, seed, device)[0]
                 for seed in config.seeds]

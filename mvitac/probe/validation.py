@@ -28,3 +28,14 @@ def carve_validation(episodes: Sequence[str], fraction: float, seed: int = 0) ->
         chosen.add(episode)
         taken += int(np.sum(episodes == episode))
     return np.array([e in chosen for e in episodes.tolist()], dtype=bool)
+
+
+def validation_split(episodes: Sequence[str], fraction: float | None
+                     ) -> tuple[np.ndarray | None, dict | None]:
+    """The validation mask carved from train by episode, and its summary for results.json (None
+    for both without ``fraction``)."""
+    if not fraction:
+        return None, None
+    mask = carve_validation(episodes, fraction)
+    ids = sorted(set(np.asarray(episodes, object)[mask].tolist()))
+    return mask, {"fraction": fraction, "count": int(mask.sum()), "episode_ids": ids}
