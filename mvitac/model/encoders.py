@@ -73,10 +73,9 @@ def load_encoders(path: Path, map_location: str | torch.device = "cpu"
                                f"{payload.get('format') if isinstance(payload, dict) else None!r}, "
                                f"expected {ENCODERS_FORMAT})")
     meta = payload.get("meta", {})
-    missing = [k for k in REQUIRED_META if k not in meta]
-    if missing or any(m not in payload for m in MODALITIES):
-        raise EncoderLoadError(f"{path}: incomplete encoders file (missing "
-                               f"{', '.join(missing + [m for m in MODALITIES if m not in payload])})")
+    missing = [k for k in REQUIRED_META if k not in meta] + [m for m in MODALITIES if m not in payload]
+    if missing:
+        raise EncoderLoadError(f"{path}: incomplete encoders file (missing {', '.join(missing)})")
     backbones = []
     for modality in MODALITIES:
         net = build_backbone(meta["arch"], meta[f"{modality}_channels"])

@@ -54,13 +54,10 @@ def mvitac_loss(emb: Embeddings, objective: str = "mvitac", temperature: float =
         "vt": (emb.vision_inter_q, emb.tactile_inter_k),   # vision query vs momentum tactile key
         "tv": (emb.tactile_inter_q, emb.vision_inter_k),   # tactile query vs momentum vision key
     }
+    weights = {name: w for name, w in term_weights(objective, lambda_inter).items() if w != 0.0}
     terms: dict[str, torch.Tensor] = {}
-    total = None
-    for name, weight in term_weights(objective, lambda_inter).items():
-        if weight == 0.0:
-            continue
+    for name in weights:
         query, keys = pairs[name]
         all_keys, offset = gather(keys)
         terms[name] = info_nce(query, all_keys, temperature, offset)
-        total = weight * terms[name] if total is None else total + weight * terms[name]
-    return {"loss": total, **terms}
+    return {"loss": sum(weights[name] * terms[name] for name in terms), **terms}
