@@ -32,12 +32,17 @@ def segment_seed(seed: int, step: int) -> int:
 
 
 def tactile_channels_of(sample: dict) -> int:
+    """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked); a DataError for a sample
+    without its vision or its tactile image."""
+    where = f"sample {sample.get('__key__')!r} in {sample.get('__url__')}"
+    if schema.VISION not in sample:
+        raise DataError(f"{where} has no {schema.VISION}")
     if schema.TACTILE in sample:
         return 3
     if schema.TACTILE_LEFT in sample and schema.TACTILE_RIGHT in sample:
         return 6
-    raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has no tactile "
-                    f"image ({schema.TACTILE}, or {schema.TACTILE_LEFT} + {schema.TACTILE_RIGHT})")
+    raise DataError(f"{where} has no tactile image ({schema.TACTILE}, or {schema.TACTILE_LEFT} + "
+                    f"{schema.TACTILE_RIGHT})")
 
 
 def check_not_test_shards(urls: Sequence[str]) -> None:
@@ -53,14 +58,12 @@ def check_not_test_shards(urls: Sequence[str]) -> None:
 
 
 def detect_tactile_channels(shards: ShardSet) -> int:
-    """3 (TAG: one GelSight) or 6 (Calandra: left + right stacked), from the first sample."""
+    """The run's tactile channels (``tactile_channels_of``), from the first sample."""
     first = shards.shards[0]
     sample = next(iter(read_shard(first)), None)  # an OSError names the file
     if sample is None:
         raise DataError(f"shard {first.url} holds no samples")
-    if schema.VISION not in sample:
-        raise DataError(f"sample {sample.get('__key__')!r} in {first.url} has no {schema.VISION}")
-    return tactile_channels_of(sample)
+    return tactile_channels_of(sample)  # read_shard's __url__ is first.url
 
 
 def check_ranks(shards: ShardSet, world_size: int) -> None:
@@ -73,9 +76,6 @@ def check_ranks(shards: ShardSet, world_size: int) -> None:
 
 def vision_and_tactile(sample: dict, tactile_channels: int):
     """The vision image and the (3- or 6-channel) tactile image of a decoded sample, checked."""
-    if schema.VISION not in sample:
-        raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has no "
-                        f"{schema.VISION}")
     channels = tactile_channels_of(sample)
     if channels != tactile_channels:
         raise DataError(f"sample {sample.get('__key__')!r} in {sample.get('__url__')} has "
@@ -112,16 +112,13 @@ class TwoViews:
         self.seed, self.rank = seed, rank
         self._state: torch.Tensor | None = None
 
-    def _initial_state(self) -> torch.Tensor:
-        info = get_worker_info()
-        worker = info.id if info is not None else 0
-        generator = torch.Generator().manual_seed(derive_seed("views", self.seed, self.rank, worker))
-        return generator.get_state()
-
     def __call__(self, sample: dict):
         vision, tactile = vision_and_tactile(sample, self.tactile_channels)
-        if self._state is None:
-            self._state = self._initial_state()
+        if self._state is None:  # first call, in its worker
+            info = get_worker_info()
+            worker = info.id if info is not None else 0
+            seed = derive_seed("views", self.seed, self.rank, worker)
+            self._state = torch.Generator().manual_seed(seed).get_state()
         outside = torch.get_rng_state()
         torch.set_rng_state(self._state)
         try:
