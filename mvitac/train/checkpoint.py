@@ -43,18 +43,13 @@ def restore_rng_states(states: dict) -> None:
                          npy["has_gauss"], npy["gauss"]))
 
 
-def split_model_state(state: dict) -> tuple[dict, dict]:
-    online = {k: v for k, v in state.items() if not k.startswith(MOMENTUM_PREFIXES)}
-    momentum = {k: v for k, v in state.items() if k.startswith(MOMENTUM_PREFIXES)}
-    return online, momentum
-
-
 CHECKPOINT_KEYS = {"format", "config", "step", "online", "momentum", "optimizer", "rng"}
 
 
 def save_checkpoint(path: Path, *, config: dict, step: int, model_state: dict,
                     optimizer_state: dict) -> Path:
-    online, momentum = split_model_state(model_state)
+    online = {k: v for k, v in model_state.items() if not k.startswith(MOMENTUM_PREFIXES)}
+    momentum = {k: v for k, v in model_state.items() if k.startswith(MOMENTUM_PREFIXES)}
     payload = {"format": CHECKPOINT_FORMAT, "config": config, "step": int(step),
                "online": online, "momentum": momentum, "optimizer": optimizer_state,
                "rng": rng_states()}

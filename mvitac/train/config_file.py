@@ -45,16 +45,6 @@ def parse_config_text(text: str, where: str, as_json: bool = False) -> dict:
     return data
 
 
-def _unknown_message(data: dict, where: str) -> str | None:
-    unknown = unknown_keys(data)
-    if not unknown:
-        return None
-    sections = {name: section for section, kind in SECTIONS.items()
-                for name in kind.__dataclass_fields__}
-    named = [f"{key} (under {sections[key]}:?)" if key in sections else key for key in unknown]
-    return f"{where}: unknown keys {', '.join(named)} (sections: {', '.join(SECTIONS)})"
-
-
 def _floats_from_strings(data: dict) -> dict:
     """YAML 1.1 reads ``lr: 1e-3`` (no dot) as a string: such a string in a float field is the
     number it spells (a non-finite one is then refused by ``check_fields``)."""
@@ -80,9 +70,12 @@ def config_from_mapping(data: dict, where: str) -> TrainConfig:
     if bad_sections:
         raise ConfigError(f"{where}: {bad_sections[0]} must hold its fields (a mapping), not "
                           f"{data[bad_sections[0]]!r}")
-    problem = _unknown_message(data, where)
-    if problem:
-        raise ConfigError(problem)
+    unknown = unknown_keys(data)
+    if unknown:  # a field given at the top level is named with the section it belongs under
+        sections = {name: section for section, kind in SECTIONS.items()
+                    for name in kind.__dataclass_fields__}
+        named = [f"{key} (under {sections[key]}:?)" if key in sections else key for key in unknown]
+        raise ConfigError(f"{where}: unknown keys {', '.join(named)} (sections: {', '.join(SECTIONS)})")
     try:
         config = TrainConfig.from_dict(_floats_from_strings(data))
     except TypeError as exc:  # a dataclass refusing its arguments

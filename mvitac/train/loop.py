@@ -86,10 +86,9 @@ def _check(config: TrainConfig) -> None:
 
 
 def _autocast(device: torch.device, amp: str):
-    use_bf16 = amp == "bf16" or (amp == "auto" and device.type == "cuda")
-    if not use_bf16:
-        return contextlib.nullcontext()
-    return torch.autocast(device.type, dtype=torch.bfloat16)
+    if amp == "bf16" or (amp == "auto" and device.type == "cuda"):
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
 
 
 def train_step(engine, optimizer: torch.optim.Optimizer, batch, config: TrainConfig,
