@@ -25,12 +25,10 @@ OBJECTIVES = ("mvitac", "inter", "intra")
 class ProjectionHead(nn.Module):
     """Linear → ReLU → Linear, L2-normalised output (the paper's 2-layer MLP, 512 → 128)."""
 
-    def __init__(self, in_dim: int = FEATURE_DIM, out_dim: int = PROJECTION_DIM,
-                 hidden_dim: int | None = None):
+    def __init__(self, in_dim: int = FEATURE_DIM, out_dim: int = PROJECTION_DIM):
         super().__init__()
-        hidden_dim = hidden_dim or in_dim
-        self.net = nn.Sequential(nn.Linear(in_dim, hidden_dim), nn.ReLU(inplace=True),
-                                 nn.Linear(hidden_dim, out_dim))
+        self.net = nn.Sequential(nn.Linear(in_dim, in_dim), nn.ReLU(inplace=True),
+                                 nn.Linear(in_dim, out_dim))
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         return F.normalize(self.net(features), dim=-1)

@@ -20,13 +20,12 @@ def lr_at(step: int, total_steps: int, base_lr: float, schedule: str, warmup_ste
     return base_lr * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
 
 
-def momentum_at(step: int, total_steps: int, base: float = MOMENTUM, schedule: str = "constant",
-                final: float = 1.0) -> float:
+def momentum_at(step: int, total_steps: int, base: float = MOMENTUM, schedule: str = "constant") -> float:
     """m for optimiser step ``step`` (0-based): constant, or BYOL's cosine from ``base`` at step 0
-    to ``final`` at ``total_steps``."""
+    to 1 at ``total_steps``."""
     if schedule == "constant":
         return base
     if schedule != "cosine":
         raise ConfigError(f"unknown momentum schedule {schedule!r} (constant or cosine)")
     progress = min(step / max(total_steps, 1), 1.0)
-    return final - (final - base) * (math.cos(math.pi * progress) + 1) / 2
+    return 1.0 - (1.0 - base) * (math.cos(math.pi * progress) + 1) / 2
