@@ -72,16 +72,6 @@ class Holder:
                    str(data.get("started", "?")))
 
 
-def _me(what: str) -> dict:
-    started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
-    return {"what": what, "pid": os.getpid(), "host": socket.gethostname(), "started": started}
-
-
-def _open(path: Path) -> int:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-
-
 def _try_lock(fd: int, mode: int) -> bool:
     """``True`` once locked; ``False`` while someone else holds it (after ``RETRY_S``)."""
     deadline = time.monotonic() + RETRY_S
@@ -151,7 +141,9 @@ class _Held:
     def record(self, what: str) -> None:
         if self.fd is None:
             return
-        data = json.dumps(_me(what)).encode()
+        started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+        data = json.dumps({"what": what, "pid": os.getpid(), "host": socket.gethostname(),
+                           "started": started}).encode()
         os.ftruncate(self.fd, 0)
         os.pwrite(self.fd, data, 0)
 
@@ -165,7 +157,8 @@ class _Held:
 
 
 def _acquire(path: Path, mode: int, folder: Path, advice: str, busy) -> _Held:
-    fd = _open(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
     try:
         if _try_lock(fd, mode):
             return _Held(path, fd)

@@ -12,6 +12,7 @@ data but change its random order, so an exact continuation keeps them (docs/trai
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 
 from ..config_fields import option
@@ -30,8 +31,6 @@ AMP = ("auto", "bf16", "off")
 
 
 def _check_init(value: str) -> str:
-    import os
-
     if value in ("imagenet", "random") or os.path.isfile(value):
         return value
     raise ValueError(f"{value!r} is neither imagenet, random nor an encoders.pt file")
