@@ -116,10 +116,8 @@ class _Prepare:
             raise ProbeError(f"sample {key!r} in {raw.get('__url__')} lacks {', '.join(missing)} "
                              f"(task {self.task.name} reads {self.task.dataset} shards)")
         decoded = decode_sample(raw, sorted(needed))
-        images = {}
-        for stream in self.streams:
-            image = decoded[schema.VISION] if stream == "vision" else tactile_image(decoded)
-            images[stream] = self.transform(image)
+        images = {s: self.transform(decoded[schema.VISION] if s == "vision" else tactile_image(decoded))
+                  for s in self.streams}
         return {"key": key, "meta": meta, "images": images}
 
 
@@ -202,11 +200,8 @@ def load_features(backbones: dict[str, nn.Module], identities: dict[str, dict],
     options = extraction_options(task, image_size)
     keys = {s: (cache_key(identities[s], fingerprints, options, s) if cache_dir else None)
             for s in backbones}
-    hits = {}
-    for stream, key in keys.items():
-        entry = _load_entry(Path(cache_dir), key) if key else None
-        if entry is not None:
-            hits[stream] = entry
+    entries = {s: _load_entry(Path(cache_dir), key) for s, key in keys.items() if key}
+    hits = {s: entry for s, entry in entries.items() if entry is not None}
     records = [r for _, r in hits.values()]
     if any(r["keys"] != records[0]["keys"] for r in records):
         hits = {}  # entries disagree on the samples: recompute everything
