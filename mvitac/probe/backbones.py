@@ -76,19 +76,6 @@ def resolve_encoders(spec: str, tactile_channels: int, arch: str = "resnet18",
     return Encoders(vision, tactile, source)
 
 
-def probe_image_size(requested: int | None, source: dict) -> tuple[dict, str | None]:
-    """The image size to probe at: ``requested``, else the size the encoders were trained at
-    (recorded in encoders.pt), else DEFAULT_IMAGE_SIZE. Returns ``{"used", "encoders_trained_at"}``
-    and a one-line warning when ``requested`` overrides a different recorded size."""
-    trained_at = (source.get("meta") or {}).get("image_size")
-    used = requested or trained_at or DEFAULT_IMAGE_SIZE
-    warning = None
-    if requested and trained_at and requested != trained_at:
-        warning = (f"warning: probing at {requested} px encoders trained at {trained_at} px "
-                   "(--image-size overrides the size recorded in encoders.pt)")
-    return {"used": used, "encoders_trained_at": trained_at}, warning
-
-
 def snapshot(module: nn.Module) -> dict[str, torch.Tensor]:
     """Copies of every parameter and buffer (BatchNorm running stats included)."""
     return {k: v.detach().clone() for k, v in module.state_dict().items()}
@@ -103,9 +90,13 @@ def assert_unchanged(module: nn.Module, before: dict[str, torch.Tensor], what: s
 
 
 def resolve_image_size(config: ProbeConfig, source: dict) -> tuple[dict, ProbeConfig]:
-    """The probe's image size (see ``probe_image_size``), warning once on stderr when
-    --image-size overrides the encoders' recorded size; and the config with that size."""
-    image_size, warning = probe_image_size(config.image_size, source)
-    if warning:
-        print(warning, file=sys.stderr)
-    return image_size, dataclasses.replace(config, image_size=image_size["used"])
+    """The image size to probe at, ``{"used", "encoders_trained_at"}``: --image-size, else the
+    size the encoders were trained at (recorded in encoders.pt), else DEFAULT_IMAGE_SIZE; and the
+    config with that size. Warns on stderr when --image-size overrides a different recorded size."""
+    requested = config.image_size
+    trained_at = (source.get("meta") or {}).get("image_size")
+    used = requested or trained_at or DEFAULT_IMAGE_SIZE
+    if requested and trained_at and requested != trained_at:
+        print(f"warning: probing at {requested} px encoders trained at {trained_at} px "
+              "(--image-size overrides the size recorded in encoders.pt)", file=sys.stderr)
+    return {"used": used, "encoders_trained_at": trained_at}, dataclasses.replace(config, image_size=used)

@@ -166,7 +166,6 @@ def probe_supervised(config: ProbeConfig, task: Task, train_shards: ShardSet,
     """The supervised baseline's results (same fields as the linear probe's)."""
     initial = resolve_encoders(config.encoders, task.tactile_channels, config.arch,
                                config.encoder_seed)
-
     image_size, config = resolve_image_size(config, initial.source)
     train_labels, train_episodes, train_excluded = scan_labels(train_shards, task, " in --train")
     test_labels, test_episodes, test_excluded = scan_labels(test_shards, task, " in --test")
