@@ -69,8 +69,7 @@ def rank_and_world(rank: int | None = None, world_size: int | None = None) -> tu
         return rank, world_size
     if dist.is_available() and dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
-    rank, world_size, _ = launch_env()
-    return rank, world_size
+    return launch_env()[:2]
 
 
 def launch_env() -> tuple[int, int, int]:
