@@ -11,15 +11,12 @@ from .validation import validation_split
 
 
 def _paper_seed(config, task, x_train, y_train, mask, seed, device):
-    """(model, selected epoch, history, the samples it was fit on) under the paper protocol."""
+    """(``TrainedLinear``, the samples it was fit on) under the paper protocol."""
     options = LinearOptions(config.epochs, config.lr, config.batch_size, config.dropout)
-    if mask is None:
-        trained = train_linear(x_train, y_train, task.num_classes, options, seed, None, device)
-        return trained, (x_train, y_train)
-    validation = (x_train[mask], y_train[mask])
-    fit_x, fit_y = x_train[~mask], y_train[~mask]
-    trained = train_linear(fit_x, fit_y, task.num_classes, options, seed, validation, device)
-    return trained, (fit_x, fit_y)
+    validation, fit = None, (x_train, y_train)
+    if mask is not None:  # fit on the rest of train
+        validation, fit = (x_train[mask], y_train[mask]), (x_train[~mask], y_train[~mask])
+    return train_linear(*fit, task.num_classes, options, seed, validation, device), fit
 
 
 def classify(config: ProbeConfig, task, train: tuple, test: tuple, device) -> dict:
