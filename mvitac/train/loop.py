@@ -4,7 +4,7 @@ One optimiser step = two views per modality → online queries and momentum keys
 (keys gathered over ranks) → Adam step → EMA update of every momentum pair. Rank 0 logs and writes
 checkpoints. ``setup`` builds the run's state (``Run``); ``BatchStream`` (data.py) rebuilds the data
 stream at every checkpoint boundary from (seed, step), so that a run resumed from a checkpoint
-continues exactly as the uninterrupted run did; ``_train`` is the step loop.
+continues exactly as the uninterrupted run did; ``_steps`` is the step loop.
 """
 
 from __future__ import annotations
