@@ -167,7 +167,6 @@ class Run:
     run_dir: Path
     shards: ShardSet
     tactile_channels: int
-    dataset_samples: int | None
     steps: int  # the last step
     start: int  # the first step (the checkpoint's, when resumed)
     model: MViTac
@@ -246,8 +245,7 @@ def _build(config: TrainConfig, dist_info: DistInfo, resume: bool, shards: Shard
     run_dir = Path(config.run.out)
     tactile_channels = detect_tactile_channels(shards)
     check_ranks(shards, dist_info.world_size)
-    dataset_samples = shards.count
-    steps = total_steps(config, dataset_samples, dist_info.world_size)
+    steps = total_steps(config, shards.count, dist_info.world_size)
     _resolve_sync_bn(config, dist_info)
     # a resumed run takes every weight from its checkpoint: no need for the original init file
     model = _make_model(config, tactile_channels, dist_info,
@@ -264,9 +262,9 @@ def _build(config: TrainConfig, dist_info: DistInfo, resume: bool, shards: Shard
         (run_dir / CONFIG_JSON).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
         log = RunLog(run_dir, steps=steps, resume_step=start if resume else None,
                      tensorboard=config.run.tensorboard)
-        log.line(_start_line(config, shards.urls, dataset_samples, steps, start, dist_info))
-    return Run(config, dist_info, run_dir, shards, tactile_channels, dataset_samples, steps, start,
-               model, engine, optimizer, log, last_saved=start if resume else None)
+        log.line(_start_line(config, shards.urls, shards.count, steps, start, dist_info))
+    return Run(config, dist_info, run_dir, shards, tactile_channels, steps, start, model, engine,
+               optimizer, log, last_saved=start if resume else None)
 
 
 def train(config: TrainConfig, resume: bool = False) -> RunResult:
@@ -352,7 +350,7 @@ def _steps(run: Run) -> float | None:
             done = step + 1
             if done % run_config.log_every == 0 or done == run.steps:
                 record = window.record(done, lr=lr, momentum=m, global_batch=global_batch,
-                                       dataset_samples=run.dataset_samples)
+                                       dataset_samples=run.shards.count)
                 final_loss = record["loss"]
                 if run.log is not None:
                     run.log.record(record)
