@@ -64,8 +64,7 @@ class ModelConfig:
     init: str = option("imagenet", "imagenet | random | PATH of an encoders.pt.",
                        parse=_check_init)
     projection_dim: int = 128
-    # SyncBatchNorm across ranks; None = on whenever world size > 1 on CUDA (the run records
-    # what it resolved to)
+    # None: resolved per run as the help says; the run's config records what it resolved to
     sync_bn: bool | None = option(
         None, "SyncBatchNorm across ranks [default: on when more than one rank runs on CUDA; off, "
               "with a warning, on CPU/gloo].", flag="--sync-bn/--no-sync-bn")
