@@ -4,33 +4,19 @@ classifier ended on (final training loss, a constant classifier flagged)."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from . import evaluate, fair
 from .config import ProbeConfig
 from .linear import LinearOptions, predict, train_linear
-from .validation import carve_validation
-
-
-def _validation(config: ProbeConfig, episodes) -> tuple[np.ndarray | None, dict | None]:
-    """The validation mask carved from train by episode, and its summary (None without one)."""
-    if not config.val_fraction:
-        return None, None
-    mask = carve_validation(episodes, config.val_fraction)
-    ids = sorted(set(np.asarray(episodes, object)[mask].tolist()))
-    return mask, {"fraction": config.val_fraction, "count": int(mask.sum()), "episode_ids": ids}
+from .validation import validation_split
 
 
 def _paper_seed(config, task, x_train, y_train, mask, seed, device):
-    """(model, selected epoch, history, the samples it was fit on) under the paper protocol."""
+    """(``TrainedLinear``, the samples it was fit on) under the paper protocol."""
     options = LinearOptions(config.epochs, config.lr, config.batch_size, config.dropout)
-    if mask is None:
-        trained = train_linear(x_train, y_train, task.num_classes, options, seed, None, device)
-        return trained, (x_train, y_train)
-    validation = (x_train[mask], y_train[mask])
-    fit_x, fit_y = x_train[~mask], y_train[~mask]
-    trained = train_linear(fit_x, fit_y, task.num_classes, options, seed, validation, device)
-    return trained, (fit_x, fit_y)
+    validation, fit = None, (x_train, y_train)
+    if mask is not None:  # fit on the rest of train
+        validation, fit = (x_train[mask], y_train[mask]), (x_train[~mask], y_train[~mask])
+    return train_linear(*fit, task.num_classes, options, seed, validation, device), fit
 
 
 def classify(config: ProbeConfig, task, train: tuple, test: tuple, device) -> dict:
@@ -39,7 +25,7 @@ def classify(config: ProbeConfig, task, train: tuple, test: tuple, device) -> di
     ``validation`` and the training part's counts (``fit``)."""
     x_train, y_train, episodes = train
     x_test, y_test = test
-    mask, validation = _validation(config, episodes)
+    mask, validation = validation_split(episodes, config.val_fraction)
     per_seed, rule, out = [], None, {"protocol": config.protocol}
     for seed in config.seeds:
         if config.protocol == "fair":

@@ -12,6 +12,7 @@ data but change its random order, so an exact continuation keeps them (docs/trai
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 
 from ..config_fields import option
@@ -30,8 +31,6 @@ AMP = ("auto", "bf16", "off")
 
 
 def _check_init(value: str) -> str:
-    import os
-
     if value in ("imagenet", "random") or os.path.isfile(value):
         return value
     raise ValueError(f"{value!r} is neither imagenet, random nor an encoders.pt file")
@@ -65,8 +64,7 @@ class ModelConfig:
     init: str = option("imagenet", "imagenet | random | PATH of an encoders.pt.",
                        parse=_check_init)
     projection_dim: int = 128
-    # SyncBatchNorm across ranks; None = on whenever world size > 1 on CUDA (the run records
-    # what it resolved to)
+    # None: resolved per run as the help says; the run's config records what it resolved to
     sync_bn: bool | None = option(
         None, "SyncBatchNorm across ranks [default: on when more than one rank runs on CUDA; off, "
               "with a warning, on CPU/gloo].", flag="--sync-bn/--no-sync-bn")

@@ -4,7 +4,7 @@ One optimiser step = two views per modality → online queries and momentum keys
 (keys gathered over ranks) → Adam step → EMA update of every momentum pair. Rank 0 logs and writes
 checkpoints. ``setup`` builds the run's state (``Run``); ``BatchStream`` (data.py) rebuilds the data
 stream at every checkpoint boundary from (seed, step), so that a run resumed from a checkpoint
-continues exactly as the uninterrupted run did; ``_train`` is the step loop.
+continues exactly as the uninterrupted run did; ``_steps`` is the step loop.
 """
 
 from __future__ import annotations
@@ -86,10 +86,9 @@ def _check(config: TrainConfig) -> None:
 
 
 def _autocast(device: torch.device, amp: str):
-    use_bf16 = amp == "bf16" or (amp == "auto" and device.type == "cuda")
-    if not use_bf16:
-        return contextlib.nullcontext()
-    return torch.autocast(device.type, dtype=torch.bfloat16)
+    if amp == "bf16" or (amp == "auto" and device.type == "cuda"):
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
 
 
 def train_step(engine, optimizer: torch.optim.Optimizer, batch, config: TrainConfig,
@@ -168,7 +167,6 @@ class Run:
     run_dir: Path
     shards: ShardSet
     tactile_channels: int
-    dataset_samples: int | None
     steps: int  # the last step
     start: int  # the first step (the checkpoint's, when resumed)
     model: MViTac
@@ -247,8 +245,7 @@ def _build(config: TrainConfig, dist_info: DistInfo, resume: bool, shards: Shard
     run_dir = Path(config.run.out)
     tactile_channels = detect_tactile_channels(shards)
     check_ranks(shards, dist_info.world_size)
-    dataset_samples = shards.count
-    steps = total_steps(config, dataset_samples, dist_info.world_size)
+    steps = total_steps(config, shards.count, dist_info.world_size)
     _resolve_sync_bn(config, dist_info)
     # a resumed run takes every weight from its checkpoint: no need for the original init file
     model = _make_model(config, tactile_channels, dist_info,
@@ -265,9 +262,9 @@ def _build(config: TrainConfig, dist_info: DistInfo, resume: bool, shards: Shard
         (run_dir / CONFIG_JSON).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
         log = RunLog(run_dir, steps=steps, resume_step=start if resume else None,
                      tensorboard=config.run.tensorboard)
-        log.line(_start_line(config, shards.urls, dataset_samples, steps, start, dist_info))
-    return Run(config, dist_info, run_dir, shards, tactile_channels, dataset_samples, steps, start,
-               model, engine, optimizer, log, last_saved=start if resume else None)
+        log.line(_start_line(config, shards.urls, shards.count, steps, start, dist_info))
+    return Run(config, dist_info, run_dir, shards, tactile_channels, steps, start, model, engine,
+               optimizer, log, last_saved=start if resume else None)
 
 
 def train(config: TrainConfig, resume: bool = False) -> RunResult:
@@ -353,7 +350,7 @@ def _steps(run: Run) -> float | None:
             done = step + 1
             if done % run_config.log_every == 0 or done == run.steps:
                 record = window.record(done, lr=lr, momentum=m, global_batch=global_batch,
-                                       dataset_samples=run.dataset_samples)
+                                       dataset_samples=run.shards.count)
                 final_loss = record["loss"]
                 if run.log is not None:
                     run.log.record(record)
