@@ -28,11 +28,7 @@ def shard_split(url: str) -> tuple[str, str, str] | None:
 
 def split_names(urls) -> list[str]:
     """Sorted ``split-set/split`` names of the shards (``?`` for shards outside the layout)."""
-    names = set()
-    for url in urls:
-        found = shard_split(url)
-        names.add(f"{found[1]}/{found[2]}" if found else "?")
-    return sorted(names)
+    return sorted({f"{found[1]}/{found[2]}" if found else "?" for found in map(shard_split, urls)})
 
 
 def dataset_of(urls) -> str | None:
@@ -91,8 +87,6 @@ def compact(provenance: dict) -> str:
     seed = p["pretrain_seed"]
     if seed is not None:
         kind = "weights" if p["objective"] == "none" else "pre-training"
-        if isinstance(seed, list):
-            parts.append(f"{kind} seeds {', '.join(map(str, seed))}")
-        else:
-            parts.append(f"{kind} seed {seed}")
+        parts.append(f"{kind} seeds {', '.join(map(str, seed))}" if isinstance(seed, list)
+                     else f"{kind} seed {seed}")
     return " · ".join(parts)

@@ -157,8 +157,7 @@ def _cells_and_chance(runs, tasks):
             {"seed": seed, "mean": 100 * acc["mean"], "std": 100 * acc["std"], "n": acc["n"],
              "spread": _spread(r), "source": str(path),
              "constant": r.get("constant_classifier_seeds", 0)})
-        seeds = provenances.setdefault(pkey, (prov, set()))[1]
-        seeds.add(seed)
+        provenances.setdefault(pkey, (prov, set()))[1].add(seed)
         chance[r["task"]] = {"mean": 100 * r["chance"]["rate"], "std": 0.0, "n": 1,
                              "test_count": r["test"]["count"]}
     cells = {slot: seed_cell(found) for slot, found in entries.items()}
@@ -196,7 +195,7 @@ def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) ->
     equivalent = PAPER_EQUIVALENT[name]
     rows = [{"kind": "chance", "method": "chance (majority class of the test set)", "modality": "-",
              "cells": {t: chance.get(t) for t in tasks},
-             "paper": published.get(("Chance", "tactile"), {}) if paper else {}}]
+             "paper": published.get(("Chance", "tactile"), {})}]
     used = {("Chance", "tactile")}
     keys = sorted({(m, mod, k) for m, mod, k, _ in cells}, key=lambda mk: (*_order(*mk[:2]), mk[2]))
     labels = _row_labels(keys)
@@ -277,8 +276,7 @@ def render_markdown(report: dict) -> str:
               "with one shows that run's mean ± standard deviation over linear-probe (classifier) "
               "seeds, n = classifier seeds (the spread over pre-training seeds is not in it). ‡: "
               "a probe ended on a constant classifier (one class for every sample). The test set "
-              "is evaluated once, with the settings chosen without it.",
-              ]
+              "is evaluated once, with the settings chosen without it."]
     if report["paper_column"]:
         lines += ["", "Columns marked \"paper\" are the numbers published in the MViTac paper "
                   "(its Tables I and II), for reference: they come from the authors' code, splits "
@@ -289,7 +287,7 @@ def render_markdown(report: dict) -> str:
 def build_tables(runs: list) -> dict:
     """The report of ``runs`` (results.json files or folders holding them), for code callers
     such as the demo."""
-    return build_report(collect_results([Path(r) for r in runs]))
+    return build_report(collect_results(runs))
 
 
 def write_tables(report: dict, out: Path, name: str = "results") -> tuple[Path, Path]:
