@@ -6,6 +6,7 @@ grasp's outcome) is in a split."""
 
 from __future__ import annotations
 
+import functools
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,9 +35,8 @@ def read_samples(dataset_dir: Path, dataset: str, split_set: str, split: str) ->
     keys, metas, hashes = [], [], []
     for sample in read_split(dataset_dir, split_set, split,
                              fields=(schema.META, *TACTILE_FIELDS[dataset])):
-        meta = sample[schema.META]
         keys.append(sample["__key__"])
-        metas.append(meta)
+        metas.append(sample[schema.META])
         hashes.append(phash.dhash(tactile_image(sample)))
     return SplitSamples(keys, metas, np.stack(hashes) if hashes else np.zeros((0, 32), np.uint8))
 
@@ -86,19 +86,14 @@ def phase_warnings(split_set: str, phases: dict[str, dict[str, int]]) -> list[st
     return out
 
 
-def audit_split_set(dataset_dir: Path, dataset: str, split_set: str, splits, threshold: int,
-                    read=read_samples) -> dict:
-    cache: dict[str, SplitSamples] = {}
-
+def audit_split_set(dataset_dir: Path, dataset: str, split_set: str, splits, threshold: int) -> dict:
+    @functools.cache  # each split is read once, whatever the pairs and phases ask of it
     def samples(split: str) -> SplitSamples:
-        if split not in cache:
-            cache[split] = read(dataset_dir, dataset, split_set, split)
-        return cache[split]
+        return read_samples(dataset_dir, dataset, split_set, split)
 
-    pairs = []
-    for train, test in split_pairs(splits):
-        pairs.append({"train": train, "test": test,
-                      **audit_pair(dataset, samples(train), samples(test), threshold)})
+    pairs = [{"train": train, "test": test,
+              **audit_pair(dataset, samples(train), samples(test), threshold)}
+             for train, test in split_pairs(splits)]
     out = {"pairs": pairs, "warnings": []}
     if dataset == "calandra":
         out["phases"] = {s: dict(sorted(Counter(m.get("phase") for m in samples(s).metas).items()))
