@@ -12,6 +12,7 @@ version the tests run. The heavy work runs as independent single-threaded jobs s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import time
@@ -68,12 +69,12 @@ NOTES = [
 ]
 
 
-def _stage(title: str) -> float:
+@contextlib.contextmanager
+def _stage(title: str):
+    """Print a stage's title, then (when it succeeds) the seconds it took."""
     print(f"\n== {title}", flush=True)
-    return time.monotonic()
-
-
-def _done(start: float) -> None:
+    start = time.monotonic()
+    yield
     print(f"   ({time.monotonic() - start:.1f} s)", flush=True)
 
 
@@ -230,26 +231,21 @@ def run_demo(out: Path, size: DemoSize = FULL, ablation: bool = False) -> dict:
     print(plan.announce(), flush=True)
     demo_jobs.single_thread()
     with demo_jobs.Pool(plan.workers) as pool:
-        t = _stage("1/6 synthetic raw data (Touch-and-Go videos, Calandra HDF5)")
-        made = pool.run(plan.synth_jobs(make_tag, make_calandra), _report_job)
-        _done(t)
-        t = _stage("2/6 convert to shards (mvitac-convert tag / calandra)")
-        pool.run(plan.convert_jobs(convert_dataset, made), _report_job)
-        _done(t)
-        t = _stage("3/6 validate, inspect and audit the splits for leakage")
-        check(out / "shards", out)
-        found = audit(out / "shards", made["synth tag"][1], out)
-        _done(t)
-        t = _stage(f"4+5/6 pre-train {', '.join(objectives)} (seeds "
-                   f"{', '.join(map(str, size.seeds))}; {size.train_steps} steps, "
-                   f"{size.image_size} px) and probe every encoder pair, fair and paper "
-                   f"protocols, against random init (weight seeds {', '.join(map(str, size.seeds))})")
-        done = pool.run(plan.model_jobs(), _report_job)
-        cpu = pool.cpu
-        _done(t)
-    t = _stage("6/6 tables: cells over seeds, paired claims")
-    tables = _tables(out, done, plan, found, size, begin, cpu)
-    _done(t)
+        with _stage("1/6 synthetic raw data (Touch-and-Go videos, Calandra HDF5)"):
+            made = pool.run(plan.synth_jobs(make_tag, make_calandra), _report_job)
+        with _stage("2/6 convert to shards (mvitac-convert tag / calandra)"):
+            pool.run(plan.convert_jobs(convert_dataset, made), _report_job)
+        with _stage("3/6 validate, inspect and audit the splits for leakage"):
+            check(out / "shards", out)
+            found = audit(out / "shards", made["synth tag"][1], out)
+        with _stage(f"4+5/6 pre-train {', '.join(objectives)} (seeds "
+                    f"{', '.join(map(str, size.seeds))}; {size.train_steps} steps, "
+                    f"{size.image_size} px) and probe every encoder pair, fair and paper "
+                    f"protocols, against random init (weight seeds {', '.join(map(str, size.seeds))})"):
+            done = pool.run(plan.model_jobs(), _report_job)
+            cpu = pool.cpu
+    with _stage("6/6 tables: cells over seeds, paired claims"):
+        tables = _tables(out, done, plan, found, size, begin, cpu)
     print("\n" + (out / "results.md").read_text())
     print(f"demo finished in {time.monotonic() - begin:.0f} s (estimated "
           f"{plan.estimate_s:.0f} s); everything is in {out}")

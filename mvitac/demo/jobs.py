@@ -44,12 +44,10 @@ def _procs_running() -> int | None:
     """Runnable tasks on the machine now, this one included (Linux /proc/stat), else None."""
     try:
         with open("/proc/stat") as stat:
-            for line in stat:
-                if line.startswith("procs_running "):
-                    return int(line.split()[1])
+            return next((int(line.split()[1]) for line in stat if line.startswith("procs_running ")),
+                        None)
     except (OSError, ValueError):
         return None
-    return None
 
 
 def other_load(cores: int, samples: int = 10, interval_s: float = 0.05) -> float:
