@@ -50,14 +50,10 @@ def file_name(index: int) -> str:
     return f"calandra_corl2017_{index:03d}.h5"
 
 
-def grasp_rng(seed: int, file_index: int, grasp: int) -> np.random.Generator:
-    """One generator per grasp, so a grasp does not depend on how many came before it."""
-    digest = hashlib.sha256(f"calandra:{seed}:{file_index}:{grasp}".encode()).digest()
-    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
-
-
-def session_rng(seed: int, file_index: int) -> np.random.Generator:
-    digest = hashlib.sha256(f"calandra-session:{seed}:{file_index}".encode()).digest()
+def hashed_rng(*parts) -> np.random.Generator:
+    """A generator seeded by the sha256 of ``parts`` joined by ":": one per grasp (so a grasp does
+    not depend on how many came before it) and one per file's session."""
+    digest = hashlib.sha256(":".join(map(str, parts)).encode()).digest()
     return np.random.default_rng(int.from_bytes(digest[:8], "little"))
 
 
@@ -119,13 +115,13 @@ def generate_calandra(out: Path, *, files: int = 3, grasps_per_file: int = 14, r
     for f, n in enumerate(counts):
         path = out / file_name(f)
         tmp = path.with_name(f".tmp-{path.name}")
-        session = scene.draw_session(session_rng(seed, f)) if nuisance else None
+        session = scene.draw_session(hashed_rng("calandra-session", seed, f)) if nuisance else None
         with tables.open_file(tmp, mode="w") as h5:
             h5.root._v_attrs["DEEPDISH_IO_VERSION"] = DEEPDISH_IO_VERSION
             data = h5.create_group(h5.root, "data", f"list:{n}")
             for i in range(n):
                 name = schedule[g]
-                draw = scene.draw_grasp(looks[name], grasp_rng(seed, f, i), session,
+                draw = scene.draw_grasp(looks[name], hashed_rng("calandra", seed, f, i), session,
                                         (scene.REAL_KINECT if real_size else scene.SMALL_KINECT)[1])
                 write_grasp(h5, data, f"i{i}", grasp_arrays(looks[name], draw, real_size),
                             draw.success, name, filters)

@@ -61,16 +61,12 @@ class VideoPlan:
     rough_split: str | None  # "train"/"test" when the video is in the rough split, else None
 
     def segment_at(self, frame: int) -> Segment | None:
-        for seg in self.segments:
-            if seg.start <= frame < seg.stop:
-                return seg
-        return None
+        return next((seg for seg in self.segments if seg.start <= frame < seg.stop), None)
 
 
 def video_ids(count: int, rng: np.random.Generator) -> list[str]:
     """Distinct, sorted ``YYYYMMDD_HHMMSS`` ids in May-June 2022, like the real capture times."""
-    start = dt.datetime(2022, 5, 10, 9, 0, 0)
-    ids, t = [], start
+    ids, t = [], dt.datetime(2022, 5, 10, 9, 0, 0)
     for _ in range(count):
         t += dt.timedelta(hours=int(rng.integers(3, 40)), seconds=int(rng.integers(0, 3600)))
         ids.append(t.strftime("%Y%m%d_%H%M%S"))
@@ -131,9 +127,7 @@ def plan_videos(videos: int, frames: int, *, seed: int = 0, segments: int = 3,
                 contact_start=contact_start, contact_stop=contact_stop,
                 material_split="test" if v * segments + s in test_slots else "train",
                 mislabelled=wrong))
-        rough_split = None
-        if v in rough_videos:
-            rough_split = "test" if v in rough_test else "train"
+        rough_split = ("test" if v in rough_test else "train") if v in rough_videos else None
         plans.append(VideoPlan(video_id, vision, tactile, tuple(segs), rough_split))
     return plans
 

@@ -147,8 +147,7 @@ def is_soft(material: int) -> bool:
 
 @functools.lru_cache(maxsize=4)
 def _grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
-    return y, x
+    return tuple(np.mgrid[0:height, 0:width].astype(np.float32))
 
 
 def _phase(width: int, height: int, angle: float, cycles: float, phase: float) -> np.ndarray:
