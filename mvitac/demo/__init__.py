@@ -99,7 +99,7 @@ def make_calandra(raw: Path, size: DemoSize) -> Path:
     return raw / "calandra"
 
 
-def convert_dataset(dataset: str, source, shards: Path) -> str:
+def convert_dataset(dataset: str, source, shards: Path) -> None:
     """One conversion with the default options, as ``mvitac-convert tag`` / ``calandra``."""
     from ..converters.calandra.convert import convert_calandra
     from ..converters.options import ConvertOptions
@@ -112,7 +112,6 @@ def convert_dataset(dataset: str, source, shards: Path) -> str:
     else:
         convert_calandra(source, shards, split="mvitac-40", phases=schema.CALANDRA_PHASES,
                          opts=ConvertOptions(), reporter=reporter)
-    return dataset
 
 
 def check(shards: Path, out: Path) -> None:
