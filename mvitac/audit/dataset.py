@@ -99,10 +99,8 @@ def audit_split_set(dataset_dir: Path, dataset: str, split_set: str, splits, thr
         out["phases"] = {s: dict(sorted(Counter(m.get("phase") for m in samples(s).metas).items()))
                          for s in sorted(splits)}
         out["warnings"] += phase_warnings(split_set, out["phases"])
-    for pair in pairs:
-        if pair["shared_samples"]:
-            out["warnings"].append(f"{split_set}: {pair['shared_samples']:,} samples are in both "
-                                   f"{pair['train']} and {pair['test']}")
+    out["warnings"] += [f"{split_set}: {pair['shared_samples']:,} samples are in both "
+                        f"{pair['train']} and {pair['test']}" for pair in pairs if pair["shared_samples"]]
     return out
 
 

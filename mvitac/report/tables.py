@@ -208,10 +208,9 @@ def build_table(name: str, runs: list[tuple[Path, dict]], paper: bool = True) ->
                      "provenance": prov, "provenance_text": provenance.compact(prov),
                      "cells": {t: cells.get((method, modality, pkey, t)) for t in tasks},
                      "paper": published.get(paper_row, {})})
-    for (method, modality), values in published.items():
-        if (method, modality) not in used:
-            rows.append({"kind": "paper only", "method": method, "modality": modality,
-                         "cells": {t: None for t in tasks}, "paper": values})
+    rows += [{"kind": "paper only", "method": method, "modality": modality,
+              "cells": {t: None for t in tasks}, "paper": values}
+             for (method, modality), values in published.items() if (method, modality) not in used]
     for row in rows:
         if row["kind"] == "ours":
             row["paper_ordering"] = ordering.note(row, rows, tasks, name)
