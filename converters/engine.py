@@ -23,7 +23,7 @@ from mvitac.errors import BadInputError, ConversionError
 from mvitac.runtime.lock import hold
 from mvitac.shards import FragmentStore, Manifest, Sample, SkipLog, add_split, schema
 from mvitac.shards.manifest import load_manifest_file
-from mvitac.shards.tario import TMP_PREFIX, sha256_file
+from mvitac.shards.tario import remove_temporaries, sha256_file
 from mvitac.shards.writer import STAGING
 
 from .options import ConvertOptions
@@ -139,7 +139,7 @@ def stage(dataset_dir: Path, jobs: Sequence[tuple[str, object]], convert: Conver
     calls ``tick(n)`` after processing ``n`` frames or grasps (the progress bar's rate)."""
     dataset_dir = Path(dataset_dir)
     store = staging_store(dataset_dir, opts)
-    _remove_temporaries(store.root)
+    remove_temporaries(store.root)
     todo = [(name, payload) for name, payload in jobs if not store.verify(name)]
     if len(todo) < len(jobs):
         reporter.echo(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} units already staged")
@@ -176,13 +176,6 @@ def _stage_parallel(dataset_dir, todo, convert, opts, bar) -> None:
 def _drain(progress, bar) -> None:
     while not progress.empty():
         bar.update(progress.get())
-
-
-def _remove_temporaries(folder: Path) -> None:
-    """Leftovers of an interrupted run are hidden temporary files; drop them (this run holds the
-    folder: nobody else is writing them)."""
-    for tmp in folder.glob(f"{TMP_PREFIX}*") if folder.exists() else ():
-        tmp.unlink(missing_ok=True)
 
 
 def unit_reports(store: FragmentStore, units: Iterable[str],

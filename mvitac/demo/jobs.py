@@ -33,13 +33,6 @@ def single_thread() -> None:
     cv2.setNumThreads(1)
 
 
-def usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _procs_running() -> int | None:
     """Runnable tasks on the machine now, this one included (Linux /proc/stat), else None."""
     try:

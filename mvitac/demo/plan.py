@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from ..converters.packing import usable_cores
 from . import jobs
 
 MVITAC40_SHARE = 9 / 13  # of the synthetic Calandra grasps: objects of the mvitac-40 split
@@ -92,7 +93,7 @@ class Plan:
 
 
 def plan_jobs(out: Path, size, objectives, pretrain_fn, probe_fn) -> Plan:
-    cores = jobs.usable_cores()
+    cores = usable_cores()
     load = jobs.other_load(cores)
     plan = Plan(Path(out), size, tuple(objectives), pretrain_fn, probe_fn,
                 workers=max(1, min(cores, 8)), cores=cores, load=load)

@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 
 from ..errors import SaveError
-from ..shards.tario import TMP_PREFIX, fsync_dir, temporary_path
+from ..shards.tario import fsync_dir, temporary_path
 
 
 def save_torch(payload, path: Path, what: str) -> Path:
@@ -35,12 +35,3 @@ def save_torch(payload, path: Path, what: str) -> Path:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
     return path
-
-
-def remove_temporaries(folder: Path) -> list[Path]:
-    """The hidden temporaries (``.tmp-<name>.<pid>``) that killed writers left in ``folder``;
-    call it only while holding the folder (``runtime.lock``), when nobody else writes there."""
-    removed = sorted(Path(folder).glob(f"{TMP_PREFIX}*")) if Path(folder).is_dir() else []
-    for path in removed:
-        path.unlink(missing_ok=True)
-    return removed

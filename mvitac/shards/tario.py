@@ -94,6 +94,15 @@ def temporary_path(path: Path) -> Path:
     return path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}")
 
 
+def remove_temporaries(folder: Path) -> list[Path]:
+    """The hidden temporaries (``.tmp-<name>.<pid>``) that killed writers left in ``folder``;
+    call it only while holding the folder (``runtime.lock``), when nobody else writes there."""
+    removed = sorted(Path(folder).glob(f"{TMP_PREFIX}*")) if Path(folder).is_dir() else []
+    for path in removed:
+        path.unlink(missing_ok=True)
+    return removed
+
+
 def _named(e: OSError, path: Path) -> OSError:
     if e.filename is None:  # write() and fsync() name no file (e.g. disk full): name it
         return OSError(e.errno, e.strerror, str(path))

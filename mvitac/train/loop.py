@@ -36,9 +36,9 @@ from ..runtime.distributed import (
     resolve_sync_bn,
     shutdown,
 )
-from ..runtime.durable import remove_temporaries
 from ..runtime.lock import hold
 from ..shards import ShardSet, resolve_shards
+from ..shards.tario import remove_temporaries
 from . import checkpoint as ckpt
 from .config import SECTIONS, TrainConfig
 from .data import BatchStream, check_not_test_shards, check_ranks, detect_tactile_channels
