@@ -94,6 +94,15 @@ def test_options_are_checked():
         ConvertOptions(max_count=0)
 
 
+def test_resume_removes_the_fragment_a_killed_unit_was_writing(tmp_path):
+    opts = ConvertOptions(keep_staging=True)
+    first = convert(tmp_path, opts)
+    half_written = tmp_path / "tag" / ".staging" / ".tmp-20220103_000000.tar.4242"
+    half_written.write_bytes(b"partial")  # what a worker killed while staging leaves
+    assert hashes(convert(tmp_path, opts)) == hashes(first)
+    assert not half_written.exists()
+
+
 def test_parts_sharing_out_keep_each_others_staging(tmp_path):
     # part 1 is interrupted after staging (its fragments stay); part 0 then finishes in the same
     # OUT and must not remove part 1's staged work
