@@ -3,13 +3,19 @@ synthetic raw data kept between runs."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from . import REPO
 from .report import print_section
+
+# the code that writes the cached raw data: when it changes, the cache is written anew
+GENERATORS = ("mvitac/synthetic/*.py", "bench/data.py", "bench/tag_data.py", "bench/convert_tag.py",
+              "bench/convert_calandra.py")
 
 
 def bench_argv(description: str):
@@ -38,12 +44,23 @@ def cache_root() -> Path | None:
     return Path(value) if value else Path.home() / ".cache" / "mvitac" / "bench"
 
 
+def generator_digest() -> str:
+    """A digest of the generators' source, part of every cache name: data written by another
+    version of them (e.g. earlier synthetic textures) is never reused."""
+    digest = hashlib.sha256()
+    for path in sorted(p for pattern in GENERATORS for p in REPO.glob(pattern)):
+        digest.update(path.relative_to(REPO).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def cached(name: str, make: Callable[[Path], None], scratch: Path) -> tuple[Path, bool]:
-    """``(folder, reused)``: the cached folder ``name`` if complete, else ``make(folder)`` into a
-    temporary folder renamed into place when done (in ``scratch`` when caching is off)."""
+    """``(folder, reused)``: the cached folder ``name`` (of these generators) if complete, else
+    ``make(folder)`` into a temporary folder renamed into place when done (in ``scratch`` when
+    caching is off)."""
     import shutil
 
     root = cache_root() or Path(scratch) / "generated"
+    name = f"{name}-{generator_digest()}"
     final, done = root / name, root / name / ".complete"
     if done.exists():
         return final, True

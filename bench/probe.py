@@ -56,9 +56,10 @@ TASK = "material"  # 8 of the 20 classes in the synthetic frames: harder than ha
 
 
 def cached_probe(train_dir: Path, test_dir: Path, cache: Path, size: ProbeSize) -> float:
-    """The probe as users run it; returns its test accuracy."""
+    """The probe as users run it, with the paper's protocol (the classifier the baseline
+    re-implements: raw features, fixed epochs); returns its test accuracy."""
     config = ProbeConfig(encoders="random", arch=size.arch, train=[str(train_dir)],
-                         test=[str(test_dir)], task=TASK, seeds=[0], epochs=size.epochs,
+                         test=[str(test_dir)], task=TASK, seeds=[0], protocol="paper", epochs=size.epochs,
                          batch_size=size.batch, image_size=size.image, cache_dir=str(cache),
                          device="cpu", workers=0, progress=False)
     return probe(config)["accuracy"]["mean"]

@@ -144,6 +144,20 @@ def test_cache_off_generates_into_scratch(tmp_path, monkeypatch):
     assert Path(folder / ".complete").exists()
 
 
+def test_data_of_a_changed_generator_is_written_anew(tmp_path, monkeypatch):
+    monkeypatch.setenv("MVITAC_BENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(harness, "REPO", tmp_path)
+    monkeypatch.setattr(harness, "GENERATORS", ("gen/*.py",))
+    (tmp_path / "gen").mkdir()
+    (tmp_path / "gen" / "render.py").write_text("TEXTURE = 'gratings'\n")
+    made = []
+    first, _ = harness.cached("x", lambda d: made.append(d), tmp_path)
+    assert harness.cached("x", lambda d: made.append(d), tmp_path) == (first, True)
+    (tmp_path / "gen" / "render.py").write_text("TEXTURE = 'weaves'\n")
+    second, reused = harness.cached("x", lambda d: made.append(d), tmp_path)
+    assert not reused and second != first and len(made) == 2
+
+
 def test_gpu_script_code_path_on_cpu(tmp_path):
     # figures need CUDA; on CPU the smoke mode only checks that the script's code still runs
     from bench import gpu
