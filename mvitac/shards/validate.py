@@ -91,11 +91,10 @@ def _stale(path: Path, expected: dict, what: str) -> list[Problem]:
     """A derived file (croissant.json, a wids index) that no longer describes the manifest; none
     is fine: a folder converted by an older mvitac has none, and ``mvitac index`` writes it."""
     try:
-        if not path.is_file() or json.loads(path.read_text()) == expected:
-            return []
+        stale = path.is_file() and json.loads(path.read_text()) != expected
     except (json.JSONDecodeError, UnicodeDecodeError):
-        pass
-    return [Problem(str(path), f"{what} differs from the manifest (run 'mvitac index')")]
+        stale = True  # not json at all: it describes nothing
+    return [Problem(str(path), f"{what} differs from the manifest (run 'mvitac index')")] if stale else []
 
 
 def _check_split(split: Split, manifest, problems: list[Problem], bar) -> set[str]:

@@ -114,3 +114,6 @@ def test_index_writes_croissant_and_validate_spots_a_stale_one(out, tmp_path):
     (folder / "croissant.json").write_text(original.replace('"Touch and Go', '"Changed', 1))
     result = CliRunner().invoke(mvitac, ["validate", "--no-progress", str(folder)])
     assert result.exit_code == 1 and "croissant.json differs from the manifest" in result.output
+    (folder / "croissant.json").write_text(original[: len(original) // 2])  # cut: not json
+    result = CliRunner().invoke(mvitac, ["validate", "--no-progress", str(folder)])
+    assert result.exit_code == 1 and "croissant.json differs from the manifest" in result.output
